@@ -1,0 +1,91 @@
+"""The ``demval`` command line.
+
+    demval cases                                   list the bundled cases
+    demval run CASE [--engine ref|yade|both] [--set key.path=value ...] [--out DIR]
+    demval report [--out DIR] [--engine ...]       every bundled case, then the report
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from demval.case import CaseError, list_bundled_cases, load_case
+from demval.engines import ENGINES, run_engine
+from demval.resolve import resolve
+
+
+def _engines(choice: str) -> tuple[str, ...]:
+    return ENGINES if choice == "both" else (choice,)
+
+
+def cmd_cases(args) -> int:
+    for name in list_bundled_cases():
+        case = load_case(name)
+        print(f"{name:32s} {case.kind:10s} {case.description.splitlines()[0] if case.description else ''}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    case = load_case(args.case, args.set or [])
+    resolved = resolve(case)
+    worst = 0
+    for engine in _engines(args.engine):
+        path = run_engine(engine, resolved, args.out, progress=not args.quiet, threads=args.threads)
+        from demval.results import read_results
+
+        res = read_results(path)
+        print(f"{engine}: {res.status} {res.attrs['steps']} steps in {res.attrs['wall_time_s']:.2f} s -> {path}")
+        if res.status != "ok":
+            print(f"  {res.attrs['message']}", file=sys.stderr)
+            worst = 1
+    return worst
+
+
+def cmd_report(args) -> int:
+    from validation.report import build_report
+
+    path = build_report(Path(args.out), engines=_engines(args.engine), progress=not args.quiet)
+    print(f"report: {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="demval", description="DEM verification: refdem beside YADE")
+    sub = p.add_subparsers(dest="command", required=True)
+    sub.add_parser("cases", help="list the bundled cases").set_defaults(func=cmd_cases)
+    r = sub.add_parser("run", help="run one case")
+    r.add_argument("case", help="bundled case name or path to a .toml file")
+    r.add_argument("--engine", choices=(*ENGINES, "both"), default="ref")
+    r.add_argument("--set", action="append", metavar="KEY.PATH=VALUE", help="override a case key (repeatable)")
+    r.add_argument("--out", default="out", type=Path, help="output directory (default: out)")
+    r.add_argument("--threads", type=int, default=1, help="YADE threads (results are not reproducible above 1)")
+    r.add_argument("--quiet", action="store_true", help="no progress bars")
+    r.set_defaults(func=cmd_run)
+    rep = sub.add_parser("report", help="run every bundled case and write the report")
+    rep.add_argument("--out", default="reports/latest", type=Path)
+    rep.add_argument("--engine", choices=(*ENGINES, "both"), default="both")
+    rep.add_argument("--quiet", action="store_true")
+    rep.set_defaults(func=cmd_report)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except CaseError as exc:
+        print(f"demval: {exc}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as exc:
+        print(f"demval: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # the yade bridge's "not installed" error, reported plainly
+        if type(exc).__name__ == "YadeNotFound":
+            print(f"demval: {exc}", file=sys.stderr)
+            return 2
+        raise
+
+
+if __name__ == "__main__":
+    sys.exit(main())

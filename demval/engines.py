@@ -1,0 +1,30 @@
+"""The two engines behind one small contract: a resolved case in, a results file out.
+
+``run_engine(name, resolved, out_dir)`` writes ``out_dir/<case name>/<file>`` where the file is
+``ref.h5`` for refdem and ``yade.h5`` for YADE, and returns its path. Either engine's failure is an
+outcome recorded in its file (``status``), not an exception — except for a missing ``yade``
+executable, which is the user's to fix (:class:`yadebridge.YadeNotFound`).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+RESULT_FILES = {"ref": "ref.h5", "yade": "yade.h5"}
+ENGINES = tuple(RESULT_FILES)
+
+
+def result_path(out_dir, case_name: str, engine: str) -> Path:
+    return Path(out_dir) / case_name / RESULT_FILES[engine]
+
+
+def run_engine(engine: str, resolved, out_dir, *, progress: bool = True, threads: int = 1) -> Path:
+    path = result_path(out_dir, resolved.case.name, engine)
+    if engine == "ref":
+        from refdem.run import run_resolved
+
+        return run_resolved(resolved, path, progress=progress)
+    if engine == "yade":
+        from yadebridge import run_resolved as run_yade
+
+        return run_yade(resolved, path, progress=progress, threads=threads)
+    raise ValueError(f"unknown engine {engine!r} (allowed: {', '.join(ENGINES)}, both)")

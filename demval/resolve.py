@@ -1,0 +1,118 @@
+"""From a case to an explicit run: the initial state as arrays, the time step and the step count.
+
+Both engines start from the same resolved run (``yadebridge`` serialises it into its job file,
+refdem builds its scene from it), so neither engine interprets the case file on its own.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from refdem.scene import MaterialTable, Scene, blocked_mask, pwave_time_step
+
+
+@dataclass
+class ResolvedRun:
+    """Everything an engine needs, explicit.
+
+    state : body arrays (pos, radius, half_size, ori, vel, angvel, material, blocked), case order
+    contacts : live contacts to restart from (arrays keyed by field), or None
+    dt : the time step [s] (the initial/default one for the global-stiffness stepper)
+    steps : number of steps, or None to run until ``duration``
+    """
+
+    case: object
+    materials: MaterialTable
+    state: dict
+    dt: float
+    steps: int | None
+    duration: float | None
+    timestepper: str
+    safety: float
+    skin: float
+    contacts: dict | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def material_table(case) -> MaterialTable:
+    names = tuple(case.materials)
+    mats = [case.materials[n] for n in names]
+    return MaterialTable(
+        names=names,
+        young=np.array([m.young for m in mats], float),
+        stiffness_ratio=np.array([m.stiffness_ratio for m in mats], float),
+        friction_angle=np.radians([m.friction_deg for m in mats]),
+        density=np.array([m.density for m in mats], float),
+    )
+
+
+def initial_state(case, materials: MaterialTable) -> dict:
+    """Body arrays in case order from the case's body list."""
+    index = {name: i for i, name in enumerate(materials.names)}
+    bodies = case.bodies
+    sphere = [b.shape == "sphere" for b in bodies]
+    return dict(
+        pos=np.array([b.center for b in bodies], float),
+        radius=np.array([b.radius if s else 0.0 for b, s in zip(bodies, sphere)], float),
+        half_size=np.array([b.half_size if not s else (0.0, 0.0, 0.0) for b, s in zip(bodies, sphere)], float),
+        ori=np.array([b.orientation for b in bodies], float),
+        vel=np.array([b.velocity for b in bodies], float),
+        angvel=np.array([b.angular_velocity for b in bodies], float),
+        material=np.array([index[b.material] for b in bodies], np.int64),
+        blocked=np.array([blocked_mask(b.blocked) for b in bodies], bool),
+    )
+
+
+def build_scene(state: dict, materials: MaterialTable, dt: float, numerics) -> Scene:
+    return Scene.from_arrays(
+        pos=state["pos"],
+        radius=state["radius"],
+        half_size=state["half_size"],
+        material=state["material"],
+        materials=materials,
+        dt=dt,
+        vel=state["vel"],
+        angvel=state["angvel"],
+        ori=state["ori"],
+        blocked=state["blocked"],
+        gravity=numerics.gravity,
+        damping=numerics.damping,
+        damp_gravity=numerics.damp_gravity,
+    )
+
+
+def resolve(case, state: dict | None = None, contacts: dict | None = None) -> ResolvedRun:
+    """Resolve ``case`` (optionally from an explicit restart ``state`` and ``contacts``)."""
+    materials = material_table(case)
+    state = initial_state(case, materials) if state is None else state
+    num = case.numerics
+    scene = build_scene(state, materials, 1.0, num)
+    skin = num.skin * float(scene.bodies.radius[scene.bodies.is_sphere].min())
+    if num.dt is not None:
+        dt = float(num.dt)
+        safety = 0.8
+    else:
+        # fixed: dt = factor x P-wave step; global stiffness: YADE's default first step, safety x P-wave
+        dt = float(num.dt_factor) * pwave_time_step(scene.bodies, materials)
+        safety = float(num.dt_factor)
+    run = case.run
+    if run.steps is not None:
+        steps, duration = int(run.steps), None
+    elif num.timestepper == "fixed":
+        steps, duration = max(1, math.ceil(run.duration / dt - 1e-9)), None
+    else:
+        steps, duration = None, float(run.duration)
+    return ResolvedRun(
+        case=case,
+        materials=materials,
+        state=state,
+        dt=dt,
+        steps=steps,
+        duration=duration,
+        timestepper=num.timestepper,
+        safety=safety,
+        skin=skin,
+        contacts=contacts,
+    )

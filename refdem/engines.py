@@ -1,0 +1,126 @@
+"""The engines of one time step, and the pipeline assembled from what a scene contains.
+
+One step, in YADE's order (yade-facts §0):
+
+    ForceResetter -> Collider -> InteractionLoop (geometry -> physics -> law, per shape pair)
+    -> [time stepper] -> [boundary engines] -> NewtonIntegrator
+
+:func:`build_pipeline` includes only what the scene needs: no box functor without boxes, no
+time stepper with a fixed step, no damping or gravity pass in Newton when they are zero, and the
+collider searches again only when something moved more than half the skin.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from refdem.collider import VerletCollider
+from refdem.geometry import BoxSphereGeometry, SphereSphereGeometry
+from refdem.integrator import NewtonIntegrator
+from refdem.interactions import ContactTable
+from refdem.laws import CundallStrack
+from refdem.physics import FrictionalPhysics
+from refdem.timestep import GlobalStiffnessTimeStepper
+
+
+class ForceResetter:
+    def __call__(self, scene) -> None:
+        scene.bodies.force.fill(0.0)
+        scene.bodies.torque.fill(0.0)
+
+
+class Collider:
+    """Keeps each contact table's potential pairs up to date with a Verlet skin."""
+
+    def __init__(self, scene, skin: float):
+        self.verlet = VerletCollider(skin=skin)
+        self.has_boxes = not scene.bodies.is_sphere.all()
+
+    def __call__(self, scene) -> None:
+        b = scene.bodies
+        box_ids = b.box_ids
+        rebuilt = self.verlet.update(
+            b.pos, b.radius, b.is_sphere, box_ids, b.rotation_matrices(box_ids), b.half_size[box_ids]
+        )
+        if rebuilt:
+            scene.contacts["sphere_sphere"].set_pairs(self.verlet.sphere_pairs)
+            if self.has_boxes:
+                scene.contacts["box_sphere"].set_pairs(self.verlet.box_pairs)
+
+
+class InteractionLoop:
+    """For each shape pair: geometry of its active pairs, physics of new contacts, then the law."""
+
+    def __init__(self, geometries, physics, law):
+        self.geometries = list(geometries)
+        self.physics = physics
+        self.law = law
+
+    def __call__(self, scene) -> None:
+        for functor in self.geometries:
+            table = scene.contacts[functor.table]
+            geom = functor(scene.bodies, table, scene.dt)
+            if geom is None:
+                continue
+            self.physics(scene, table, geom)
+            self.law(scene, table, geom)
+
+
+def build_pipeline(scene, *, skin: float, timestepper: str = "fixed", safety: float = 0.8, boundary_engines=()):
+    """The list of engines one step runs, for this scene."""
+    has_boxes = not scene.bodies.is_sphere.all()
+    scene.contacts.setdefault("sphere_sphere", ContactTable("sphere_sphere"))
+    geometries = [SphereSphereGeometry()]
+    if has_boxes:
+        scene.contacts.setdefault("box_sphere", ContactTable("box_sphere"))
+        geometries.append(BoxSphereGeometry())
+    engines = [ForceResetter(), Collider(scene, skin), InteractionLoop(geometries, FrictionalPhysics(), CundallStrack())]
+    if timestepper == "global_stiffness":
+        engines.append(GlobalStiffnessTimeStepper(safety=safety, default_dt=scene.dt))
+    elif timestepper != "fixed":
+        raise ValueError(f"unknown time stepper {timestepper!r} (allowed: fixed, global_stiffness)")
+    engines.extend(boundary_engines)
+    engines.append(NewtonIntegrator(scene))
+    return engines
+
+
+class Simulation:
+    """A scene and its engines: ``sim.run(steps)``; ``sim.scene`` holds every array."""
+
+    def __init__(self, scene, engines):
+        self.scene = scene
+        self.engines = list(engines)
+
+    def step(self) -> None:
+        scene = self.scene
+        for engine in self.engines:
+            engine(scene)
+        scene.time += scene.dt
+        scene.step += 1
+
+    def run(self, steps: int) -> None:
+        for _ in range(int(steps)):
+            self.step()
+
+    def engine(self, kind: type):
+        """The first engine of the given class (to inspect its state)."""
+        return next(e for e in self.engines if isinstance(e, kind))
+
+
+def contact_arrays(scene) -> dict[str, np.ndarray]:
+    """All real contacts of all tables, concatenated (for recorders and the final state)."""
+    parts = []
+    for name, table in scene.contacts.items():
+        idx = table.real_ids()
+        h = table.history
+        parts.append(
+            dict(
+                id1=table.id1[idx],
+                id2=table.id2[idx],
+                kind=np.full(len(idx), name),
+                **{k: h[k][idx] for k in table.fields},
+            )
+        )
+    if not parts:
+        return {}
+    keys = parts[0].keys()
+    return {k: np.concatenate([p[k] for p in parts if k in p]) for k in keys}

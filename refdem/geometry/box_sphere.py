@@ -1,0 +1,98 @@
+"""Box–sphere contact geometry (YADE ``Ig2_Box_Sphere_ScGeom``, yade-facts §1.3).
+
+Body 1 is always the box. The sphere centre is expressed in the box frame and clamped to the
+box extents: the clamped point is the closest point of the box.
+
+* centre outside the box: ``un = R - |c_s|`` with ``c_s`` from the sphere centre to the closest
+  point, normal ``-c_s/|c_s|`` (box -> sphere), contact point halfway between the closest box
+  point and the deepest sphere point; relative velocity of the material points at the contact
+  point (no anti-ratcheting term);
+* centre inside the box: normal along the face nearest to the centre, ``un = d_face + R``,
+  anti-ratcheting relative velocity with ``r1 = r2 = R``.
+Both radii are the sphere radius (stiffness and torque arms).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from refdem.geometry.scgeom import (
+    ContactGeometry,
+    incident_velocity_at_point,
+    incident_velocity_ratcheting,
+    plane_rotation,
+    shear_increment,
+)
+
+
+class BoxSphereGeometry:
+    table = "box_sphere"
+
+    def __call__(self, bodies, table, dt: float) -> ContactGeometry | None:
+        if len(table) == 0:
+            return None
+        ib, js = table.id1, table.id2
+        rot = bodies.rotation_matrices(ib)  # (P,3,3) box -> global
+        ext = bodies.half_size[ib]
+        radius = bodies.radius[js]
+        rel = bodies.pos[js] - bodies.pos[ib]
+        local = np.einsum("pji,pj->pi", rot, rel)  # R^T rel
+        clamped = np.clip(local, -ext, ext)
+        inside = np.all(clamped == local, axis=1)
+        on_box = np.einsum("pij,pj->pi", rot, clamped)  # closest box point, relative to the box centre
+        to_box = on_box - rel  # from the sphere centre to that point
+        gap = np.sqrt(np.einsum("ij,ij->i", to_box, to_box))
+        un_all = np.where(inside, np.inf, radius - gap)
+        idx = np.flatnonzero(table.real | (un_all >= 0.0))
+        if len(idx) == 0:
+            return None
+        id1, id2 = ib[idx], js[idx]
+        R = radius[idx]
+        inside = inside[idx]
+        out = ~inside
+        n = np.empty((len(idx), 3))
+        un = np.empty(len(idx))
+        cp = np.empty((len(idx), 3))
+        xb, xs = bodies.pos[id1], bodies.pos[id2]
+        # outside: the usual case
+        o = idx[out]
+        n[out] = -to_box[o] / gap[o, None]
+        un[out] = un_all[o]
+        cp[out] = 0.5 * ((xb[out] + on_box[o]) + (xs[out] - R[out, None] * n[out]))
+        if inside.any():  # centre inside the box: push out through the nearest face
+            k = idx[inside]
+            depth_to_face = ext[k] - np.abs(local[k])
+            axis = np.argmin(depth_to_face, axis=1)
+            rows = np.arange(len(k))
+            n_local = np.zeros((len(k), 3))
+            n_local[rows, axis] = np.where(local[k][rows, axis] > 0.0, 1.0, -1.0)
+            n_in = np.einsum("pij,pj->pi", rot[k], n_local)
+            n_in /= np.linalg.norm(n_in, axis=1)[:, None]
+            d_face = depth_to_face[rows, axis]
+            pt1 = xs[inside] + d_face[:, None] * n_in
+            pt2 = xs[inside] - R[inside, None] * n_in
+            n[inside] = n_in
+            un[inside] = np.linalg.norm(pt1 - pt2, axis=1)
+            cp[inside] = 0.5 * (pt1 + pt2)
+        is_new = ~table.real[idx]
+        v1, v2 = bodies.vel[id1], bodies.vel[id2]
+        w1, w2 = bodies.angvel[id1], bodies.angvel[id2]
+        orth, twist = plane_rotation(table["normal"][idx], n, w1, w2, dt, is_new)
+        vr = incident_velocity_at_point(v1, v2, w1, w2, xb, xs, cp)
+        if inside.any():
+            vr[inside] = incident_velocity_ratcheting(
+                v1[inside], v2[inside], w1[inside], w2[inside], R[inside], R[inside], un[inside], n[inside]
+            )
+        return ContactGeometry(
+            idx=idx,
+            is_new=is_new,
+            id1=id1,
+            id2=id2,
+            normal=n,
+            un=un,
+            contact_point=cp,
+            radius1=R,
+            radius2=R,
+            orthonormal_axis=orth,
+            twist_axis=twist,
+            shear_inc=shear_increment(vr, n, dt),
+        )

@@ -1,0 +1,53 @@
+"""Contact physics of new contacts (YADE ``Ip2_FrictMat_FrictMat_FrictPhys``, yade-facts §2.1).
+
+Stiffnesses and friction are computed once, when a contact is created, and frozen:
+
+    kn = 2 (E1 R1)(E2 R2) / (E1 R1 + E2 R2)                   harmonic mean of E_i R_i
+    ks = 2 (E1 R1 a1)(E2 R2 a2) / (E1 R1 a1 + E2 R2 a2)       a_i = Ks/Kn ratio of material i
+    tan(phi) = tan(min(phi1, phi2))
+
+With equal materials and radii kn = E R and ks = a E R: the seed paper's macro -> micro stiffness
+(Sect. 4.1) with YADE's choice of radius.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def harmonic_mean2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """2ab/(a+b), elementwise."""
+    return 2.0 * a * b / (a + b)
+
+
+def frictional_contact_physics(materials, mat1, mat2, radius1, radius2):
+    """kn, ks, tan_phi of contacts between materials ``mat1``/``mat2`` with YADE radii ``radius1/2``.
+
+    All arguments (A,) arrays; returns three (A,) arrays.
+    """
+    kna = materials.young[mat1] * radius1
+    knb = materials.young[mat2] * radius2
+    kn = harmonic_mean2(kna, knb)
+    ks = harmonic_mean2(kna * materials.stiffness_ratio[mat1], knb * materials.stiffness_ratio[mat2])
+    tan_phi = np.tan(np.minimum(materials.friction_angle[mat1], materials.friction_angle[mat2]))
+    return kn, ks, tan_phi
+
+
+class FrictionalPhysics:
+    """Creates the physics of new contacts in a table (YADE's Ip2 step, run before the law)."""
+
+    def __call__(self, scene, table, geom) -> None:
+        if not geom.is_new.any():
+            return
+        new = geom.idx[geom.is_new]
+        mats = scene.bodies.material
+        kn, ks, tan_phi = frictional_contact_physics(
+            scene.materials,
+            mats[geom.id1[geom.is_new]],
+            mats[geom.id2[geom.is_new]],
+            geom.radius1[geom.is_new],
+            geom.radius2[geom.is_new],
+        )
+        hist = table.history
+        hist["kn"][new], hist["ks"][new], hist["tan_phi"][new] = kn, ks, tan_phi
+        hist["shear_force"][new] = 0.0
+        table.real[new] = True

@@ -1,0 +1,69 @@
+"""Unit quaternions ``(w, x, y, z)``, vectorised over leading axes.
+
+The one home of quaternion algebra in refdem (and of the case loader's orientation check).
+Conventions follow YADE/Eigen: ``q`` rotates body-frame vectors into the global frame,
+``v_global = R(q) v_body``; composition ``q_b * q_a`` applies ``q_a`` first.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a * b``; shapes ``(..., 4)``."""
+    aw, ax, ay, az = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
+    bw, bx, by, bz = np.moveaxis(np.asarray(b, dtype=float), -1, 0)
+    return np.stack(
+        (
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ),
+        axis=-1,
+    )
+
+
+def conjugate(q: np.ndarray) -> np.ndarray:
+    """``q*`` (the inverse of a unit quaternion); shape ``(..., 4)``."""
+    out = np.array(q, dtype=float, copy=True)
+    out[..., 1:] *= -1.0
+    return out
+
+
+def normalize(q: np.ndarray) -> np.ndarray:
+    """``q / |q|``; shape ``(..., 4)``."""
+    q = np.asarray(q, dtype=float)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def from_rotation_vector(phi: np.ndarray) -> np.ndarray:
+    """Quaternion of the rotation by angle ``|phi|`` about ``phi/|phi|``; ``(...,3) -> (...,4)``.
+
+    A zero vector gives the identity.
+    """
+    phi = np.asarray(phi, dtype=float)
+    angle = np.linalg.norm(phi, axis=-1)
+    half = 0.5 * angle
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(angle > 0.0, np.sin(half) / np.where(angle > 0.0, angle, 1.0), 0.0)
+    return np.concatenate((np.cos(half)[..., None], phi * scale[..., None]), axis=-1)
+
+
+def to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``R(q)`` (body -> global) of unit quaternions; ``(...,4) -> (...,3,3)``."""
+    w, x, y, z = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
+    return np.stack(
+        (
+            np.stack((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)), axis=-1),
+            np.stack((2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)), axis=-1),
+            np.stack((2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)), axis=-1),
+        ),
+        axis=-2,
+    )
+
+
+def rotation_angle(q: np.ndarray) -> np.ndarray:
+    """Angle in ``[0, pi]`` of the rotation represented by unit quaternion ``q``; ``(...,4) -> (...)``."""
+    q = np.asarray(q, dtype=float)
+    return 2.0 * np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), np.abs(q[..., 0]))

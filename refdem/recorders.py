@@ -1,0 +1,101 @@
+"""Recorders: the series and body arrays a results file holds (reporters on the step loop, as in OpenMM).
+
+A record describes the scene after ``step`` completed steps, exactly what YADE holds after
+``O.run(step)``: positions x^k, mid-step velocities v^{k-1/2}, and the forces of step k
+(computed at x^{k-1}).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+#: series every engine records, in this order
+ENERGY_SERIES = (
+    "kinetic_energy",
+    "elastic_energy_normal",
+    "elastic_energy_shear",
+    "friction_dissipation",
+    "damping_dissipation",
+    "gravity_work",
+    "boundary_work",
+)
+SERIES = ("time", "step", "dt", *ENERGY_SERIES, "n_contacts")
+BODY_FIELDS = ("pos", "vel", "angvel", "force", "torque", "orientation")
+
+
+def kinetic_energy(bodies) -> float:
+    """1/2 m v_i^2 over free translational DOFs + 1/2 I_i w_i^2 over free rotational DOFs [J].
+
+    Imposed motions (blocked DOFs) are not counted: what drives them is ``boundary_work``.
+    """
+    trans = 0.5 * np.sum(np.where(~bodies.blocked[:, :3], bodies.mass[:, None] * bodies.vel**2, 0.0))
+    rot = 0.5 * np.sum(np.where(~bodies.blocked[:, 3:], bodies.inertia * bodies.angvel**2, 0.0))
+    return float(trans + rot)
+
+
+def elastic_energies(scene) -> tuple[float, float, int]:
+    """Sum of 1/2 |Fn|^2/kn and 1/2 |Fs|^2/ks over real contacts, and their number."""
+    en = es = 0.0
+    count = 0
+    for table in scene.contacts.values():
+        idx = table.real_ids()
+        if len(idx) == 0:
+            continue
+        h = table.history
+        fn, fs = h["normal_force"][idx], h["shear_force"][idx]
+        en += 0.5 * float(np.sum(np.einsum("ij,ij->i", fn, fn) / h["kn"][idx]))
+        ks = h["ks"][idx]
+        es += 0.5 * float(np.sum(np.einsum("ij,ij->i", fs, fs)[ks > 0] / ks[ks > 0]))
+        count += len(idx)
+    return en, es, count
+
+
+class Recorder:
+    """Collects series rows (and body arrays when asked) in memory."""
+
+    def __init__(self, record_bodies: bool):
+        self.record_bodies = record_bodies
+        self.rows = {k: [] for k in SERIES}
+        self.body_rows = {k: [] for k in BODY_FIELDS}
+        self.last_step = None
+
+    def __call__(self, scene) -> tuple[float, float]:
+        if self.last_step == scene.step:
+            return self.latest
+        kin = kinetic_energy(scene.bodies)
+        en, es, count = elastic_energies(scene)
+        e = scene.energy
+        values = dict(
+            time=scene.time,
+            step=scene.step,
+            dt=scene.dt,
+            kinetic_energy=kin,
+            elastic_energy_normal=en,
+            elastic_energy_shear=es,
+            friction_dissipation=e.get("friction_dissipation", 0.0),
+            damping_dissipation=e.get("damping_dissipation", 0.0),
+            gravity_work=e.get("gravity_work", 0.0),
+            boundary_work=e.get("boundary_work", 0.0),
+            n_contacts=count,
+        )
+        for k, v in values.items():
+            self.rows[k].append(v)
+        if self.record_bodies:
+            b = scene.bodies
+            for k, arr in zip(BODY_FIELDS, (b.pos, b.vel, b.angvel, b.force, b.torque, b.ori)):
+                self.body_rows[k].append(arr.copy())
+        self.last_step = scene.step
+        self.latest = (kin, en + es)
+        return self.latest
+
+    def series(self) -> dict[str, np.ndarray]:
+        out = {k: np.asarray(v, dtype=float) for k, v in self.rows.items()}
+        out["step"] = out["step"].astype(np.int64)
+        out["n_contacts"] = out["n_contacts"].astype(np.int64)
+        return out
+
+    def bodies(self, radius: np.ndarray) -> dict[str, np.ndarray] | None:
+        if not self.record_bodies or not self.body_rows["pos"]:
+            return None
+        out = {k: np.stack(v) for k, v in self.body_rows.items()}
+        out["radius"] = radius.copy()
+        return out

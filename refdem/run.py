@@ -1,0 +1,113 @@
+"""Run a resolved case on refdem and write its results file."""
+from __future__ import annotations
+
+import time as _time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from demval.resolve import ResolvedRun, build_scene
+from demval.results import write_results
+from refdem import __version__
+from refdem.engines import Simulation, build_pipeline, contact_arrays
+from refdem.interactions import ContactTable
+from refdem.monitors import Instability, StabilityMonitor
+from refdem.recorders import Recorder, elastic_energies, kinetic_energy
+
+
+def seed_contacts(scene, contacts: dict) -> None:
+    """Put restart contacts (arrays keyed by field, ``kind`` naming the table) into the tables."""
+    kinds = np.asarray(contacts["kind"]).astype(str)
+    for name in np.unique(kinds):
+        sel = kinds == name
+        table = scene.contacts.setdefault(name, ContactTable(name))
+        pairs = np.stack((contacts["id1"][sel], contacts["id2"][sel]), axis=1).astype(np.int64)
+        order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+        table.set_pairs(pairs[order])
+        table.real[:] = True
+        for field in table.fields:
+            if field in contacts:
+                table.history[field][:] = np.asarray(contacts[field])[sel][order]
+
+
+def make_simulation(resolved: ResolvedRun) -> Simulation:
+    """The scene and the pipeline of a resolved run (a restart's contacts included)."""
+    case = resolved.case
+    scene = build_scene(resolved.state, resolved.materials, resolved.dt, case.numerics)
+    engines = build_pipeline(scene, skin=resolved.skin, timestepper=resolved.timestepper, safety=resolved.safety)
+    if resolved.contacts:
+        seed_contacts(scene, resolved.contacts)
+    return Simulation(scene, engines)
+
+
+def final_state(scene) -> dict:
+    b = scene.bodies
+    return dict(
+        bodies=dict(
+            pos=b.pos, radius=b.radius, half_size=b.half_size, vel=b.vel, angvel=b.angvel,
+            orientation=b.ori, material=b.material, blocked=b.blocked, mass=b.mass, inertia=b.inertia,
+        ),
+        contacts=contact_arrays(scene),
+        time=np.float64(scene.time),
+        step=np.int64(scene.step),
+        dt=np.float64(scene.dt),
+    )
+
+
+def run_resolved(resolved: ResolvedRun, out_path, *, progress: bool = True) -> Path:
+    """Run to the end (or to an instability or the timeout) and write ``out_path`` atomically."""
+    case = resolved.case
+    sim = make_simulation(resolved)
+    scene = sim.scene
+    record_bodies = case.run.record_bodies
+    if record_bodies == "auto":
+        record_bodies = len(scene.bodies) <= 100
+    recorder = Recorder(bool(record_bodies))
+    monitor = StabilityMonitor(case.monitors.check_every, case.monitors.max_overlap_fraction, case.monitors.energy_growth_factor)
+    every = case.run.record_every
+    status, message = "ok", ""
+    start = _time.perf_counter()
+    deadline = start + case.run.timeout_s
+    monitor.check(scene, *recorder(scene))
+    total = resolved.steps
+
+    def finished() -> bool:
+        if total is not None:
+            return scene.step >= total
+        return scene.time >= resolved.duration * (1 - 1e-12)
+
+    bar = tqdm(total=total, disable=not progress, desc=f"refdem {case.name}", unit="step", leave=False, mininterval=0.5)
+    try:
+        while not finished():
+            sim.step()
+            bar.update(1)
+            last = finished()
+            if scene.step % every == 0 or last:
+                energies = recorder(scene)
+                monitor.check(scene, *energies)
+            elif scene.step % monitor.check_every == 0:
+                monitor.check(scene, kinetic_energy(scene.bodies), sum(elastic_energies(scene)[:2]))
+            if _time.perf_counter() > deadline:
+                status, message = "timeout", f"wall-clock limit {case.run.timeout_s:g} s reached at step {scene.step}"
+                recorder(scene)
+                break
+    except Instability as exc:
+        status, message = "unstable", str(exc)
+        recorder(scene)
+    finally:
+        bar.close()
+    wall = _time.perf_counter() - start
+    attrs = dict(
+        engine="refdem",
+        engine_version=__version__,
+        case_name=case.name,
+        case_sha256=case.sha256(),
+        seed=case.seed,
+        dt=scene.dt,
+        steps=scene.step,
+        wall_time_s=wall,
+        status=status,
+        message=message,
+    )
+    return write_results(out_path, attrs, recorder.series(), recorder.bodies(scene.bodies.radius), final_state(scene))

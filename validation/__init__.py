@@ -1,0 +1,1 @@
+"""Validation: analytic references, comparisons between engines and against baselines, reports."""

@@ -1,0 +1,86 @@
+"""Analytic answers of elementary contact problems, and how to measure them in a results file.
+
+Each ``expected_*`` is a closed-form solution of the linear contact model; each ``measure_*``
+reads the same quantity from recorded body arrays (records x bodies x 3, recorded every step).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+# --- closed forms -------------------------------------------------------------------------------
+def effective_mass(m1: float, m2: float = np.inf) -> float:
+    """m* = m1 m2 / (m1 + m2) (m2 = inf for a fixed wall)."""
+    return m1 if np.isinf(m2) else m1 * m2 / (m1 + m2)
+
+
+def contact_duration(m_eff: float, kn: float, damping: float = 0.0) -> float:
+    """Duration of a linear normal contact: pi sqrt(m*/kn) undamped.
+
+    With Cundall damping the loading half-period has stiffness kn(1+lambda) and the unloading one
+    kn(1-lambda): t_c = pi/2 sqrt(m*/kn) (1/sqrt(1+lambda) + 1/sqrt(1-lambda)).
+    """
+    return 0.5 * np.pi * np.sqrt(m_eff / kn) * (1.0 / np.sqrt(1.0 + damping) + 1.0 / np.sqrt(1.0 - damping))
+
+
+def peak_overlap(v_rel: float, m_eff: float, kn: float, damping: float = 0.0) -> float:
+    """Largest overlap v_rel sqrt(m*/(kn(1+lambda)))."""
+    return v_rel * np.sqrt(m_eff / (kn * (1.0 + damping)))
+
+
+def restitution(damping: float) -> float:
+    """Normal coefficient of restitution under Cundall damping: sqrt((1-lambda)/(1+lambda))."""
+    return np.sqrt((1.0 - damping) / (1.0 + damping))
+
+
+def oblique_sliding_rebound(mu: float, e: float, v_n: float, v_t: float, radius: float) -> tuple[float, float]:
+    """Sphere hitting a wall in gross sliding (no initial spin).
+
+    Tangential impulse mu (1+e) m v_n:  v_t'/v_t = 1 - mu (1+e) / tan(theta), tan(theta) = v_t/v_n;
+    rebound spin  w = 5/2 mu (1+e) v_n / R.  Valid while v_t > 7/2 mu (1+e) v_n (sliding throughout).
+    """
+    if v_t <= 3.5 * mu * (1.0 + e) * v_n:
+        raise ValueError("the contact sticks before the end of the impact: not gross sliding")
+    return 1.0 - mu * (1.0 + e) * v_n / v_t, 2.5 * mu * (1.0 + e) * v_n / radius
+
+
+def incline_acceleration(theta: float, mu: float, g: float = 9.81) -> tuple[float, str]:
+    """Acceleration of a solid sphere released on a slope theta: rolling 5/7 g sin(theta) when
+    tan(theta) <= 7/2 mu, sliding g (sin(theta) - mu cos(theta)) otherwise."""
+    if np.tan(theta) <= 3.5 * mu:
+        return 5.0 / 7.0 * g * np.sin(theta), "rolling"
+    return g * (np.sin(theta) - mu * np.cos(theta)), "sliding"
+
+
+# --- measurements -------------------------------------------------------------------------------
+def crossing_times(time: np.ndarray, signal: np.ndarray) -> np.ndarray:
+    """Times where ``signal`` changes sign, by linear interpolation between records."""
+    s = np.sign(signal)
+    k = np.flatnonzero(s[:-1] * s[1:] < 0)
+    frac = signal[k] / (signal[k] - signal[k + 1])
+    return time[k] + frac * (time[k + 1] - time[k])
+
+
+def pair_overlap(pos: np.ndarray, radius: np.ndarray, i: int, j: int) -> np.ndarray:
+    """Overlap r_i + r_j - |x_j - x_i| per record (pos: records x bodies x 3)."""
+    return radius[i] + radius[j] - np.linalg.norm(pos[:, j] - pos[:, i], axis=1)
+
+
+def plane_overlap(pos: np.ndarray, radius: np.ndarray, i: int, point, normal) -> np.ndarray:
+    """Overlap of sphere i with the plane through ``point`` of unit ``normal`` (pointing to the sphere)."""
+    return radius[i] - (pos[:, i] - np.asarray(point)) @ np.asarray(normal)
+
+
+def measure_impact(time: np.ndarray, overlap: np.ndarray) -> dict:
+    """Contact start, end and duration (interpolated zero crossings) and peak overlap."""
+    t = crossing_times(time, overlap)
+    if len(t) < 2:
+        raise ValueError(f"expected one contact (two crossings), found {len(t)} crossings")
+    return dict(start=t[0], end=t[1], duration=t[1] - t[0], peak_overlap=float(overlap.max()))
+
+
+def fit_acceleration(time: np.ndarray, displacement: np.ndarray) -> float:
+    """Least-squares a of s(t) = s0 + v0 t + a t^2 / 2."""
+    A = np.stack((np.ones_like(time), time, 0.5 * time**2), axis=1)
+    coef, *_ = np.linalg.lstsq(A, displacement, rcond=None)
+    return float(coef[2])
