@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from refdem.vec import cross
+
 
 @dataclass
 class ContactGeometry:
@@ -39,7 +41,7 @@ def plane_rotation(n_old, n_new, w1, w2, dt, is_new):
 
     orthonormal_axis = n_old x n_new ;  twist_axis = (dt/2 n_old.(w1 + w2)) n_old ; both 0 for new contacts.
     """
-    orth = np.cross(n_old, n_new)
+    orth = cross(n_old, n_new)
     twist = (0.5 * dt * np.einsum("ij,ij->i", n_old, w1 + w2))[:, None] * n_old
     orth[is_new] = 0.0
     twist[is_new] = 0.0
@@ -51,8 +53,8 @@ def rotate(vectors, orthonormal_axis, twist_axis):
 
     Sequential, first order, not re-normalised — exactly YADE's ``ScGeom::rotate``.
     """
-    vectors = vectors - np.cross(vectors, orthonormal_axis)
-    return vectors - np.cross(vectors, twist_axis)
+    vectors = vectors - cross(vectors, orthonormal_axis)
+    return vectors - cross(vectors, twist_axis)
 
 
 def incident_velocity_ratcheting(v1, v2, w1, w2, r1, r2, un, n):
@@ -61,12 +63,12 @@ def incident_velocity_ratcheting(v1, v2, w1, w2, r1, r2, un, n):
     vr = alpha (v2 - v1) + w2 x (-r2 n) - w1 x (r1 n),   alpha = (r1 + r2) / (r1 + r2 - un)
     """
     alpha = (r1 + r2) / (r1 + r2 - un)
-    return alpha[:, None] * (v2 - v1) + np.cross(w2, -r2[:, None] * n) - np.cross(w1, r1[:, None] * n)
+    return alpha[:, None] * (v2 - v1) + cross(w2, -r2[:, None] * n) - cross(w1, r1[:, None] * n)
 
 
 def incident_velocity_at_point(v1, v2, w1, w2, x1, x2, point):
     """Relative velocity of the material points of 2 and 1 at ``point``: (v2 + w2 x c2) - (v1 + w1 x c1)."""
-    return (v2 + np.cross(w2, point - x2)) - (v1 + np.cross(w1, point - x1))
+    return (v2 + cross(w2, point - x2)) - (v1 + cross(w1, point - x1))
 
 
 def shear_increment(vr, n, dt):

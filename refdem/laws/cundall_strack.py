@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from refdem.vec import cross
+
 from refdem.geometry.scgeom import rotate
 
 
@@ -64,6 +66,6 @@ class CundallStrack:
         b = scene.bodies
         accumulate(b.force, id1, f)
         accumulate(b.force, id2, -f)
-        nxf = np.cross(n, f)
+        nxf = cross(n, f)
         accumulate(b.torque, id1, (geom.radius1[keep] - 0.5 * un)[:, None] * nxf)
         accumulate(b.torque, id2, (geom.radius2[keep] - 0.5 * un)[:, None] * nxf)
