@@ -21,6 +21,11 @@ from refdem.vec import cross
 from refdem.geometry.scgeom import rotate
 
 
+def torque_arms(radius1, radius2, un):
+    """YADE's lever arms of a spherical contact: r_i - un/2 (yade-facts §3.1)."""
+    return radius1 - 0.5 * un, radius2 - 0.5 * un
+
+
 def accumulate(out: np.ndarray, ids: np.ndarray, values: np.ndarray) -> None:
     """out[ids] += values with repeated ids summed (bincount per component; (N,3) += (A,3))."""
     n = len(out)
@@ -67,5 +72,6 @@ class CundallStrack:
         accumulate(b.force, id1, f)
         accumulate(b.force, id2, -f)
         nxf = cross(n, f)
-        accumulate(b.torque, id1, (geom.radius1[keep] - 0.5 * un)[:, None] * nxf)
-        accumulate(b.torque, id2, (geom.radius2[keep] - 0.5 * un)[:, None] * nxf)
+        arm1, arm2 = torque_arms(geom.radius1[keep], geom.radius2[keep], un)
+        accumulate(b.torque, id1, arm1[:, None] * nxf)
+        accumulate(b.torque, id2, arm2[:, None] * nxf)

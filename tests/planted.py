@@ -1,0 +1,80 @@
+"""Planted bugs: each analytic test is shown to fail when one formula of refdem is wrong."""
+from __future__ import annotations
+
+import numpy as np
+
+import refdem.geometry.sphere_sphere
+import refdem.integrator
+import refdem.laws.cundall_strack
+import refdem.physics
+import refdem.scene
+
+#: every bug ``plant`` knows, with what it breaks
+BUGS = {
+    "kn_x1.1": "normal stiffness 10 % too large",
+    "ks_x1.1": "shear stiffness 10 % too large",
+    "kn_arithmetic": "arithmetic instead of harmonic mean of E_i R_i",
+    "friction_plus_2deg": "contact friction angle 2 degrees too large",
+    "damping_sign_flipped": "Cundall damping adds energy instead of removing it",
+    "damping_sign_v_old": "damping sign taken from v^(n-1/2) instead of v^(n-1/2) + dt/2 a",
+    "no_ratcheting_correction": "alpha = 1 in the sphere-sphere relative velocity",
+    "arm_r": "torque arm r instead of r - un/2",
+    "no_shear_rotation": "old shear force not rotated onto the new contact plane",
+    "inertia_half": "sphere inertia 1/2 m R^2 instead of 2/5 m R^2",
+}
+
+
+def plant(monkeypatch, bug: str) -> None:
+    if bug == "kn_x1.1":
+        original = refdem.physics.frictional_contact_physics
+
+        def wrong(*args):
+            kn, ks, tp = original(*args)
+            return 1.1 * kn, ks, tp
+
+        monkeypatch.setattr(refdem.physics, "frictional_contact_physics", wrong)
+    elif bug == "friction_plus_2deg":
+        original = refdem.physics.frictional_contact_physics
+
+        def wrong(*args):
+            kn, ks, tp = original(*args)
+            return kn, ks, np.tan(np.arctan(tp) + np.radians(2.0))
+
+        monkeypatch.setattr(refdem.physics, "frictional_contact_physics", wrong)
+    elif bug == "ks_x1.1":
+        original = refdem.physics.frictional_contact_physics
+
+        def wrong(*args):
+            kn, ks, tp = original(*args)
+            return kn, 1.1 * ks, tp
+
+        monkeypatch.setattr(refdem.physics, "frictional_contact_physics", wrong)
+    elif bug == "kn_arithmetic":
+        monkeypatch.setattr(refdem.physics, "harmonic_mean2", lambda a, b: 0.5 * (a + b))
+    elif bug == "damping_sign_v_old":
+        monkeypatch.setattr(refdem.integrator, "cundall_damping", lambda a, v, dt, lam: a * (1.0 - lam * np.sign(a * v)))
+    elif bug == "no_ratcheting_correction":
+        def alpha_one(v1, v2, w1, w2, r1, r2, un, n):
+            return (v2 - v1) + np.cross(w2, -r2[:, None] * n) - np.cross(w1, r1[:, None] * n)
+
+        monkeypatch.setattr(refdem.geometry.sphere_sphere, "incident_velocity_ratcheting", alpha_one)
+    elif bug == "arm_r":
+        monkeypatch.setattr(refdem.laws.cundall_strack, "torque_arms", lambda r1, r2, un: (r1, r2))
+    elif bug == "no_shear_rotation":
+        monkeypatch.setattr(refdem.laws.cundall_strack, "rotate", lambda v, o, t: v)
+    elif bug == "damping_sign_flipped":
+        monkeypatch.setattr(
+            refdem.integrator,
+            "cundall_damping",
+            lambda a, v, dt, lam: a * (1.0 + lam * np.sign(a * (v + 0.5 * dt * a))),
+        )
+    elif bug == "inertia_half":
+        original = refdem.scene.sphere_mass_inertia
+
+        def wrong(radius, density):
+            m, inertia = original(radius, density)
+            return m, inertia * 1.25  # 1/2 m R^2 instead of 2/5 m R^2
+
+        monkeypatch.setattr(refdem.scene, "sphere_mass_inertia", wrong)
+    else:
+        raise ValueError(f"unknown planted bug {bug!r} (known: {', '.join(BUGS)})")

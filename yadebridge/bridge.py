@@ -1,0 +1,193 @@
+"""Our side of the bridge: a resolved run -> a YADE job -> the common results file.
+
+The job file carries the parameters and the explicit initial state (the very arrays refdem starts
+from); the fixed runner script builds the scene from it inside ``yade``; its outputs are turned
+into the results file of :mod:`demval.results` with refdem's series names and conventions:
+
+==========================  ===============================================================
+results series              from YADE
+==========================  ===============================================================
+time, step, dt              recorder (step = O.iter + 1 in the last engine)
+kinetic_energy              runner, from the body states
+elastic_energy_*            runner, ½|Fn|²/kn and ½|Fs|²/ks of the live contacts
+friction_dissipation        ``O.energy['plastDissip']`` (the same formula as refdem)
+damping_dissipation         ``O.energy['nonviscDamp']`` (YADE's estimate λ dt Σ|v||f+mg|, *not*
+                            refdem's exact discrete work: equal to O(dt))
+gravity_work                ``-O.energy['gravWork']`` (velocities one half-step earlier than refdem)
+boundary_work               not tracked by YADE: NaN
+yade_energy_<key>           every ``O.energy`` key, as YADE computes it
+==========================  ===============================================================
+"""
+from __future__ import annotations
+
+import time as _time
+from pathlib import Path
+
+import numpy as np
+
+from demval.results import write_results
+from refdem.scene import DOF_LETTERS, box_mass_inertia, sphere_mass_inertia
+from yadebridge.job import write_job
+from yadebridge.process import run_yade_job, yade_version
+
+
+def _dofs(mask) -> str:
+    return "".join(letter for letter, b in zip(DOF_LETTERS, mask) if b)
+
+
+def job_from_resolved(resolved, output_dir) -> dict:
+    """The JSON job (format ``demval-yade-job/1``) of a resolved run."""
+    case, st, mats = resolved.case, resolved.state, resolved.materials
+    materials = [
+        dict(name=name, young=float(mats.young[k]), stiffness_ratio=float(mats.stiffness_ratio[k]),
+             friction_deg=float(np.degrees(mats.friction_angle[k])), density=float(mats.density[k]))
+        for k, name in enumerate(mats.names)
+    ]
+    bodies = []
+    for k in range(len(st["pos"])):
+        body = dict(
+            center=st["pos"][k].tolist(),
+            orientation=st["ori"][k].tolist(),
+            velocity=st["vel"][k].tolist(),
+            angular_velocity=st["angvel"][k].tolist(),
+            material=int(st["material"][k]),
+            blocked_dofs=_dofs(st["blocked"][k]),
+        )
+        if st["radius"][k] > 0:
+            body.update(shape="sphere", radius=float(st["radius"][k]))
+        else:
+            body.update(shape="box", half_size=st["half_size"][k].tolist())
+        bodies.append(body)
+    contacts = []
+    if resolved.contacts:
+        c = resolved.contacts
+        for k in range(len(c["id1"])):
+            contacts.append(dict(
+                id1=int(c["id1"][k]), id2=int(c["id2"][k]), normal=np.asarray(c["normal"][k]).tolist(),
+                shear_force=np.asarray(c["shear_force"][k]).tolist(), kn=float(c["kn"][k]),
+                ks=float(c["ks"][k]), tan_phi=float(c["tan_phi"][k]),
+            ))
+    num, run, mon = case.numerics, case.run, case.monitors
+    record_bodies = run.record_bodies
+    if record_bodies == "auto":
+        record_bodies = len(bodies) <= 100
+    return {
+        "format": "demval-yade-job/1",
+        "case_name": case.name,
+        "materials": materials,
+        "bodies": bodies,
+        "contacts": contacts,
+        "numerics": {
+            "dt": resolved.dt,
+            "timestepper": resolved.timestepper,
+            "gsts_safety": resolved.safety,
+            "damping": float(num.damping),
+            "damp_gravity": bool(num.damp_gravity),
+            "gravity": list(map(float, num.gravity)),
+            # YADE's verletDist is the bound enlargement; ours is the same absolute skin
+            "verlet_dist": float(resolved.skin),
+        },
+        "run": {
+            "steps": resolved.steps,
+            "duration": resolved.duration,
+            "record_every": int(run.record_every),
+            "record_bodies": bool(record_bodies),
+            "flush_every_s": 2.0,
+            "monitors": {
+                "check_every": int(mon.check_every),
+                "max_overlap_fraction": float(mon.max_overlap_fraction),
+                "energy_growth_factor": float(mon.energy_growth_factor),
+            },
+        },
+        "output_dir": str(Path(output_dir).resolve()),
+    }
+
+
+def _series(records: dict) -> dict[str, np.ndarray]:
+    n = len(records.get("step", ()))
+    get = lambda key: np.asarray(records.get(key, np.zeros(n)), float)  # noqa: E731
+    out = {
+        "time": get("time"),
+        "step": np.asarray(records.get("step", np.zeros(n)), np.int64),
+        "dt": get("dt"),
+        "kinetic_energy": get("kinetic_energy"),
+        "elastic_energy_normal": get("elastic_energy_normal"),
+        "elastic_energy_shear": get("elastic_energy_shear"),
+        "friction_dissipation": get("yade_energy_plastDissip"),
+        "damping_dissipation": get("yade_energy_nonviscDamp"),
+        "gravity_work": -get("yade_energy_gravWork"),
+        "boundary_work": np.full(n, np.nan),
+        "n_contacts": np.asarray(records.get("n_contacts", np.zeros(n)), np.int64),
+    }
+    out.update({k: np.asarray(v, float) for k, v in records.items() if k.startswith("yade_energy_")})
+    return out
+
+
+def final_from_yade(final_state: dict, resolved) -> dict:
+    """The runner's ``final_state.json`` in the layout of ``final/`` (see docs/results.md)."""
+    bodies = final_state["bodies"]
+    radius = np.array([b.get("radius", 0.0) for b in bodies], float)
+    half = np.array([b.get("half_size", (0.0, 0.0, 0.0)) for b in bodies], float)
+    material = np.array([b["material"] for b in bodies], np.int64)
+    density = resolved.materials.density[material]
+    mass, inertia = np.zeros(len(bodies)), np.zeros((len(bodies), 3))
+    s = radius > 0
+    mass[s], inertia[s] = sphere_mass_inertia(radius[s], density[s])
+    mass[~s], inertia[~s] = box_mass_inertia(half[~s], density[~s])
+    contacts = final_state["contacts"]
+    c = {
+        "kind": np.array(["sphere_sphere" if radius[ct["id1"]] > 0 else "box_sphere" for ct in contacts], dtype=str),
+        "id1": np.array([ct["id1"] for ct in contacts], np.int64),
+        "id2": np.array([ct["id2"] for ct in contacts], np.int64),
+    }
+    for key, src in (("normal", "normal"), ("shear_force", "shear_force"), ("normal_force", "normal_force"),
+                     ("contact_point", "contact_point")):
+        c[key] = np.array([ct[src] for ct in contacts], float).reshape(-1, 3)
+    for key, src in (("kn", "kn"), ("ks", "ks"), ("tan_phi", "tan_phi"), ("un", "penetration_depth")):
+        c[key] = np.array([ct[src] for ct in contacts], float)
+    return dict(
+        bodies=dict(
+            pos=np.array([b["pos"] for b in bodies], float), radius=radius, half_size=half,
+            vel=np.array([b["vel"] for b in bodies], float), angvel=np.array([b["angvel"] for b in bodies], float),
+            orientation=np.array([b["orientation"] for b in bodies], float), material=material,
+            blocked=np.array([[d in b["blocked_dofs"] for d in DOF_LETTERS] for b in bodies], bool),
+            mass=mass, inertia=inertia,
+        ),
+        contacts=c if contacts else {},
+        time=np.float64(final_state["time"]),
+        step=np.int64(final_state["step"]),
+        dt=np.float64(final_state["dt"]),
+    )
+
+
+def run_resolved(resolved, out_path, *, progress: bool = True, threads: int = 1) -> Path:
+    """Run a resolved case in YADE; write ``out_path`` (YADE's log and job beside it, in ``yade/``)."""
+    out_path = Path(out_path)
+    workdir = out_path.parent / "yade"
+    workdir.mkdir(parents=True, exist_ok=True)
+    job_path = write_job(job_from_resolved(resolved, workdir), workdir / "job.json")
+    start = _time.perf_counter()
+    run = run_yade_job(job_path, workdir, timeout_s=resolved.case.run.timeout_s, threads=threads, progress=progress)
+    wall = run.summary.get("wall_time_s", run.wall_time_s) if run.summary else run.wall_time_s
+    series = _series(run.records)
+    bodies = None
+    if "pos" in run.records:
+        bodies = {k: run.records[k] for k in ("pos", "vel", "angvel", "force", "torque", "orientation") if k in run.records}
+        bodies["radius"] = resolved.state["radius"].copy()
+    final = final_from_yade(run.final_state, resolved) if run.final_state else {}
+    steps = int(series["step"][-1]) if len(series["step"]) else 0
+    attrs = dict(
+        engine="yade",
+        engine_version=yade_version(),
+        case_name=resolved.case.name,
+        case_sha256=resolved.case.sha256(),
+        seed=resolved.case.seed,
+        dt=float(series["dt"][-1]) if len(series["dt"]) else resolved.dt,
+        steps=steps,
+        wall_time_s=float(wall if wall is not None else _time.perf_counter() - start),
+        status=run.status,
+        message=run.message or "",
+        threads=threads,
+        log=str(run.log_path) if run.log_path else "",
+    )
+    return write_results(out_path, attrs, series, bodies, final)
