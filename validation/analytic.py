@@ -84,3 +84,88 @@ def fit_acceleration(time: np.ndarray, displacement: np.ndarray) -> float:
     A = np.stack((np.ones_like(time), time, 0.5 * time**2), axis=1)
     coef, *_ = np.linalg.lstsq(A, displacement, rcond=None)
     return float(coef[2])
+
+
+# --- references that recognise the problem a case poses ------------------------------------------
+def _harmonic(a, b):
+    return 2 * a * b / (a + b)
+
+
+def _sphere_mass(case, i):
+    b = case.bodies[i]
+    return 4 / 3 * np.pi * b.radius**3 * case.materials[b.material].density
+
+
+def _mu(case):
+    return float(np.tan(np.radians(min(case.materials[b.material].friction_deg for b in case.bodies))))
+
+
+def head_on_errors(case, res) -> dict[str, float]:
+    """Two free spheres moving along the line of centres (x): duration, peak overlap, restitution."""
+    b1, b2 = case.bodies[0], case.bodies[1]
+    E1, E2 = case.materials[b1.material].young, case.materials[b2.material].young
+    kn = _harmonic(E1 * b1.radius, E2 * b2.radius)
+    m_eff = effective_mass(_sphere_mass(case, 0), _sphere_mass(case, 1))
+    lam = case.numerics.damping
+    v_in = np.subtract(b1.velocity, b2.velocity)[0]
+    overlap = pair_overlap(res.bodies["pos"], res.bodies["radius"], 0, 1)
+    got = measure_impact(np.asarray(res.series["time"]), overlap)
+    vel = res.bodies["vel"][-1]
+    e = (vel[1, 0] - vel[0, 0]) / v_in
+    return dict(
+        duration=abs(got["duration"] / contact_duration(m_eff, kn, lam) - 1),
+        peak_overlap=abs(got["peak_overlap"] / peak_overlap(v_in, m_eff, kn, lam) - 1),
+        restitution=abs(e / restitution(lam) - 1),
+    )
+
+
+def oblique_errors(case, res) -> dict[str, float]:
+    """A sphere hitting a horizontal box top (normal z) in gross sliding, no gravity, undamped."""
+    sphere = case.bodies[0]
+    v_n, v_t = -sphere.velocity[2], sphere.velocity[0]
+    ratio, spin = oblique_sliding_rebound(_mu(case), 1.0, v_n, v_t, sphere.radius)
+    vel, w = res.bodies["vel"][-1, 0], res.bodies["angvel"][-1, 0]
+    if vel[2] <= 0:
+        raise ValueError("the sphere has not rebounded by the end of the run")
+    return dict(tangential=abs(vel[0] / v_t / ratio - 1), spin=abs(w[1] / spin - 1), normal=abs(vel[2] / v_n - 1))
+
+
+def incline_errors(case, res) -> dict[str, float]:
+    """A sphere released on a tilted box under gravity: the fitted acceleration down the slope."""
+    from refdem.quaternion import rotation_angle, to_matrix
+
+    box = case.bodies[1]
+    q = np.array(box.orientation)
+    theta = float(rotation_angle(q))
+    g = np.asarray(case.numerics.gravity, float)
+    expected, regime = incline_acceleration(theta, _mu(case), float(np.linalg.norm(g)))
+    normal = to_matrix(q) @ np.array([0.0, 0.0, 1.0])
+    down = g - (g @ normal) * normal
+    down /= np.linalg.norm(down)
+    s = (res.bodies["pos"][:, 0] - res.bodies["pos"][0, 0]) @ down
+    a = fit_acceleration(np.asarray(res.series["time"]), s)
+    return {f"acceleration ({regime})": abs(a / expected - 1)}
+
+
+def _is_free_sphere(b):
+    return b.shape == "sphere" and not b.blocked
+
+
+def reference_for(case):
+    """(name, errors function) of the analytic solution this case poses, or None."""
+    bodies = case.bodies
+    if len(bodies) != 2 or case.kind != "dynamics":
+        return None
+    g = np.asarray(case.numerics.gravity, float)
+    a, b = bodies
+    if _is_free_sphere(a) and _is_free_sphere(b) and not g.any() and _mu(case) == 0.0:
+        rel = np.subtract(a.velocity, b.velocity)
+        if rel[0] > 0 and not rel[1:].any() and not np.subtract(a.center, b.center)[1:].any():
+            return "head-on impact", head_on_errors
+    if _is_free_sphere(a) and b.shape == "box" and b.blocked == "xyzXYZ":
+        tilted = float(np.linalg.norm(b.orientation[1:])) > 0
+        if not g.any() and not tilted and case.numerics.damping == 0 and a.velocity[2] < 0 and not any(a.angular_velocity):
+            return "oblique impact in gross sliding", oblique_errors
+        if g.any() and tilted and not any(a.velocity) and not any(a.angular_velocity):
+            return "sphere on an incline", incline_errors
+    return None

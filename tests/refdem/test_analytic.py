@@ -13,33 +13,7 @@ from validation import analytic
 from validation.energy import centred_balance
 
 
-def harmonic(a, b):
-    return 2 * a * b / (a + b)
-
-
-def sphere_mass(case, i):
-    b = case.bodies[i]
-    return 4 / 3 * np.pi * b.radius**3 * case.materials[b.material].density
-
-
-def head_on_errors(case, res):
-    """Relative errors of contact duration, peak overlap and restitution of a two-sphere impact."""
-    b1, b2 = case.bodies[0], case.bodies[1]
-    m1, m2 = sphere_mass(case, 0), sphere_mass(case, 1)
-    E1, E2 = case.materials[b1.material].young, case.materials[b2.material].young
-    kn = harmonic(E1 * b1.radius, E2 * b2.radius)
-    m_eff = analytic.effective_mass(m1, m2)
-    lam = case.numerics.damping
-    v_in = np.subtract(b1.velocity, b2.velocity)[0]
-    overlap = analytic.pair_overlap(res.bodies["pos"], res.bodies["radius"], 0, 1)
-    got = analytic.measure_impact(np.asarray(res.series["time"]), overlap)
-    vel = res.bodies["vel"][-1]
-    e = (vel[1, 0] - vel[0, 0]) / v_in
-    return dict(
-        duration=abs(got["duration"] / analytic.contact_duration(m_eff, kn, lam) - 1),
-        peak_overlap=abs(got["peak_overlap"] / analytic.peak_overlap(v_in, m_eff, kn, lam) - 1),
-        restitution=abs(e / analytic.restitution(lam) - 1),
-    )
+from validation.analytic import head_on_errors, incline_errors, oblique_errors, reference_for
 
 
 HEAD_ON_TOL = 1e-4  # dt = t_c/1000: duration and overlap are O(dt^2) accurate, e = 1 to O(dt^2)
@@ -75,16 +49,6 @@ def test_damped_impact_catches_flipped_damping_sign(ref_runner, monkeypatch):
     assert head_on_errors(case, res)["restitution"] > 10 * DAMPED_TOL
 
 
-def oblique_errors(case, res):
-    sphere = case.bodies[0]
-    mu = np.tan(np.radians(min(m.friction_deg for m in case.materials.values())))
-    v_n, v_t = -sphere.velocity[2], sphere.velocity[0]
-    ratio, spin = analytic.oblique_sliding_rebound(mu, 1.0, v_n, v_t, sphere.radius)
-    vel, w = res.bodies["vel"][-1, 0], res.bodies["angvel"][-1, 0]
-    assert vel[2] > 0, "the sphere must have rebounded"
-    return dict(tangential=abs(vel[0] / v_t / ratio - 1), spin=abs(w[1] / spin - 1), normal=abs(vel[2] / v_n - 1))
-
-
 OBLIQUE_TOL = 1e-3  # torque arm R - un/2 vs R: un/R ~ 5e-4 at the peak
 
 
@@ -102,22 +66,8 @@ def test_oblique_impact_catches_friction_off_by_2_degrees(ref_runner, monkeypatc
 
 
 def incline_error(case, res):
-    box = case.bodies[1]
-    w, x, y, z = box.orientation
-    theta = 2 * np.arctan2(np.sqrt(x * x + y * y + z * z), w)  # tilt of the plane
-    mu = np.tan(np.radians(min(m.friction_deg for m in case.materials.values())))
-    g = np.linalg.norm(case.numerics.gravity)
-    expected, regime = analytic.incline_acceleration(theta, mu, g)
-    # direction down the slope: gravity minus its component along the plane normal
-    from refdem.quaternion import to_matrix
-
-    normal = to_matrix(np.array(box.orientation)) @ np.array([0.0, 0.0, 1.0])
-    gvec = np.asarray(case.numerics.gravity)
-    down = gvec - (gvec @ normal) * normal
-    down /= np.linalg.norm(down)
-    s = (res.bodies["pos"][:, 0] - res.bodies["pos"][0, 0]) @ down
-    a = analytic.fit_acceleration(np.asarray(res.series["time"]), s)
-    return abs(a / expected - 1), regime
+    (name, err), = incline_errors(case, res).items()
+    return err, name.split("(")[1].rstrip(")")
 
 
 INCLINE_TOL = 1e-3
@@ -184,3 +134,15 @@ def test_energy_bookkeeping_catches_a_missing_term(ref_runner, term):
     res.series[term] = 0.0
     bal = centred_balance(res, case.numerics.gravity)
     assert np.max(np.abs(bal["error"])) > 10 * BALANCE_TOL
+
+
+@pytest.mark.parametrize(
+    "name, reference",
+    [("impact-head-on", "head-on impact"), ("impact-damped", "head-on impact"),
+     ("oblique-box-sliding", "oblique impact in gross sliding"), ("incline-rolling", "sphere on an incline"),
+     ("incline-sliding", "sphere on an incline")],
+)
+def test_bundled_cases_are_recognised(name, reference):
+    from demval.case import load_case
+
+    assert reference_for(load_case(name))[0] == reference

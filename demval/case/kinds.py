@@ -1,0 +1,88 @@
+"""Registry of case kinds.
+
+The ``kind`` key of a case file selects a :class:`Kind`: the extra top-level tables it allows
+(its *sections*, read into ``Case.sections[name]``) and the rules it applies to the whole case.
+``dynamics`` (free bodies, no boundary control) has no extra section; later kinds such as
+``triaxial`` register theirs with :func:`register_kind`::
+
+    register_kind(Kind(
+        name="triaxial",
+        doc="Servo-controlled walls around a packing.",
+        sections=(Table("triaxial", entries=(...), build=..., title="[triaxial]"),),
+        checks=(check_initial_overlap, ...),
+    ))
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable
+
+from .overlap import check_initial_overlap
+from .schema import Table
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .model import Case
+
+__all__ = ["Kind", "register_kind", "get_kind", "kind_names", "CORE_KEYS"]
+
+#: Top-level keys every kind has; a kind section may not reuse them.
+CORE_KEYS = ("name", "description", "kind", "seed", "materials", "bodies", "numerics", "run",
+             "monitors")
+
+
+@dataclass(frozen=True)
+class Kind:
+    """A kind of case.
+
+    Attributes
+    ----------
+    name : str
+        Value of the ``kind`` key.
+    doc : str
+        One sentence for the documentation.
+    sections : tuple of Table
+        Extra top-level tables; each table's ``build`` makes the (frozen dataclass) object
+        stored in ``Case.sections[table.name]``, and that object is written back by
+        ``Case.to_dict`` field by field.
+    checks : tuple of callables
+        ``check(case)`` rules on the whole validated case; they raise
+        :class:`~demval.case.errors.Invalid` naming the key paths involved.
+    """
+
+    name: str
+    doc: str
+    sections: tuple[Table, ...] = ()
+    checks: tuple[Callable[["Case"], None], ...] = ()
+
+
+_KINDS: dict[str, Kind] = {}
+
+
+def register_kind(kind: Kind) -> Kind:
+    """Add ``kind`` to the registry (a name may be registered once) and return it."""
+    if kind.name in _KINDS and _KINDS[kind.name] != kind:
+        raise ValueError(f"case kind {kind.name!r} is already registered")
+    clash = [s.name for s in kind.sections if s.name in CORE_KEYS]
+    if clash:
+        raise ValueError(f"case kind {kind.name!r}: sections {clash} reuse core keys {CORE_KEYS}")
+    _KINDS[kind.name] = kind
+    return kind
+
+
+def get_kind(name: str) -> Kind:
+    """The registered kind called ``name`` (KeyError if none)."""
+    return _KINDS[name]
+
+
+def kind_names() -> tuple[str, ...]:
+    """Names of the registered kinds, in registration order."""
+    return tuple(_KINDS)
+
+
+register_kind(Kind(
+    name="dynamics",
+    doc="Bodies move freely under contacts, gravity and their initial velocities "
+        "(impacts, sliding, rolling); listed bodies may not overlap initially.",
+    checks=(check_initial_overlap,),
+))

@@ -1,0 +1,470 @@
+"""The case: typed, frozen dataclasses and the schema they are read from.
+
+Each section of a case file has a dataclass (:class:`Material`, :class:`Body`,
+:class:`Numerics`, :class:`RunSettings`, :class:`Monitors`) and a :class:`~.schema.Table`
+describing its keys (``MATERIAL``, ``BODY``, ...). :meth:`Case.from_dict` validates a raw
+dict (as read by ``tomllib``) against them; :meth:`Case.to_dict` writes the resolved case back
+with every default filled in, so ``Case.from_dict(case.to_dict()) == case``.
+
+Every key, its unit, default and allowed range is listed in ``docs/cases.md`` (generated from
+this module by ``python -m demval.case.docs``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import CaseError, Invalid, display_path
+from .kinds import CORE_KEYS, get_kind, kind_names
+from .schema import (BOOL, DOFS, FLOAT, INT, STRING, STRING_OR_BOOL, VEC3, VEC4, Choice, DofString,
+                     Each, Interval, Key, Pattern, Table, TableList, TableMap, UnitQuaternion,
+                     index, join, show)
+
+__all__ = ["Material", "Body", "Numerics", "RunSettings", "Monitors", "Case", "case_table",
+           "MATERIAL", "BODY", "NUMERICS", "RUN", "MONITORS", "AUTO_RECORD_MAX_BODIES"]
+
+Vec3 = tuple[float, float, float]
+
+#: ``run.record_bodies = "auto"`` records per-body data when the case has at most this many bodies.
+AUTO_RECORD_MAX_BODIES = 100
+
+
+# ----------------------------------------------------------------------------------------------
+# Dataclasses
+
+
+@dataclass(frozen=True)
+class Material:
+    """Linear elastic-frictional contact material (YADE ``FrictMat``, yade-facts §2.1).
+
+    Attributes
+    ----------
+    young : float
+        Contact modulus E [Pa]; kn = harmonic mean of E_i R_i of the two bodies.
+    stiffness_ratio : float
+        Ks/Kn [-] (YADE's ``poisson``); ks = harmonic mean of E_i R_i ratio_i.
+    friction_deg : float
+        Local friction angle [deg]; a contact uses tan(min(phi_1, phi_2)).
+    density : float
+        [kg/m^3].
+    """
+
+    young: float
+    stiffness_ratio: float
+    friction_deg: float
+    density: float
+
+    @property
+    def friction_rad(self) -> float:
+        """Friction angle in radians (YADE ``FrictMat.frictionAngle``)."""
+        return math.radians(self.friction_deg)
+
+
+@dataclass(frozen=True)
+class Body:
+    """One sphere or box; its index in ``Case.bodies`` is its body id.
+
+    Vectors are tuples of plain floats, so a body is hashable and JSON-able. ``blocked_dofs`` is
+    stored resolved: characters in ``"xyzXYZ"`` order, ``"xyzXYZ"`` when ``fixed`` (and
+    ``fixed`` is true exactly when all six are blocked), so equivalent inputs give equal bodies.
+
+    Attributes
+    ----------
+    shape : {"sphere", "box"}
+    center : (3,) floats [m]
+    material : str
+        Key of ``Case.materials``.
+    radius : float or None
+        Sphere radius [m] (None for a box).
+    half_size : (3,) floats or None
+        Box half extents along its axes [m] (None for a sphere).
+    orientation : (4,) floats
+        Unit quaternion (w, x, y, z), body -> global.
+    velocity, angular_velocity : (3,) floats [m/s], [rad/s]
+    fixed : bool
+    blocked_dofs : str
+        Blocked degrees of freedom, YADE ``State.blockedDOFs``: a blocked component gets no
+        acceleration but keeps its velocity (yade-facts §4).
+    """
+
+    shape: str
+    center: Vec3
+    material: str
+    radius: float | None = None
+    half_size: Vec3 | None = None
+    orientation: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    velocity: Vec3 = (0.0, 0.0, 0.0)
+    angular_velocity: Vec3 = (0.0, 0.0, 0.0)
+    fixed: bool = False
+    blocked_dofs: str = ""
+
+    @property
+    def blocked(self) -> str:
+        """Effective blocked-DOF string (``"xyzXYZ"`` when fixed)."""
+        return self.blocked_dofs
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """Time integration (YADE ``NewtonIntegrator``, ``GlobalStiffnessTimeStepper``).
+
+    Exactly one of ``dt`` and ``dt_factor`` is set (the other is None).
+    """
+
+    dt: float | None
+    dt_factor: float | None
+    timestepper: str
+    damping: float
+    damp_gravity: bool
+    gravity: Vec3
+    skin: float
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Run length and recording. Exactly one of ``duration`` and ``steps`` is set."""
+
+    duration: float | None
+    steps: int | None
+    record_every: int
+    record_bodies: str | bool
+    timeout_s: float
+    allow_initial_overlap: bool
+
+
+@dataclass(frozen=True)
+class Monitors:
+    """Stability monitors, applied by both engines."""
+
+    check_every: int
+    max_overlap_fraction: float
+    energy_growth_factor: float
+
+
+_SCALARS = (str, int, float, bool)
+
+
+@functools.cache
+def _field_names(cls: type) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
+def _plain(obj: Any) -> Any:
+    """Dataclasses, tuples and dicts as JSON types; None-valued fields are left out."""
+    if isinstance(obj, _SCALARS):
+        return obj
+    if isinstance(obj, (tuple, list)):
+        return [v if isinstance(v, _SCALARS) else _plain(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: _plain(v) for k, v in obj.items()}
+    if dataclasses.is_dataclass(obj):
+        values = ((name, getattr(obj, name)) for name in _field_names(type(obj)))
+        return {k: _plain(v) for k, v in values if v is not None}
+    raise TypeError(f"cannot write {type(obj).__name__} to a case dict")
+
+
+@dataclass(frozen=True)
+class Case:
+    """A validated case.
+
+    Attributes
+    ----------
+    name, description, kind : str
+    seed : int
+    materials : dict[str, Material]
+    bodies : tuple[Body, ...]
+    numerics : Numerics
+    run : RunSettings
+    monitors : Monitors
+    sections : dict[str, object]
+        Extra sections of the kind (see :mod:`demval.case.kinds`); empty for ``dynamics``.
+    source : Path or None
+        The file the case was read from (not part of equality or of ``sha256``).
+    """
+
+    name: str
+    description: str
+    kind: str
+    seed: int
+    materials: dict[str, Material]
+    bodies: tuple[Body, ...]
+    numerics: Numerics
+    run: RunSettings
+    monitors: Monitors
+    sections: dict[str, Any] = field(default_factory=dict)
+    source: Path | None = field(default=None, compare=False)
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str | Path = "<dict>") -> Case:
+        """Validate a raw case dict.
+
+        Parameters
+        ----------
+        d : dict
+            As read by ``tomllib`` (not modified).
+        source : str or Path
+            A Path is the file the dict came from (stored in ``Case.source`` and named in
+            errors); a string only labels errors.
+
+        Raises
+        ------
+        CaseError
+            One message naming the source, the key path and what is allowed.
+        """
+        label = display_path(source) if isinstance(source, Path) else str(source)
+        try:
+            case = read_case(d)
+        except Invalid as err:
+            raise CaseError(label, err.detail, err.keys) from None
+        return dataclasses.replace(case, source=source if isinstance(source, Path) else None)
+
+    def to_dict(self) -> dict:
+        """The resolved case as plain JSON types, every default filled in."""
+        d = _plain({f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                    if f.name not in ("sections", "source")})
+        d.update(_plain(self.sections))
+        return d
+
+    def sha256(self) -> str:
+        """SHA-256 of the canonical JSON (sorted keys, no whitespace) of :meth:`to_dict`."""
+        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"), allow_nan=False)
+        return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+    @property
+    def records_bodies(self) -> bool:
+        """``run.record_bodies`` resolved: "auto" means at most 100 bodies."""
+        if self.run.record_bodies == "auto":
+            return len(self.bodies) <= AUTO_RECORD_MAX_BODIES
+        return bool(self.run.record_bodies)
+
+
+# ----------------------------------------------------------------------------------------------
+# Schema
+
+
+def _positive(**kw) -> Interval:
+    return Interval(0, lo_open=True, **kw)
+
+
+MATERIAL = Table(
+    "NAME",
+    title="[materials.NAME]",
+    doc="One table per material; bodies refer to it by NAME (a letter or `_`, then letters, "
+        "digits, `_`, `-`). Sub-tables such as `[materials.NAME.rolling]` are not part of this "
+        "version of the schema and are refused as unknown keys.",
+    entries=(
+        Key("young", FLOAT, check=Interval(0, 1e13, lo_open=True), unit="Pa",
+            doc="Contact modulus E: a contact's normal stiffness kn is the harmonic mean of "
+                "E_i R_i of its two bodies (YADE `FrictMat.young`, yade-facts §2.1)."),
+        Key("stiffness_ratio", FLOAT, check=Interval(0, 100, lo_open=True),
+            doc="Ks/Kn: ks is the harmonic mean of E_i R_i ratio_i (YADE `FrictMat.poisson`; "
+                "0 is refused because YADE then computes ks = 0/0 = NaN)."),
+        Key("friction_deg", FLOAT, check=Interval(0, 90, hi_open=True), unit="deg",
+            doc="Local friction angle phi; a contact slides at |Fs| = |Fn| tan(min(phi_1, "
+                "phi_2)) (YADE `FrictMat.frictionAngle`, in radians there)."),
+        Key("density", FLOAT, check=_positive(), unit="kg/m^3",
+            doc="Mass density (sphere mass 4/3 pi R^3 rho, box mass 8 e_x e_y e_z rho)."),
+    ),
+    build=lambda values, path: Material(**values),
+)
+
+_SHAPE_KEYS = {"sphere": "radius", "box": "half_size"}
+
+BODY = Table(
+    "body",
+    title="[[bodies]]",
+    doc="One table per body, in body-id order (the first is body 0). A sphere has `radius`, a "
+        "box has `half_size`. A box must have its rotations blocked (`X`, `Y`, `Z` in "
+        "`blocked_dofs`, or `fixed = true`): boxes are walls, only spheres rotate.",
+    entries=(
+        Key("shape", STRING, check=Choice(("sphere", "box")), doc="Body shape."),
+        Key("center", VEC3, unit="m", doc="Centre position (integers are converted)."),
+        Key("radius", FLOAT, default=None, check=_positive(), unit="m",
+            doc="Sphere radius (spheres only, required for them)."),
+        Key("half_size", VEC3, default=None, check=Each(_positive()), unit="m",
+            doc="Box half extents along its own axes (boxes only, required for them)."),
+        Key("orientation", VEC4, default=(1.0, 0.0, 0.0, 0.0),
+            check=UnitQuaternion(),
+            doc="Unit quaternion (w, x, y, z), body to global frame; normalised when accepted."),
+        Key("velocity", VEC3, default=(0.0, 0.0, 0.0), unit="m/s", doc="Initial velocity."),
+        Key("angular_velocity", VEC3, default=(0.0, 0.0, 0.0), unit="rad/s",
+            doc="Initial angular velocity (global frame)."),
+        Key("material", STRING, doc="Name of a `[materials.NAME]` table."),
+        Key("fixed", BOOL, default=False,
+            doc='Same as blocked_dofs = "xyzXYZ" (YADE `fixed`); the body keeps its velocity.'),
+        Key("blocked_dofs", STRING, default="", check=DofString(),
+            doc="Blocked degrees of freedom, YADE `State.blockedDOFs`: x y z translations, "
+                "X Y Z rotations. A blocked component gets no acceleration but keeps its "
+                "initial velocity."),
+    ),
+    build=lambda values, path: _build_body(values, path),
+)
+
+
+def _build_body(v: dict, path: str) -> Body:
+    """Shape-specific keys, the fixed / blocked_dofs rule and the box-rotation rule."""
+    shape = v["shape"]
+    own = _SHAPE_KEYS[shape]
+    other = _SHAPE_KEYS["box" if shape == "sphere" else "sphere"]
+    if v[other] is not None:
+        raise Invalid(f"{join(path, other)} = {show(v[other])} is not allowed for shape "
+                      f'"{shape}" (a {shape} has {own})', join(path, other))
+    if v[own] is None:
+        raise Invalid(f'missing required key {join(path, own)} (required for shape "{shape}"; '
+                      f"allowed {BODY.entry(own).allowed()})", join(path, own))
+    blocked = v["blocked_dofs"]
+    if v["fixed"] and blocked not in ("", DOFS):
+        raise Invalid(f"{join(path, 'fixed')} = true conflicts with {join(path, 'blocked_dofs')}"
+                      f' = "{blocked}" (fixed = true means blocked_dofs = "{DOFS}"; give one '
+                      f"or the other)", join(path, "fixed"), join(path, "blocked_dofs"))
+    if v["fixed"]:
+        blocked = DOFS
+    if shape == "box" and not set("XYZ") <= set(blocked):
+        raise Invalid(f'{path} is a box with rotation not blocked (blocked_dofs = "{blocked}"): '
+                      f'a box must have X, Y and Z blocked (boxes are walls; only spheres rotate) '
+                      f'- set fixed = true or add "XYZ" to blocked_dofs',
+                      join(path, "blocked_dofs"), join(path, "fixed"))
+    return Body(**{**v, "blocked_dofs": blocked, "fixed": blocked == DOFS})
+
+
+NUMERICS = Table(
+    "numerics",
+    title="[numerics]",
+    doc="Give exactly one of `dt` and `dt_factor`.",
+    exactly_one=(("dt", "dt_factor"),),
+    entries=(
+        Key("dt", FLOAT, default=None, check=_positive(), unit="s", doc="Fixed time step."),
+        Key("dt_factor", FLOAT, default=None, check=Interval(0, 10, lo_open=True),
+            doc="Time step as a fraction of the elastic critical step, the P-wave step "
+                "min_spheres R / sqrt(E / rho) (YADE `PWaveTimeStep`, yade-facts §5); with "
+                'timestepper = "global_stiffness" it is the stepper\'s safety coefficient '
+                "(YADE `timestepSafetyCoefficient`)."),
+        Key("timestepper", STRING, default="fixed", check=Choice(("fixed", "global_stiffness")),
+            doc='"fixed": one dt for the whole run; "global_stiffness": YADE '
+                "`GlobalStiffnessTimeStepper` recomputes dt from the contact stiffnesses every "
+                "step (requires dt_factor)."),
+        Key("damping", FLOAT, default=0.0, check=Interval(0, 1, hi_open=True),
+            doc="Cundall non-viscous damping coefficient (YADE `NewtonIntegrator.damping`, whose "
+                "own default 0.2 is not used)."),
+        Key("damp_gravity", BOOL, default=True,
+            doc="Whether damping also acts on gravity (YADE `NewtonIntegrator.dampGravity`)."),
+        Key("gravity", VEC3, default=(0.0, 0.0, 0.0), unit="m/s^2", doc="Gravity vector."),
+        Key("skin", FLOAT, default=0.5, check=Interval(0, 10, lo_open=True),
+            doc="Verlet skin as a fraction of the smallest sphere radius (YADE "
+                "`InsertionSortCollider.verletDist = -skin`); affects speed, not physics."),
+    ),
+    build=lambda values, path: _build_numerics(values, path),
+)
+
+
+def _build_numerics(v: dict, path: str) -> Numerics:
+    if v["timestepper"] == "global_stiffness" and v["dt_factor"] is None:
+        raise Invalid(f'{join(path, "timestepper")} = "global_stiffness" requires '
+                      f"{join(path, 'dt_factor')} (the stepper's safety coefficient) instead of "
+                      f"{join(path, 'dt')}", join(path, "timestepper"), join(path, "dt"))
+    return Numerics(**v)
+
+
+RUN = Table(
+    "run",
+    title="[run]",
+    doc="Give exactly one of `duration` and `steps`. Step 0 and the last step are always "
+        "recorded.",
+    exactly_one=(("duration", "steps"),),
+    entries=(
+        Key("duration", FLOAT, default=None, check=_positive(), unit="s",
+            doc="Simulated time to run."),
+        Key("steps", INT, default=None, check=Interval(1, 10**9), doc="Number of time steps."),
+        Key("record_every", INT, default=1, check=Interval(1),
+            doc="Record every N steps."),
+        Key("record_bodies", STRING_OR_BOOL, default="auto", check=Choice(("auto", True, False)),
+            doc=f'Record per-body state; "auto": when the case has at most '
+                f"{AUTO_RECORD_MAX_BODIES} bodies."),
+        Key("timeout_s", FLOAT, default=3600.0, check=_positive(), unit="s",
+            doc="Wall-clock limit per engine run."),
+        Key("allow_initial_overlap", BOOL, default=False,
+            doc="Allow listed bodies to overlap at the start (otherwise an overlap is an error)."),
+    ),
+    build=lambda values, path: RunSettings(**values),
+)
+
+MONITORS = Table(
+    "monitors",
+    title="[monitors]",
+    required=False,
+    doc="Stability monitors, applied by both engines; the whole table is optional.",
+    entries=(
+        Key("check_every", INT, default=100, check=Interval(1), doc="Check every N steps."),
+        Key("max_overlap_fraction", FLOAT, default=0.5, check=Interval(0, 1, lo_open=True),
+            doc="A contact overlap above this fraction of the smaller radius marks the run "
+                "unstable."),
+        Key("energy_growth_factor", FLOAT, default=1000.0, check=Interval(1, lo_open=True),
+            doc="A kinetic energy above this factor times the reference energy marks the run "
+                "unstable."),
+    ),
+    build=lambda values, path: Monitors(**values),
+)
+
+NAME_REGEX = r"^[a-z0-9][a-z0-9._-]{0,63}$"
+
+KIND_KEY = Key("kind", STRING, check=Choice(kind_names, verb="is not a known kind"),
+               doc="Kind of case: selects extra sections and rules (see Kinds).")
+
+_CORE_ENTRIES = (
+    Key("name", STRING, check=Pattern(NAME_REGEX, "lower-case letters, digits, '.', '_', '-', "
+                                                  "starting with a letter or digit, at most 64 "
+                                                  "characters"),
+        doc="Case name; it becomes a directory name."),
+    Key("description", STRING, default="", doc="Free text (any characters)."),
+    KIND_KEY,
+    Key("seed", INT, default=0, check=Interval(0), doc="Random seed for anything random."),
+    TableMap("materials", MATERIAL, title="[materials.NAME]",
+             name_check=Pattern(r"^[A-Za-z_][A-Za-z0-9_-]*$",
+                                "a letter or '_', then letters, digits, '_' or '-'")),
+    TableList("bodies", BODY, title="[[bodies]]"),
+    NUMERICS,
+    RUN,
+    MONITORS,
+)
+assert tuple(e.name for e in _CORE_ENTRIES) == CORE_KEYS
+
+
+def case_table(kind: str | None) -> Table:
+    """The root schema of a case of ``kind`` (core entries plus the kind's sections).
+
+    ``kind=None`` (or an unregistered name) gives the core entries only.
+    """
+    sections = get_kind(kind).sections if kind in kind_names() else ()
+    return Table("", title="(top level)", entries=_CORE_ENTRIES + tuple(sections),
+                 build=lambda values, path: _build_case(values, sections))
+
+
+def _build_case(v: dict, sections: tuple[Table, ...]) -> Case:
+    """Cross-section rules: material references, then the kind's own checks."""
+    for i, body in enumerate(v["bodies"]):
+        if body.material not in v["materials"]:
+            where = join(index("bodies", i), "material")
+            raise Invalid(f"{where} = {show(body.material)} names no material "
+                          f"(allowed: {', '.join(v['materials'])})", where)
+    names = [s.name for s in sections]
+    case = Case(**{k: v[k] for k in CORE_KEYS}, sections={n: v[n] for n in names})
+    for check in get_kind(case.kind).checks:
+        check(case)
+    return case
+
+
+def read_case(raw: Any) -> Case:
+    """Validate a raw case dict (raises :class:`~demval.case.errors.Invalid`)."""
+    if not isinstance(raw, dict):
+        raise Invalid(f"a case must be a table of keys, got {show(raw)}")
+    if "kind" not in raw:
+        raise KIND_KEY.missing("kind")
+    kind = KIND_KEY.read(raw["kind"], "kind")
+    return case_table(kind).read(raw, "")
