@@ -1,0 +1,1051 @@
+"""Fixed YADE runner: builds a scene from a JSON job file, runs it and writes the results.
+
+This file runs INSIDE the ``yade`` executable (Debian's ``yade`` 2023.02a, system Python 3.11 with
+NumPy and the standard library only)::
+
+    yade -j1 -x -n runner_script.py job.json          # sys.argv == [runner_script.py, job.json]
+
+It is a fixed program: no code is ever built from values of the job. Every parameter is read from
+the JSON job file (format ``demval-yade-job/1``, schema in :func:`validate_job`), strings from the
+job (case and material names) are only stored and echoed, and the only ``PyRunner`` command is the
+constant ``'demval_step()'`` which calls a function defined here. The module imports nothing from
+YADE at import time, so the schema, the energy formulas and the monitors can be imported and
+tested with an ordinary Python (``from yadebridge.runner_script import validate_job``).
+
+Scene (yade-facts §0, §2.1, §3.1, §4, §5, §9)
+    one ``FrictMat`` per job material (``poisson`` = ks/kn ratio, ``frictionAngle`` in radians),
+    ``utils.sphere`` / ``utils.box`` per job body (body id == index in the job), engines::
+
+        ForceResetter, InsertionSortCollider([Bo1_Sphere_Aabb, Bo1_Box_Aabb], verletDist),
+        InteractionLoop([Ig2_Sphere_Sphere_ScGeom, Ig2_Box_Sphere_ScGeom],
+                        [Ip2_FrictMat_FrictMat_FrictPhys], [Law2_ScGeom_FrictPhys_CundallStrack]),
+        [GlobalStiffnessTimeStepper(timestepSafetyCoefficient, defaultDt)],
+        NewtonIntegrator(damping, gravity, dampGravity, kinSplit=True),
+        PyRunner(iterPeriod=1, initRun=True, command='demval_step()')     # always last
+
+    A box with no rotational DOF blocked is integrated by YADE's aspherical rule, which advances
+    ``state.angMom``; its job ``angular_velocity`` is therefore also written as the angular
+    momentum R diag(I) Rᵀ ω (or the job's ``angular_momentum``, kept in final states for exact
+    restarts) — setting ``angVel`` alone would be ignored (measured: ω dropped to 0).
+
+    Restart contacts (job ``contacts``) are created after the engines exist
+    (``utils.createInteraction`` needs the dispatchers) and get the job's ``kn, ks, tanφ``, shear
+    force and *stored* normal; the next step rotates that shear force from the stored normal to the
+    new one exactly as in an uninterrupted run (yade-facts §1.5). With a fixed time step a
+    restarted run reproduces the uninterrupted one (measured: identical to the last bit on the
+    cases of ``tests/yadebridge``). Not reproduced across a restart: YADE's energy accumulators
+    (they start from zero again), the GlobalStiffnessTimeStepper growth cap (its memory of the
+    previous dt starts at +inf) and the collider's internal state (no physical effect, §6).
+
+Records (the state after ``step`` completed steps, i.e. what YADE holds after ``O.run(step)``)
+    The recorder is the last engine, so when it runs ``O.iter`` and ``O.time`` have not been
+    incremented yet: ``step = O.iter + 1``, ``time = O.time + O.dt``. Per record: positions x^step,
+    mid-step velocities v^(step-1/2) and ω^(step-1/2), orientations, and the forces/torques of the
+    step just done (evaluated at x^(step-1)); step 0 is the initial state with zero forces. Records
+    are taken at step 0, whenever ``step % record_every == 0``, at the final step and at the step
+    where a monitor fired. Series (one value per record, see :data:`SERIES_KEYS`):
+
+    * ``kinetic_energy`` = Σ_b ½ m_b v_b·v_b + ½ ω_b'·(I_b ω_b') over *all* bodies, ω' = ω in the
+      body frame and I_b the principal inertia (:func:`kinetic_energy`). Bodies with zero mass add
+      nothing; fixed boxes have a mass (8 e_x e_y e_z ρ) and count as soon as they move.
+    * ``elastic_energy_normal`` = Σ ½ |Fn|²/kn and ``elastic_energy_shear`` = Σ ½ |Fs|²/ks over
+      real contacts (:func:`elastic_energies`), with the forces held by the contacts (computed in
+      the step just done). At step 0 no normal force exists yet: the normal part is then
+      ½ kn max(un, 0)², un the current overlap (this matters for restarts only).
+    * ``n_contacts`` = number of real interactions.
+    * ``yade_energy_<key>`` for every key of ``O.energy`` (``O.trackEnergy = True``), see below.
+      A key that YADE has not created yet at some record is stored as 0 there (an accumulator that
+      was never added to is zero).
+
+YADE's energy trackers (read from pkg/dem/NewtonIntegrator.cpp ``updateEnergy``,
+pkg/dem/ElasticContactLaw.cpp, core/EnergyTracker.hpp, pkg/common/ForceResetter.hpp; checked on the
+binary by ``tests/yadebridge/test_yade_energy.py``)
+    "Resettable" keys are zeroed by ``ForceResetter`` at the start of every step and re-summed
+    during the step; the others accumulate from the first step. A key appears at its first
+    ``add``. In the formulas, for the step that produces record k: v, ω are the stored velocities
+    *before* this step's Newton update (= the record at k-1), f, t the force and torque of this
+    step (= the record at k, gravity not included), dt = O.dt of this step, λ = damping; sums run
+    over every body that is not a clump member, fixed ones included.
+
+    * ``kinTrans`` (resettable) = Σ ½ m |v|² with the velocities of record k-1, i.e. it lags
+      ``kinetic_energy`` by one step: yade_energy_kinTrans[k] == translational part of record k-1.
+    * ``kinRot`` (resettable) = Σ ½ ω·(I ω) (spheres), with ω of record k-1. For aspherical bodies
+      YADE evaluates ½ ωᵀ (Rᵀ diag(I) R) ω with R the rotation matrix of the orientation, which is
+      not the body-frame energy ½ ωᵀ R diag(I) Rᵀ ω used by ``kinetic_energy`` unless the body is
+      unrotated or its inertia isotropic (only spinning rotated boxes differ). (``kinSplit=True``
+      is set so that these two keys exist; with the default YADE writes their sum as ``kinetic``.)
+    * ``gravWork`` (accumulated) += -dt Σ m g·v, v of record k-1 — negative when gravity feeds
+      energy in. All bodies with mass count, blocked or fixed ones too (moving plates included).
+    * ``nonviscDamp`` (accumulated, only if λ ≠ 0; bodies with ``state.isDamped``) +=
+      λ dt Σ_b Σ_i ( |v_i| |f_i + m g_i| + |ω_i| |t_i| ), per Cartesian component, with v, ω of
+      record k-1 and f, t of record k. Uses f + m g whatever ``dampGravity`` is, and neither
+      blocked DOFs nor fixed bodies are excluded (a driven plate with a force adds to it).
+    * ``plastDissip`` (accumulated) += Σ over contacts that slip in this step of
+      ((F_trial - F_s)/ks)·F_s, F_trial the shear force before the radial return and F_s after
+      it (only added when positive). Contacts that do not slip add nothing.
+    * ``elastPotential`` (resettable) = Σ over the contacts processed by the law in this step of
+      ½(|Fn|²/kn + |Fs|²/ks), after the radial return — equal to the elastic_energy_normal +
+      elastic_energy_shear of the same record. Contacts erased in the step are not included.
+
+    Energy balance, e.g. for the tests: kinTrans + kinRot + elastPotential + gravWork + plastDissip
+    + nonviscDamp is constant up to the O(dt) time lag of the kinetic terms.
+
+Monitors (every ``check_every`` steps and at every record; see :class:`Monitor`)
+    non-finite position / velocity / force of any body; overlap un/min(R1, R2) of any contact above
+    ``max_overlap_fraction`` (for a box contact both radii are the sphere's); kinetic energy above
+    ``energy_growth_factor`` x E_ref with E_ref = initial (kinetic + elastic) + |gravWork| + work of
+    blocked moving bodies + 1e-300; the initial elastic energy is taken after the first step,
+    when initially overlapping bodies have become contacts. A firing monitor ends the run with
+    status "unstable", writes the records so far, the final state and the summary, and exits
+    with code 0.
+
+Outputs in ``output_dir`` (all written to a temporary name and moved into place with
+``os.replace``, so readers never see half a file)
+    ``records.npz`` — series arrays (R,) and, with ``record_bodies``, ``pos, vel, angvel, force,
+    torque`` (R, N, 3) and ``orientation`` (R, N, 4) as w, x, y, z; rewritten every
+    ``flush_every_s`` seconds and at the end. ``final_state.json`` — bodies and every real contact
+    (restart input). ``summary.json`` — status, message, steps, time, wall time, YADE version,
+    threads. Progress: a line ``DEMVAL-PROGRESS <step> <total>`` on stdout about every second.
+
+Remote-access ports
+    Every ``yade`` process opens a TCP Python prompt (first free port from 9000 up) and an XML-RPC
+    info server (first free port from 21000 up), both bound to all interfaces
+    (``yade/remote.py: runServers``, called by ``/usr/bin/yade`` before the script runs; only
+    skipped in MPI mode). Ports are chosen by trying ``bind`` on successive ports, which the kernel
+    makes atomic, so concurrent runs simply get different ports. The runner shuts both servers
+    down at startup (:func:`close_remote_servers`), so nothing listens while the simulation runs;
+    the ports it closed are listed in the summary.
+
+Threads
+    ``yade -jN`` with N > 1 parallelises the interaction loop with OpenMP; the force summation
+    order then changes from run to run and results are *not* reproducible (yade-facts §0). Use
+    ``-j1`` (the default of ``yadebridge.process.run_yade_job``) for comparisons.
+
+Exit codes: 0 = finished (status "ok" or "unstable" in the summary), 2 = invalid job file,
+1 = any other error (partial records are still written).
+"""
+
+import json
+import math
+import os
+import sys
+import tempfile
+import threading
+import time
+import traceback
+
+import numpy as np
+
+# --------------------------------------------------------------------------------------------
+# Schema constants (shared with yadebridge.job, which re-exports them)
+# --------------------------------------------------------------------------------------------
+JOB_FORMAT = "demval-yade-job/1"
+SUMMARY_FORMAT = "demval-yade-summary/1"
+FINAL_STATE_FORMAT = "demval-yade-final-state/1"
+RECORDS_FILE = "records.npz"
+FINAL_STATE_FILE = "final_state.json"
+SUMMARY_FILE = "summary.json"
+PROGRESS_TAG = "DEMVAL-PROGRESS"
+STEP_COMMAND = "demval_step()"
+EXIT_BAD_JOB = 2
+
+SHAPES = ("sphere", "box")
+TIMESTEPPERS = ("fixed", "global_stiffness")
+DOF_LETTERS = "xyzXYZ"
+#: series stored in records.npz besides the ``yade_energy_<key>`` ones, each of shape (R,)
+SERIES_KEYS = ("time", "step", "dt", "kinetic_energy", "elastic_energy_normal",
+               "elastic_energy_shear", "n_contacts")
+#: per-body arrays stored in records.npz when record_bodies is true, (R, N, 3) / (R, N, 4)
+BODY_KEYS = ("pos", "vel", "angvel", "force", "torque", "orientation")
+YADE_ENERGY_PREFIX = "yade_energy_"
+#: relative tolerance on |q| = 1 for job orientations
+QUATERNION_NORM_TOL = 1e-6
+
+
+class JobError(ValueError):
+    """Invalid job file; the message names the file, the field and the allowed values."""
+
+
+# --------------------------------------------------------------------------------------------
+# Job validation (pure Python; the schema's one home)
+# --------------------------------------------------------------------------------------------
+class _Checker:
+    """Small helpers raising :class:`JobError` with '<source>: <field> ...' messages."""
+
+    def __init__(self, source):
+        self.source = source
+
+    def fail(self, field, what, value):
+        raise JobError("job file %s: %s %s, got %r" % (self.source, field, what, value))
+
+    def keys(self, obj, field, required, optional=()):
+        if not isinstance(obj, dict):
+            self.fail(field, "must be a JSON object", obj)
+        missing = [k for k in required if k not in obj]
+        if missing:
+            self.fail(field, "lacks the required key(s) %s" % ", ".join(missing), sorted(obj))
+        unknown = sorted(set(obj) - set(required) - set(optional))
+        if unknown:
+            allowed = ", ".join(list(required) + list(optional))
+            self.fail(field, "has unknown key(s) %s (allowed: %s)" % (", ".join(unknown), allowed),
+                      sorted(obj))
+
+    def number(self, value, field, lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False):
+        ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
+              and math.isfinite(value))
+        if ok:
+            ok = ((value > lo if lo_open else value >= lo)
+                  and (value < hi if hi_open else value <= hi))
+        if not ok:
+            rng = "%s%s, %s%s" % ("(" if lo_open else "[", lo, hi, ")" if hi_open else "]")
+            self.fail(field, "must be a finite number in %s" % rng, value)
+        return float(value)
+
+    def integer(self, value, field, lo=0):
+        if not (isinstance(value, int) and not isinstance(value, bool) and value >= lo):
+            self.fail(field, "must be an integer >= %d" % lo, value)
+        return int(value)
+
+    def boolean(self, value, field):
+        if not isinstance(value, bool):
+            self.fail(field, "must be true or false", value)
+        return value
+
+    def string(self, value, field):
+        if not isinstance(value, str):
+            self.fail(field, "must be a string", value)
+        return value
+
+    def vector(self, value, field, n=3, positive=False):
+        if not (isinstance(value, (list, tuple)) and len(value) == n):
+            self.fail(field, "must be a list of %d numbers" % n, value)
+        return [self.number(v, "%s[%d]" % (field, k), lo=0.0 if positive else -math.inf,
+                            lo_open=positive) for k, v in enumerate(value)]
+
+    def unit_quaternion(self, value, field):
+        q = self.vector(value, field, n=4)
+        norm = math.sqrt(sum(c * c for c in q))
+        if abs(norm - 1.0) > QUATERNION_NORM_TOL:
+            self.fail(field, "must be a unit quaternion [w, x, y, z] (| |q| - 1 | <= %g)"
+                      % QUATERNION_NORM_TOL, value)
+        return q
+
+    def dofs(self, value, field):
+        s = self.string(value, field)
+        if any(c not in DOF_LETTERS for c in s) or len(set(s)) != len(s):
+            self.fail(field, "must be a string of distinct letters from %r" % DOF_LETTERS, value)
+        return s
+
+
+_TOP_REQUIRED = ("format", "case_name", "materials", "bodies", "numerics", "run", "output_dir")
+_MATERIAL_KEYS = ("name", "young", "stiffness_ratio", "friction_deg", "density")
+_BODY_COMMON = ("shape", "center", "orientation", "velocity", "angular_velocity", "material",
+                "blocked_dofs")
+_CONTACT_KEYS = ("id1", "id2", "normal", "shear_force", "kn", "ks", "tan_phi")
+_NUMERICS_REQUIRED = ("dt", "timestepper", "damping", "damp_gravity", "gravity", "verlet_dist")
+_RUN_REQUIRED = ("record_every", "record_bodies", "flush_every_s", "monitors")
+_MONITOR_KEYS = ("check_every", "max_overlap_fraction", "energy_growth_factor")
+
+
+def validate_job(job, source="<job>"):
+    """Check a job dict against the ``demval-yade-job/1`` schema.
+
+    Parameters
+    ----------
+    job : dict
+        Parsed job file.
+    source : str
+        Name used in error messages (the job file path).
+
+    Returns
+    -------
+    dict
+        The same job with all numbers as floats/ints, ``contacts`` present (possibly empty) and
+        ``run.steps`` / ``run.duration`` / ``numerics.gsts_safety`` present (possibly None).
+
+    Raises
+    ------
+    JobError
+        On the first problem, naming the file, the field and the allowed range.
+    """
+    c = _Checker(source)
+    c.keys(job, "job", _TOP_REQUIRED, ("contacts",))
+    if job["format"] != JOB_FORMAT:
+        c.fail("format", "must be %r" % JOB_FORMAT, job["format"])
+    out = {"format": JOB_FORMAT, "case_name": c.string(job["case_name"], "case_name")}
+
+    mats = job["materials"]
+    if not (isinstance(mats, list) and mats):
+        c.fail("materials", "must be a non-empty list", mats)
+    out["materials"] = []
+    for k, m in enumerate(mats):
+        f = "materials[%d]" % k
+        c.keys(m, f, _MATERIAL_KEYS)
+        out["materials"].append({
+            "name": c.string(m["name"], f + ".name"),
+            "young": c.number(m["young"], f + ".young", lo=0.0, lo_open=True),
+            # poisson = 0 gives ks = 0/0 = NaN in Ip2_FrictMat_FrictMat_FrictPhys (yade-facts §2.1)
+            "stiffness_ratio": c.number(m["stiffness_ratio"], f + ".stiffness_ratio",
+                                        lo=0.0, lo_open=True),
+            "friction_deg": c.number(m["friction_deg"], f + ".friction_deg", 0.0, 90.0,
+                                     hi_open=True),
+            "density": c.number(m["density"], f + ".density", lo=0.0, lo_open=True),
+        })
+
+    bodies = job["bodies"]
+    if not (isinstance(bodies, list) and bodies):
+        c.fail("bodies", "must be a non-empty list", bodies)
+    out["bodies"] = [_validate_body(c, b, k, len(mats)) for k, b in enumerate(bodies)]
+
+    contacts = job.get("contacts", [])
+    if contacts is None:
+        contacts = []
+    if not isinstance(contacts, list):
+        c.fail("contacts", "must be a list", contacts)
+    out["contacts"] = [_validate_contact(c, ct, k, len(bodies)) for k, ct in enumerate(contacts)]
+
+    out["numerics"] = _validate_numerics(c, job["numerics"])
+    out["run"] = _validate_run(c, job["run"])
+    od = c.string(job["output_dir"], "output_dir")
+    if not os.path.isabs(od):
+        c.fail("output_dir", "must be an absolute path", od)
+    out["output_dir"] = od
+    return out
+
+
+def _validate_body(c, b, k, n_materials):
+    f = "bodies[%d]" % k
+    if not isinstance(b, dict):
+        c.fail(f, "must be a JSON object", b)
+    shape = b.get("shape")
+    if shape not in SHAPES:
+        c.fail(f + ".shape", "must be one of %s" % ", ".join(SHAPES), shape)
+    size_key = "radius" if shape == "sphere" else "half_size"
+    c.keys(b, f, _BODY_COMMON + (size_key,), () if shape == "sphere" else ("angular_momentum",))
+    out = {
+        "shape": shape,
+        "center": c.vector(b["center"], f + ".center"),
+        "orientation": c.unit_quaternion(b["orientation"], f + ".orientation"),
+        "velocity": c.vector(b["velocity"], f + ".velocity"),
+        "angular_velocity": c.vector(b["angular_velocity"], f + ".angular_velocity"),
+        "material": c.integer(b["material"], f + ".material"),
+        "blocked_dofs": c.dofs(b["blocked_dofs"], f + ".blocked_dofs"),
+    }
+    if out["material"] >= n_materials:
+        c.fail(f + ".material", "must be an index into materials (0..%d)" % (n_materials - 1),
+               out["material"])
+    if shape == "sphere":
+        out["radius"] = c.number(b["radius"], f + ".radius", lo=0.0, lo_open=True)
+    else:
+        out["half_size"] = c.vector(b["half_size"], f + ".half_size", positive=True)
+        if b.get("angular_momentum") is not None:
+            out["angular_momentum"] = c.vector(b["angular_momentum"], f + ".angular_momentum")
+    return out
+
+
+def _validate_contact(c, ct, k, n_bodies):
+    f = "contacts[%d]" % k
+    c.keys(ct, f, _CONTACT_KEYS)
+    out = {"id1": c.integer(ct["id1"], f + ".id1"), "id2": c.integer(ct["id2"], f + ".id2")}
+    for key in ("id1", "id2"):
+        if out[key] >= n_bodies:
+            c.fail(f + "." + key, "must be a body index (0..%d)" % (n_bodies - 1), out[key])
+    if out["id1"] == out["id2"]:
+        c.fail(f + ".id2", "must differ from id1", out["id2"])
+    out["normal"] = c.vector(ct["normal"], f + ".normal")
+    if abs(math.sqrt(sum(v * v for v in out["normal"])) - 1.0) > 1e-6:
+        c.fail(f + ".normal", "must be a unit vector", ct["normal"])
+    out["shear_force"] = c.vector(ct["shear_force"], f + ".shear_force")
+    out["kn"] = c.number(ct["kn"], f + ".kn", lo=0.0, lo_open=True)
+    out["ks"] = c.number(ct["ks"], f + ".ks", lo=0.0, lo_open=True)
+    out["tan_phi"] = c.number(ct["tan_phi"], f + ".tan_phi", lo=0.0)
+    return out
+
+
+def _validate_numerics(c, n):
+    c.keys(n, "numerics", _NUMERICS_REQUIRED, ("gsts_safety",))
+    out = {
+        "dt": c.number(n["dt"], "numerics.dt", lo=0.0, lo_open=True),
+        "timestepper": n["timestepper"],
+        "damping": c.number(n["damping"], "numerics.damping", 0.0, 1.0, hi_open=True),
+        "damp_gravity": c.boolean(n["damp_gravity"], "numerics.damp_gravity"),
+        "gravity": c.vector(n["gravity"], "numerics.gravity"),
+        "verlet_dist": c.number(n["verlet_dist"], "numerics.verlet_dist"),
+        "gsts_safety": None,
+    }
+    if out["timestepper"] not in TIMESTEPPERS:
+        c.fail("numerics.timestepper", "must be one of %s" % ", ".join(TIMESTEPPERS),
+               out["timestepper"])
+    if out["timestepper"] == "global_stiffness":
+        if n.get("gsts_safety") is None:
+            c.fail("numerics.gsts_safety", "is required with timestepper 'global_stiffness'", None)
+        out["gsts_safety"] = c.number(n["gsts_safety"], "numerics.gsts_safety", 0.0, 1.0,
+                                      lo_open=True)
+    return out
+
+
+def _validate_run(c, r):
+    c.keys(r, "run", _RUN_REQUIRED, ("steps", "duration"))
+    steps, duration = r.get("steps"), r.get("duration")
+    if (steps is None) == (duration is None):
+        c.fail("run", "needs exactly one of steps / duration (the other null or absent)",
+               {"steps": steps, "duration": duration})
+    out = {
+        "steps": None if steps is None else c.integer(steps, "run.steps"),
+        "duration": None if duration is None else c.number(duration, "run.duration", lo=0.0,
+                                                           lo_open=True),
+        "record_every": c.integer(r["record_every"], "run.record_every", lo=1),
+        "record_bodies": c.boolean(r["record_bodies"], "run.record_bodies"),
+        "flush_every_s": c.number(r["flush_every_s"], "run.flush_every_s", lo=0.0, lo_open=True),
+    }
+    m = r["monitors"]
+    c.keys(m, "run.monitors", _MONITOR_KEYS)
+    out["monitors"] = {
+        "check_every": c.integer(m["check_every"], "run.monitors.check_every", lo=1),
+        "max_overlap_fraction": c.number(m["max_overlap_fraction"],
+                                         "run.monitors.max_overlap_fraction", lo=0.0, lo_open=True),
+        "energy_growth_factor": c.number(m["energy_growth_factor"],
+                                         "run.monitors.energy_growth_factor", lo=1.0, lo_open=True),
+    }
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Physics of the records (NumPy, no YADE)
+# --------------------------------------------------------------------------------------------
+def quat_rotate(q, v):
+    """Rotate vectors by unit quaternions.
+
+    q : (N, 4) w, x, y, z;  v : (N, 3)  ->  (N, 3)  R(q) v
+    (v' = v + 2w (u x v) + 2 u x (u x v), u = (x, y, z)).
+    """
+    w = q[:, :1]
+    u = q[:, 1:]
+    uv = np.cross(u, v)
+    return v + 2.0 * w * uv + 2.0 * np.cross(u, uv)
+
+
+def kinetic_energy(mass, inertia, vel, angvel, ori):
+    """Translational and rotational kinetic energy of all bodies.
+
+    mass (N,), inertia (N, 3) principal moments in the body frame, vel (N, 3), angvel (N, 3)
+    in the global frame, ori (N, 4) w, x, y, z.  Returns (E_trans, E_rot) as floats:
+    E_trans = Σ ½ m v·v,  E_rot = Σ ½ ω'·(I ω') with ω' = R(q)ᵀ ω the body-frame angular velocity.
+    """
+    conj = ori * np.array([1.0, -1.0, -1.0, -1.0])
+    w_body = quat_rotate(conj, angvel)
+    e_trans = 0.5 * float(np.sum(mass * np.einsum("ij,ij->i", vel, vel)))
+    e_rot = 0.5 * float(np.sum(inertia * w_body * w_body))
+    return e_trans, e_rot
+
+
+def elastic_energies(kn, ks, fn, fs):
+    """Elastic energy stored in the linear contact springs (yade-facts §3.1).
+
+    kn, ks (C,) [N/m], fn, fs (C, 3) normal and shear force [N].
+    Returns (Σ ½ |Fn|²/kn, Σ ½ |Fs|²/ks); contacts with ks = 0 store no shear energy.
+    """
+    if len(kn) == 0:
+        return 0.0, 0.0
+    e_n = 0.5 * float(np.sum(np.einsum("ij,ij->i", fn, fn) / kn))
+    fs2 = np.einsum("ij,ij->i", fs, fs)
+    e_s = 0.5 * float(np.sum(np.divide(fs2, ks, out=np.zeros_like(fs2), where=ks > 0)))
+    return e_n, e_s
+
+
+def first_nonfinite(arrays):
+    """First (body id, quantity name) whose value is not finite, or None.
+
+    arrays : dict name -> (N, k) array, checked in the dict's order.
+    """
+    for name, a in arrays.items():
+        bad = ~np.all(np.isfinite(a), axis=1)
+        if bad.any():
+            return int(np.argmax(bad)), name
+    return None
+
+
+def worst_overlap(un, r1, r2):
+    """Largest relative overlap un / min(r1, r2) over contacts.
+
+    un, r1, r2 : (C,) penetration depth and the two contact radii (for a box contact both are the
+    sphere radius).  Returns (index, fraction), or (None, 0.0) without contacts.
+    """
+    if len(un) == 0:
+        return None, 0.0
+    frac = un / np.minimum(r1, r2)
+    k = int(np.argmax(frac))
+    return k, float(frac[k])
+
+
+# --------------------------------------------------------------------------------------------
+# Atomic output
+# --------------------------------------------------------------------------------------------
+def _atomic_write(path, write):
+    """Write via ``write(fileobj)`` to a temporary file next to ``path``, then os.replace it."""
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=d)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_json_atomic(path, obj):
+    """Atomically write ``obj`` as JSON (NaN/inf written as null-free JSON is not allowed)."""
+    data = json.dumps(obj, indent=1, allow_nan=False).encode("utf-8")
+    _atomic_write(path, lambda fh: fh.write(data))
+
+
+def save_npz_atomic(path, arrays):
+    """Atomically write a dict of arrays as an uncompressed .npz file."""
+    _atomic_write(path, lambda fh: np.savez(fh, **arrays))
+
+
+def _json_float(x):
+    """Float for JSON; non-finite values become None (JSON has no NaN)."""
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _json_list(a):
+    return [_json_float(x) for x in a]
+
+
+# --------------------------------------------------------------------------------------------
+# Records container
+# --------------------------------------------------------------------------------------------
+class Recorder:
+    """Collects records in memory and turns them into the arrays of records.npz.
+
+    Each record is a dict of series scalars, a dict of YADE energies and, optionally, the body
+    arrays (N, 3) / (N, 4). Energy keys that appear later are zero-filled in earlier records.
+    """
+
+    def __init__(self, record_bodies):
+        self.record_bodies = record_bodies
+        self.series = {k: [] for k in SERIES_KEYS}
+        self.energies = []
+        self.energy_keys = []
+        self.bodies = {k: [] for k in BODY_KEYS}
+
+    def __len__(self):
+        return len(self.series["step"])
+
+    @property
+    def last_step(self):
+        return self.series["step"][-1] if len(self) else None
+
+    def add(self, series, energies, bodies):
+        for k in SERIES_KEYS:
+            self.series[k].append(series[k])
+        self.energies.append(dict(energies))
+        for key in energies:
+            if key not in self.energy_keys:
+                self.energy_keys.append(key)
+        if self.record_bodies:
+            for k in BODY_KEYS:
+                self.bodies[k].append(np.array(bodies[k], dtype=float))
+
+    def arrays(self):
+        """dict name -> array: series (R,), yade_energy_<key> (R,), body arrays (R, N, k)."""
+        out = {}
+        for k in SERIES_KEYS:
+            dtype = np.int64 if k in ("step", "n_contacts") else float
+            out[k] = np.array(self.series[k], dtype=dtype)
+        for key in self.energy_keys:
+            out[YADE_ENERGY_PREFIX + key] = np.array([e.get(key, 0.0) for e in self.energies],
+                                                     dtype=float)
+        if self.record_bodies and len(self):
+            for k in BODY_KEYS:
+                out[k] = np.stack(self.bodies[k])
+        return out
+
+
+# --------------------------------------------------------------------------------------------
+# Monitors
+# --------------------------------------------------------------------------------------------
+class Monitor:
+    """Stability checks; :meth:`check` returns None or a message naming the step and the culprit.
+
+    E_ref = E_kin(0) + max(E_el(0), E_el(1)) + |gravWork| + W_blocked + 1e-300 (E_el(1): initial
+    overlaps become contacts in the first step; step 1 is always checked), where W_blocked
+    accumulates |f_i v_i| + |t_i ω_i| dt over the *blocked* components of moving bodies at each
+    check (times the steps since the previous check): an approximate upper bound of the work done on
+    the packing by driven plates, so that loading does not trigger the monitor.
+    """
+
+    def __init__(self, cfg, blocked_lin, blocked_rot):
+        self.max_overlap = cfg["max_overlap_fraction"]
+        self.growth = cfg["energy_growth_factor"]
+        self.check_every = cfg["check_every"]
+        self.blocked_lin = blocked_lin      # (N, 3) bool
+        self.blocked_rot = blocked_rot      # (N, 3) bool
+        self.e_kin0 = self.e_el0 = self.e_initial = None
+        self.w_blocked = 0.0
+        self.last_step = 0
+
+    def start(self, e_kin, e_el):
+        """Initial energies (record 0). Contacts of bodies that overlap initially only exist
+        after the first step, so the elastic part is raised to that of step 1 (see check)."""
+        self.e_kin0, self.e_el0 = e_kin, e_el
+        self.e_initial = e_kin + e_el
+
+    def check(self, step, dt, bodies, contacts, e_kin, grav_work, e_el=0.0):
+        if step == 1:
+            self.e_initial = self.e_kin0 + max(self.e_el0, e_el)
+        bad = first_nonfinite({"pos": bodies["pos"], "vel": bodies["vel"],
+                               "force": bodies["force"]})
+        if bad is not None:
+            b, name = bad
+            return ("step %d: body %d has a non-finite %s %s"
+                    % (step, b, name, list(bodies[name][b])))
+        k, frac = worst_overlap(contacts["un"], contacts["r1"], contacts["r2"])
+        if k is not None and frac > self.max_overlap:
+            return ("step %d: contact %d-%d overlaps by %.6g of the smaller radius "
+                    "(un = %.6g m) > max_overlap_fraction %g"
+                    % (step, contacts["id1"][k], contacts["id2"][k], frac, contacts["un"][k],
+                       self.max_overlap))
+        power = (np.abs(bodies["force"] * bodies["vel"]) * self.blocked_lin).sum() \
+            + (np.abs(bodies["torque"] * bodies["angvel"]) * self.blocked_rot).sum()
+        self.w_blocked += float(power) * dt * (step - self.last_step)
+        self.last_step = step
+        e_ref = self.e_initial + abs(grav_work) + self.w_blocked + 1e-300
+        if not e_kin <= self.growth * e_ref:     # also catches NaN
+            return ("step %d: kinetic energy %.6g J > energy_growth_factor %g x E_ref %.6g J "
+                    "(initial kinetic+elastic %.6g J, |gravWork| %.6g J, blocked-body work %.6g J)"
+                    % (step, e_kin, self.growth, e_ref, self.e_initial, abs(grav_work),
+                       self.w_blocked))
+        return None
+
+
+# --------------------------------------------------------------------------------------------
+# Remote-access servers of the yade executable
+# --------------------------------------------------------------------------------------------
+def close_remote_servers():
+    """Shut down the TCP prompt and XML-RPC servers ``/usr/bin/yade`` started; return their ports.
+
+    They are found as ``socketserver.BaseServer`` instances among the live objects. ``shutdown``
+    waits for the serving thread's next poll (<= 0.5 s), so it runs in a background thread.
+    """
+    import gc
+    import socketserver
+    servers = [o for o in gc.get_objects() if isinstance(o, socketserver.BaseServer)]
+    ports = [int(s.server_address[1]) for s in servers]
+
+    def _stop():
+        for s in servers:
+            try:
+                s.shutdown()
+                s.server_close()
+            except Exception:       # closing is best effort; the process exits anyway
+                pass
+    threading.Thread(target=_stop, daemon=True).start()
+    return ports
+
+
+# --------------------------------------------------------------------------------------------
+# Scene building inside YADE (one function per concern)
+# --------------------------------------------------------------------------------------------
+def make_materials(yw, materials):
+    """Append one FrictMat per job material to O.materials; return their ids (yade-facts §2.1)."""
+    O = yw.Omega()
+    ids = []
+    for m in materials:
+        mat = yw.FrictMat(young=m["young"], poisson=m["stiffness_ratio"],
+                          frictionAngle=math.radians(m["friction_deg"]), density=m["density"])
+        ids.append(O.materials.append(mat))
+    return ids
+
+
+def make_bodies(yw, utils, Vector3, Quaternion, bodies, material_ids):
+    """Append spheres and boxes in job order (body id == job index) and set their states."""
+    O = yw.Omega()
+    for k, b in enumerate(bodies):
+        q = Quaternion(*b["orientation"])                     # Quaternion(w, x, y, z)
+        mat = material_ids[b["material"]]
+        if b["shape"] == "sphere":
+            body = utils.sphere(Vector3(*b["center"]), b["radius"], material=mat)
+        else:
+            body = utils.box(Vector3(*b["center"]), extents=Vector3(*b["half_size"]),
+                             orientation=q, material=mat, fixed=(b["blocked_dofs"] == "xyzXYZ"))
+        bid = O.bodies.append(body)
+        if bid != k:
+            raise RuntimeError("body %d got YADE id %d" % (k, bid))
+        st = body.state
+        st.blockedDOFs = b["blocked_dofs"]
+        st.ori = q
+        st.vel = Vector3(*b["velocity"])
+        st.angVel = Vector3(*b["angular_velocity"])
+        if uses_aspherical_integrator(b):
+            st.angMom = Vector3(*angular_momentum(b, tuple(st.inertia)))
+
+
+def uses_aspherical_integrator(body):
+    """Boxes are aspherical; NewtonIntegrator integrates their angular momentum instead of ω
+    unless a rotational DOF is blocked (yade-facts §4, NewtonIntegrator.cpp)."""
+    return body["shape"] == "box" and not any(a in body["blocked_dofs"] for a in "XYZ")
+
+
+def angular_momentum(body, inertia):
+    """Global angular momentum L = R diag(I) Rᵀ ω of a job body (or the job's stored value).
+
+    body : validated job body; inertia : principal moments (3,) in the body frame.
+    A restart passes the exact ``angular_momentum`` of the final state: rebuilding it from ω is
+    not exact because YADE's stored ω uses the orientation of the end of the step.
+    """
+    if body.get("angular_momentum") is not None:
+        return [float(x) for x in body["angular_momentum"]]
+    q = np.array([body["orientation"]], dtype=float)
+    w = np.array([body["angular_velocity"]], dtype=float)
+    conj = q * np.array([1.0, -1.0, -1.0, -1.0])
+    l_body = np.asarray(inertia, dtype=float) * quat_rotate(conj, w)
+    return [float(x) for x in quat_rotate(q, l_body)[0]]
+
+
+def make_collider(yw, numerics):
+    """Broad phase; no physical effect (yade-facts §6)."""
+    return yw.InsertionSortCollider([yw.Bo1_Sphere_Aabb(), yw.Bo1_Box_Aabb()],
+                                    verletDist=numerics["verlet_dist"])
+
+
+def make_interaction_loop(yw, job):
+    """Geometry, contact physics and contact law functors (yade-facts §1, §2.1, §3.1)."""
+    return yw.InteractionLoop(
+        [yw.Ig2_Sphere_Sphere_ScGeom(), yw.Ig2_Box_Sphere_ScGeom()],
+        [yw.Ip2_FrictMat_FrictMat_FrictPhys()],
+        [yw.Law2_ScGeom_FrictPhys_CundallStrack()])
+
+
+def make_timestepper(yw, numerics):
+    """GlobalStiffnessTimeStepper when asked (yade-facts §5), else None."""
+    if numerics["timestepper"] != "global_stiffness":
+        return None
+    return yw.GlobalStiffnessTimeStepper(timestepSafetyCoefficient=numerics["gsts_safety"],
+                                         defaultDt=numerics["dt"])
+
+
+def make_integrator(yw, numerics):
+    """Leapfrog with Cundall damping (yade-facts §4); kinSplit only splits the energy keys."""
+    return yw.NewtonIntegrator(damping=numerics["damping"], gravity=tuple(numerics["gravity"]),
+                               dampGravity=numerics["damp_gravity"], kinSplit=True)
+
+
+def make_engines(yw, job):
+    """The engine list of the module docstring; boundary-control engines go before Newton."""
+    engines = [yw.ForceResetter(), make_collider(yw, job["numerics"]),
+               make_interaction_loop(yw, job)]
+    ts = make_timestepper(yw, job["numerics"])
+    if ts is not None:
+        engines.append(ts)
+    engines.append(make_integrator(yw, job["numerics"]))
+    engines.append(yw.PyRunner(iterPeriod=1, initRun=True, command=STEP_COMMAND))
+    return engines
+
+
+def make_restart_contacts(yw, utils, Vector3, contacts):
+    """Create the job's contacts and overwrite their stiffnesses, friction, shear force, normal."""
+    O = yw.Omega()
+    for ct in contacts:
+        utils.createInteraction(ct["id1"], ct["id2"])
+        i = O.interactions[ct["id1"], ct["id2"]]
+        i.phys.kn = ct["kn"]
+        i.phys.ks = ct["ks"]
+        i.phys.tangensOfFrictionAngle = ct["tan_phi"]
+        i.phys.shearForce = Vector3(*ct["shear_force"])
+        i.geom.normal = Vector3(*ct["normal"])
+
+
+# --------------------------------------------------------------------------------------------
+# Reading the YADE state into NumPy
+# --------------------------------------------------------------------------------------------
+def body_arrays(O, with_forces=True):
+    """pos, vel, angvel, force, torque (N, 3) and orientation (N, 4) w, x, y, z of all bodies."""
+    states = [b.state for b in O.bodies]
+    n = len(states)
+    out = {
+        "pos": np.array([s.pos for s in states], dtype=float).reshape(n, 3),
+        "vel": np.array([s.vel for s in states], dtype=float).reshape(n, 3),
+        "angvel": np.array([s.angVel for s in states], dtype=float).reshape(n, 3),
+        # YADE's Quaternion indexes as x, y, z, w (Eigen coefficient order)
+        "orientation": np.array([s.ori for s in states],
+                                dtype=float).reshape(n, 4)[:, [3, 0, 1, 2]],
+    }
+    if with_forces:
+        out["force"] = np.array([O.forces.f(k) for k in range(n)], dtype=float).reshape(n, 3)
+        out["torque"] = np.array([O.forces.t(k) for k in range(n)], dtype=float).reshape(n, 3)
+    else:
+        out["force"] = np.zeros((n, 3))
+        out["torque"] = np.zeros((n, 3))
+    return out
+
+
+def contact_arrays(O):
+    """Real interactions as arrays: id1, id2 (C,) int; normal, fn, fs, point (C, 3);
+    un, r1, r2, kn, ks, tan_phi (C,)."""
+    rows = [(i.id1, i.id2, i.geom, i.phys) for i in O.interactions if i.isReal]
+    c = len(rows)
+    vec = lambda get: np.array([get(g, p) for _, _, g, p in rows], dtype=float).reshape(c, 3)
+    sca = lambda get: np.array([get(g, p) for _, _, g, p in rows], dtype=float).reshape(c)
+    return {
+        "id1": np.array([r[0] for r in rows], dtype=np.int64),
+        "id2": np.array([r[1] for r in rows], dtype=np.int64),
+        "normal": vec(lambda g, p: g.normal),
+        "point": vec(lambda g, p: g.contactPoint),
+        "fn": vec(lambda g, p: p.normalForce),
+        "fs": vec(lambda g, p: p.shearForce),
+        "un": sca(lambda g, p: g.penetrationDepth),
+        "r1": sca(lambda g, p: g.refR1),
+        "r2": sca(lambda g, p: g.refR2),
+        "kn": sca(lambda g, p: p.kn),
+        "ks": sca(lambda g, p: p.ks),
+        "tan_phi": sca(lambda g, p: p.tangensOfFrictionAngle),
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# The run
+# --------------------------------------------------------------------------------------------
+class Run:
+    """Drives one job inside YADE; :meth:`on_step` is called by the PyRunner after every step."""
+
+    def __init__(self, yw, job, job_path):
+        self.O = yw.Omega()
+        self.job = job
+        self.job_path = job_path
+        self.run_cfg = job["run"]
+        self.out_dir = job["output_dir"]
+        self.t_start = time.monotonic()
+        self.status, self.message = "ok", ""
+        self.error = None
+        self.recorder = Recorder(self.run_cfg["record_bodies"])
+        n = len(job["bodies"])
+        states = [b.state for b in self.O.bodies]
+        self.mass = np.array([s.mass for s in states], dtype=float)
+        self.inertia = np.array([s.inertia for s in states], dtype=float).reshape(n, 3)
+        blocked = [b["blocked_dofs"] for b in job["bodies"]]
+        lin = np.array([[a in d for a in "xyz"] for d in blocked], dtype=bool).reshape(n, 3)
+        rot = np.array([[a in d for a in "XYZ"] for d in blocked], dtype=bool).reshape(n, 3)
+        self.monitor = Monitor(self.run_cfg["monitors"], lin, rot)
+        self.last_flush = self.last_progress = time.monotonic()
+        self.finished = False
+
+    # -- progress and totals -----------------------------------------------------------------
+    def total_steps(self, step, t):
+        if self.run_cfg["steps"] is not None:
+            return self.run_cfg["steps"]
+        remaining = max(self.run_cfg["duration"] - t, 0.0) / self.O.dt
+        return step + int(math.ceil(remaining - 1e-9))
+
+    def progress(self, step, t, force=False):
+        now = time.monotonic()
+        if force or now - self.last_progress >= 1.0:
+            print("%s %d %d" % (PROGRESS_TAG, step, self.total_steps(step, t)), flush=True)
+            self.last_progress = now
+
+    # -- one record --------------------------------------------------------------------------
+    def snapshot(self, step, t, dt, initial=False):
+        """Read the state; return (series, energies, bodies, contacts)."""
+        bodies = body_arrays(self.O, with_forces=not initial)
+        contacts = contact_arrays(self.O)
+        e_tr, e_rot = kinetic_energy(self.mass, self.inertia, bodies["vel"], bodies["angvel"],
+                                     bodies["orientation"])
+        fn = contacts["fn"]
+        if initial:   # no law has run yet: Fn = kn max(un, 0) n from the current overlap
+            fn = (contacts["kn"] * np.maximum(contacts["un"], 0.0))[:, None] * contacts["normal"]
+        e_n, e_s = elastic_energies(contacts["kn"], contacts["ks"], fn, contacts["fs"])
+        series = {"time": t, "step": step, "dt": dt, "kinetic_energy": e_tr + e_rot,
+                  "elastic_energy_normal": e_n, "elastic_energy_shear": e_s,
+                  "n_contacts": len(contacts["kn"])}
+        energies = dict(self.O.energy.items()) if self.O.trackEnergy else {}
+        return series, energies, bodies, contacts
+
+    def record_initial(self):
+        t, dt = self.O.time, self.O.dt
+        series, energies, bodies, contacts = self.snapshot(0, t, dt, initial=True)
+        self.recorder.add(series, energies, bodies)
+        self.monitor.start(series["kinetic_energy"],
+                           series["elastic_energy_normal"] + series["elastic_energy_shear"])
+        msg = self.monitor.check(0, dt, bodies, contacts, series["kinetic_energy"], 0.0)
+        self.progress(0, t, force=True)
+        if msg is not None:
+            self.status, self.message = "unstable", msg
+
+    def is_final(self, step, t):
+        if self.run_cfg["steps"] is not None:
+            return step >= self.run_cfg["steps"]
+        return t >= self.run_cfg["duration"] - 1e-6 * self.O.dt
+
+    # -- PyRunner hook -----------------------------------------------------------------------
+    def on_step(self):
+        try:
+            self._on_step()
+        except BaseException as exc:   # keep the traceback; main() writes what exists, exits 1
+            self.error = (exc, traceback.format_exc())
+            self.O.pause()
+
+    def _on_step(self):
+        O = self.O
+        step, t, dt = O.iter + 1, O.time + O.dt, O.dt
+        final = self.is_final(step, t)
+        is_record = final or step % self.run_cfg["record_every"] == 0
+        is_check = is_record or step == 1 or step % self.monitor.check_every == 0
+        if is_check:
+            series, energies, bodies, contacts = self.snapshot(step, t, dt)
+            msg = self.monitor.check(step, dt, bodies, contacts, series["kinetic_energy"],
+                                     energies.get("gravWork", 0.0),
+                                     series["elastic_energy_normal"]
+                                     + series["elastic_energy_shear"])
+            if msg is not None:
+                self.status, self.message = "unstable", msg
+                final = is_record = True
+            if is_record:
+                self.recorder.add(series, energies, bodies)
+        if final:
+            self.finished = True
+            O.pause()
+        self.progress(step, t)
+        if time.monotonic() - self.last_flush >= self.run_cfg["flush_every_s"]:
+            self.flush()
+
+    # -- outputs -----------------------------------------------------------------------------
+    def flush(self):
+        save_npz_atomic(os.path.join(self.out_dir, RECORDS_FILE), self.recorder.arrays())
+        self.last_flush = time.monotonic()
+
+    def write_final_state(self):
+        O = self.O
+        bodies = body_arrays(O, with_forces=False)
+        out_bodies = []
+        for k, b in enumerate(self.job["bodies"]):
+            d = {"id": k, "shape": b["shape"], "pos": _json_list(bodies["pos"][k]),
+                 "vel": _json_list(bodies["vel"][k]), "angvel": _json_list(bodies["angvel"][k]),
+                 "orientation": _json_list(bodies["orientation"][k]),
+                 "blocked_dofs": b["blocked_dofs"], "material": b["material"]}
+            if b["shape"] == "sphere":
+                d["radius"] = _json_float(O.bodies[k].shape.radius)
+            else:
+                d["half_size"] = _json_list(O.bodies[k].shape.extents)
+                d["angular_momentum"] = _json_list(O.bodies[k].state.angMom)
+            out_bodies.append(d)
+        c = contact_arrays(O)
+        out_contacts = [{
+            "id1": int(c["id1"][k]), "id2": int(c["id2"][k]),
+            "normal": _json_list(c["normal"][k]), "shear_force": _json_list(c["fs"][k]),
+            "normal_force": _json_list(c["fn"][k]),
+            "kn": _json_float(c["kn"][k]), "ks": _json_float(c["ks"][k]),
+            "tan_phi": _json_float(c["tan_phi"][k]),
+            "penetration_depth": _json_float(c["un"][k]),
+            "contact_point": _json_list(c["point"][k]),
+        } for k in range(len(c["kn"]))]
+        write_json_atomic(os.path.join(self.out_dir, FINAL_STATE_FILE), {
+            "format": FINAL_STATE_FORMAT, "case_name": self.job["case_name"],
+            "step": int(O.iter), "time": _json_float(O.time), "dt": _json_float(O.dt),
+            "bodies": out_bodies, "contacts": out_contacts})
+
+    def write_summary(self, threads, remote_ports):
+        import yade.config
+        O = self.O
+        write_json_atomic(os.path.join(self.out_dir, SUMMARY_FILE), {
+            "format": SUMMARY_FORMAT, "case_name": self.job["case_name"],
+            "material_names": [m["name"] for m in self.job["materials"]],
+            "status": self.status, "message": self.message,
+            "steps": int(O.iter), "time": _json_float(O.time), "dt": _json_float(O.dt),
+            "n_records": len(self.recorder),
+            "wall_time_s": time.monotonic() - self.t_start,
+            "yade_version": str(yade.config.version), "threads": threads,
+            "reproducible": threads == 1, "remote_ports_closed": remote_ports,
+            "job_file": os.path.abspath(self.job_path)})
+
+
+_RUN = None
+
+
+def demval_step():
+    """The PyRunner command target (constant command string, see module docstring)."""
+    _RUN.on_step()
+
+
+def load_job(path):
+    """Read and validate a job file; raises JobError (also for unreadable JSON)."""
+    try:
+        with open(path, "r", encoding="utf-8") as fh:
+            raw = json.load(fh)
+    except (OSError, ValueError) as exc:
+        raise JobError("job file %s: cannot be read as JSON: %s" % (path, exc))
+    return validate_job(raw, source=path)
+
+
+def main(argv):
+    """Entry point inside yade: ``argv = [runner_script.py, job.json]``. Returns the exit code."""
+    global _RUN
+    if len(argv) != 2:
+        sys.stderr.write("usage: yade -j1 -x -n runner_script.py job.json\n")
+        return EXIT_BAD_JOB
+    remote_ports = close_remote_servers()
+    try:
+        job = load_job(argv[1])
+        if not os.path.isdir(job["output_dir"]):
+            raise JobError("job file %s: output_dir %r is not an existing directory"
+                           % (argv[1], job["output_dir"]))
+    except JobError as exc:
+        sys.stderr.write("demval runner: %s\n" % exc)
+        return EXIT_BAD_JOB
+
+    import yade.wrapper as yw
+    from yade import utils
+    from yade.minieigenHP import Quaternion, Vector3
+    O = yw.Omega()
+    threads = int(os.environ.get("OMP_NUM_THREADS", "1"))
+
+    O.reset()
+    make_bodies(yw, utils, Vector3, Quaternion, job["bodies"],
+                make_materials(yw, job["materials"]))
+    O.engines = make_engines(yw, job)
+    make_restart_contacts(yw, utils, Vector3, job["contacts"])
+    O.dt = job["numerics"]["dt"]
+    O.trackEnergy = True
+
+    _RUN = run = Run(yw, job, argv[1])
+    # the PyRunner executes its command in __main__'s namespace; make the hook reachable there
+    sys.modules["__main__"].__dict__["demval_step"] = demval_step
+    try:
+        run.record_initial()
+        if run.status == "ok" and not run.is_final(0, O.time):
+            if job["run"]["steps"] is not None:
+                O.run(job["run"]["steps"], True)
+            else:
+                O.run(-1, True)
+        if run.error is not None:
+            raise run.error[0]
+        if run.recorder.last_step != int(O.iter):     # e.g. steps == 0 after the initial record
+            if int(O.iter) != 0:
+                raise RuntimeError("run ended at step %d without a final record" % O.iter)
+        run.flush()
+        run.write_final_state()
+        run.write_summary(threads, remote_ports)
+        run.progress(int(O.iter), O.time, force=True)
+        return 0
+    except BaseException:
+        if run.error is not None:
+            sys.stderr.write(run.error[1])
+        else:
+            traceback.print_exc()
+        try:
+            run.flush()
+            run.status = "error"
+            run.message = "runner error: see the log"
+            run.write_summary(threads, remote_ports)
+        except Exception:
+            traceback.print_exc()
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
