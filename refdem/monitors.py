@@ -1,6 +1,6 @@
 """Stability monitors: a blow-up is a recorded outcome with a diagnostic, never a garbage curve.
 
-Checked every ``check_every`` steps (and at every record) by both engines with the same rules:
+Checked every ``check_every`` steps, at step 1 and at every record by both engines with the same rules:
 non-finite positions, velocities or forces; an overlap larger than ``max_overlap_fraction`` of the
 smaller radius; kinetic energy above ``energy_growth_factor`` times the reference energy
 (initial kinetic + elastic energy plus the magnitude of the work put in by gravity and by moving
@@ -23,8 +23,13 @@ class StabilityMonitor:
         self.initial_energy = None
 
     def reference_energy(self, scene, kinetic: float, elastic: float) -> float:
-        if self.initial_energy is None:
+        # initial overlaps become contacts during step 1 (their forces are those of the initial
+        # positions): the initial energy is the kinetic energy of step 0 plus the elastic one of step 1
+        if scene.step == 0:
+            self.initial_kinetic = kinetic
             self.initial_energy = kinetic + elastic
+        elif scene.step == 1:
+            self.initial_energy = max(self.initial_energy, self.initial_kinetic + elastic)
         e = scene.energy
         return self.initial_energy + abs(e.get("gravity_work", 0.0)) + abs(e.get("boundary_work", 0.0)) + 1e-300
 

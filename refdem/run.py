@@ -86,7 +86,7 @@ def run_resolved(resolved: ResolvedRun, out_path, *, progress: bool = True) -> P
             if scene.step % every == 0 or last:
                 energies = recorder(scene)
                 monitor.check(scene, *energies)
-            elif scene.step % monitor.check_every == 0:
+            elif scene.step % monitor.check_every == 0 or scene.step == 1:
                 monitor.check(scene, kinetic_energy(scene.bodies), sum(elastic_energies(scene)[:2]))
             if _time.perf_counter() > deadline:
                 status, message = "timeout", f"wall-clock limit {case.run.timeout_s:g} s reached at step {scene.step}"
