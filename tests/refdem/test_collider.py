@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import Phase, given, settings, strategies as st
 
 from refdem import collider as C
 from refdem.collider import VerletCollider
@@ -382,7 +382,7 @@ def compaction_run(seed: int, n_spheres: int, steps: int, skin: float, mode: str
 
 
 @pytest.mark.parametrize("mode", sorted(MOTION_MODES))
-@settings(max_examples=4, deadline=None)
+@settings(max_examples=4, deadline=None, phases=(Phase.explicit, Phase.reuse, Phase.generate))  # no slow shrinking
 @given(seed=st.integers(0, 2**32 - 1), n_spheres=st.integers(30, 200))
 def test_the_skin_rule_never_misses_a_contact(mode, seed, n_spheres):
     """Slow motion (bounds grow by skin/20 per step): no contact is ever missed, contacts do
