@@ -17,6 +17,9 @@ import numpy as np
 
 from refdem.laws.cundall_strack import accumulate
 
+#: YADE's factor in front of safety * sqrt(m/K) (close to, but not, sqrt(2))
+GSTS_FACTOR = 1.41044
+
 
 class GlobalStiffnessTimeStepper:
     def __init__(self, safety: float, default_dt: float):
@@ -50,7 +53,7 @@ class GlobalStiffnessTimeStepper:
             t2 = b.mass[bodies] / kt[bodies].max(axis=1)
             with np.errstate(divide="ignore"):
                 t2_rot = np.where(kr[bodies] != 0.0, b.inertia[bodies] / kr[bodies], np.inf).min(axis=1)
-            dt = 1.41044 * self.safety * np.sqrt(np.minimum(t2, t2_rot))
+            dt = GSTS_FACTOR * self.safety * np.sqrt(np.minimum(t2, t2_rot))
             self.previous_dt = min(float(dt.min()), 1.05 * self.previous_dt)
             scene.dt = self.previous_dt
             self.computed_once = True

@@ -8,6 +8,7 @@ import refdem.integrator
 import refdem.laws.cundall_strack
 import refdem.physics
 import refdem.scene
+import refdem.timestep
 
 #: every bug ``plant`` knows, with what it breaks
 BUGS = {
@@ -20,6 +21,7 @@ BUGS = {
     "no_ratcheting_correction": "alpha = 1 in the sphere-sphere relative velocity",
     "arm_r": "torque arm r instead of r - un/2",
     "no_shear_rotation": "old shear force not rotated onto the new contact plane",
+    "gsts_sqrt2": "global-stiffness step with sqrt(2) instead of YADE's 1.41044",
     "inertia_half": "sphere inertia 1/2 m R^2 instead of 2/5 m R^2",
 }
 
@@ -62,6 +64,8 @@ def plant(monkeypatch, bug: str) -> None:
         monkeypatch.setattr(refdem.laws.cundall_strack, "torque_arms", lambda r1, r2, un: (r1, r2))
     elif bug == "no_shear_rotation":
         monkeypatch.setattr(refdem.laws.cundall_strack, "rotate", lambda v, o, t: v)
+    elif bug == "gsts_sqrt2":
+        monkeypatch.setattr(refdem.timestep, "GSTS_FACTOR", np.sqrt(2.0))
     elif bug == "damping_sign_flipped":
         monkeypatch.setattr(
             refdem.integrator,

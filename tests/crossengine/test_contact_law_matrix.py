@@ -46,9 +46,10 @@ def tilt(deg):
     return (float(np.cos(t)), 0.0, float(np.sin(t)), 0.0)
 
 
-def case(name, materials, bodies, *, dt, steps, damping=0.0, gravity=(0, 0, 0), overlap=False):
+def case(name, materials, bodies, *, dt, steps, damping=0.0, gravity=(0, 0, 0), overlap=False, gsts=None):
+    step = dict(dt=dt) if gsts is None else dict(dt_factor=gsts, timestepper="global_stiffness")
     return dict(name=name, kind="dynamics", materials=materials, bodies=bodies,
-                numerics=dict(dt=dt, damping=damping, gravity=list(gravity)),
+                numerics=dict(**step, damping=damping, gravity=list(gravity)),
                 run=dict(steps=steps, record_every=1, allow_initial_overlap=overlap))
 
 
@@ -131,6 +132,17 @@ ROWS = {
         ], dt=1e-8, steps=1500),
         "kn_x1.1",
     ),
+    # the global-stiffness time stepper (dt from the contact stiffness, <= 5 % growth per step), on a
+    # sphere that stays in contact: bouncing at this large step (8 steps per impact) would amplify
+    # round-off ~15x per bounce and compare chaos, not formulas; it stops before the slip-to-roll
+    # transition, where stick-slip chatter at this step amplifies round-off to 5e-9
+    "box-sphere sliding, global-stiffness time step": (
+        case("bs-gsts", {"a": SOFT}, [
+            sphere((0, 0, R - 8.2e-7), R, velocity=(1.0, 0.2, 0.0), spin=(0, 0, 10)),
+            box((0, 0, -0.01), (0.2, 0.2, 0.01)),
+        ], dt=None, steps=400, damping=0.1, gravity=(0, 0, -9.81), overlap=True, gsts=0.3),
+        "gsts_sqrt2",
+    ),
 }
 
 
@@ -163,6 +175,7 @@ def test_engines_agree(tmp_path, row):
     ref, yade = run_both(tmp_path, spec)
     assert touched(ref), "the row must exercise a contact"
     diff = worst_relative_difference(ref, yade)
+    diff["dt"] = float(np.max(np.abs(ref.series["dt"] - yade.series["dt"]) / yade.series["dt"]))
     assert max(diff.values()) <= TOLERANCE, diff
 
 
@@ -172,4 +185,5 @@ def test_planted_bug_breaks_agreement(tmp_path, monkeypatch, row):
     plant(monkeypatch, bug)
     ref, yade = run_both(tmp_path, spec)
     diff = worst_relative_difference(ref, yade)
+    diff["dt"] = float(np.max(np.abs(ref.series["dt"] - yade.series["dt"]) / yade.series["dt"]))
     assert max(diff.values()) > 1e3 * TOLERANCE, (bug, diff)
