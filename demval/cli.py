@@ -1,7 +1,7 @@
 """The ``demval`` command line.
 
     demval cases                                   list the bundled cases
-    demval run CASE [--engine ref|yade|both] [--set key.path=value ...] [--out DIR]
+    demval run CASE [--engine ref|yade|both] [--set key.path=value ...] [--out DIR] [--restart FILE]
     demval report [--out DIR] [--engine ...]       every bundled case, then the report
 """
 from __future__ import annotations
@@ -12,7 +12,8 @@ from pathlib import Path
 
 from demval.case import CaseError, list_bundled_cases, load_case
 from demval.engines import ENGINES, run_engine
-from demval.resolve import resolve
+from demval.resolve import RestartError, resolve, resolve_restart
+from demval.results import read_results
 
 
 def _engines(choice: str) -> tuple[str, ...]:
@@ -28,12 +29,10 @@ def cmd_cases(args) -> int:
 
 def cmd_run(args) -> int:
     case = load_case(args.case, args.set or [])
-    resolved = resolve(case)
+    resolved = resolve_restart(case, args.restart) if args.restart else resolve(case)
     worst = 0
     for engine in _engines(args.engine):
         path = run_engine(engine, resolved, args.out, progress=not args.quiet, threads=args.threads)
-        from demval.results import read_results
-
         res = read_results(path)
         print(f"{engine}: {res.status} {res.attrs['steps']} steps in {res.attrs['wall_time_s']:.2f} s -> {path}")
         if res.status != "ok":
@@ -59,6 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--engine", choices=(*ENGINES, "both"), default="ref")
     r.add_argument("--set", action="append", metavar="KEY.PATH=VALUE", help="override a case key (repeatable)")
     r.add_argument("--out", default="out", type=Path, help="output directory (default: out)")
+    r.add_argument("--restart", type=Path, metavar="RESULTS.h5",
+                   help="start from the final state (bodies and contacts) of a results file of either engine")
     r.add_argument("--threads", type=int, default=1, help="YADE threads (results are not reproducible above 1)")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     r.set_defaults(func=cmd_run)
@@ -77,7 +78,7 @@ def main(argv=None) -> int:
     except CaseError as exc:
         print(f"demval: {exc}", file=sys.stderr)
         return 2
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, RestartError) as exc:
         print(f"demval: {exc}", file=sys.stderr)
         return 2
     except Exception as exc:  # the yade bridge's "not installed" error, reported plainly

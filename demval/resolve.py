@@ -116,3 +116,49 @@ def resolve(case, state: dict | None = None, contacts: dict | None = None) -> Re
         skin=skin,
         contacts=contacts,
     )
+
+
+class RestartError(ValueError):
+    """A results file that cannot start the requested case."""
+
+
+#: contact fields a restart needs (the rest are recomputed by the first step)
+RESTART_CONTACT_FIELDS = ("kind", "id1", "id2", "normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force", "contact_point")
+
+
+def restart_state(results) -> tuple[dict, dict | None]:
+    """Body arrays and live contacts of a results file's ``final/`` group (either engine's).
+
+    Pass them to :func:`resolve` to continue that run on any engine: positions, mid-step
+    velocities, orientations and every contact's history (normal of the last update, shear force,
+    frozen stiffnesses) carry over, so a restarted run continues the original step for step.
+    """
+    fin = results.final
+    if not fin or "bodies" not in fin:
+        raise RestartError(f"{results.path}: no final state to restart from (status {results.status})")
+    b = fin["bodies"]
+    state = dict(
+        pos=np.asarray(b["pos"], float), radius=np.asarray(b["radius"], float),
+        half_size=np.asarray(b["half_size"], float), ori=np.asarray(b["orientation"], float),
+        vel=np.asarray(b["vel"], float), angvel=np.asarray(b["angvel"], float),
+        material=np.asarray(b["material"], np.int64), blocked=np.asarray(b["blocked"], bool),
+    )
+    c = fin.get("contacts") or {}
+    contacts = {k: np.asarray(c[k]) for k in RESTART_CONTACT_FIELDS if k in c} if len(c.get("id1", ())) else None
+    return state, contacts
+
+
+def resolve_restart(case, results_path) -> ResolvedRun:
+    """``case`` continued from the final state of the results file at ``results_path``."""
+    from demval.results import read_results
+
+    res = read_results(results_path)
+    if res.attrs.get("case_name") != case.name:
+        raise RestartError(f"{results_path}: results of case {res.attrs.get('case_name')!r}, not {case.name!r}")
+    state, contacts = restart_state(res)
+    if len(state["pos"]) != len(case.bodies):
+        raise RestartError(f"{results_path}: {len(state['pos'])} bodies, the case has {len(case.bodies)}")
+    resolved = resolve(case, state, contacts)
+    if case.numerics.timestepper == "fixed" and case.numerics.dt is None:
+        resolved.dt = float(res.final["dt"])  # the same step as the run it continues
+    return resolved

@@ -87,3 +87,19 @@ def test_time_step_past_critical_is_unstable_with_a_diagnostic(tmp_path):
     msg = res.attrs["message"]
     assert msg.startswith("step ") and ("kinetic energy" in msg or "overlaps" in msg), msg
     assert res.attrs["steps"] < 10
+
+
+def test_cli_restart_continues_a_run(tmp_path):
+    base = ["run", "oblique-box-sliding", "--quiet", "--set"]
+    assert main([*base, "run.steps=1600", "--out", str(tmp_path / "full")]) == 0
+    assert main([*base, "run.steps=800", "--out", str(tmp_path / "a")]) == 0
+    first = tmp_path / "a" / "oblique-box-sliding" / "ref.h5"
+    assert main([*base, "run.steps=800", "--out", str(tmp_path / "b"), "--restart", str(first)]) == 0
+    full = read_results(tmp_path / "full" / "oblique-box-sliding" / "ref.h5")
+    cont = read_results(tmp_path / "b" / "oblique-box-sliding" / "ref.h5")
+    assert np.array_equal(cont.bodies["vel"][1:], full.bodies["vel"][801:])  # same engine: bit for bit
+
+
+def test_cli_restart_from_a_missing_file_is_exit_2(tmp_path, capsys):
+    assert main(["run", "impact-head-on", "--quiet", "--restart", str(tmp_path / "nope.h5")]) == 2
+    assert "nope.h5" in capsys.readouterr().err
