@@ -8,8 +8,7 @@ into the results file of :mod:`demval.results` with refdem's series names and co
 results series              from YADE
 ==========================  ===============================================================
 time, step, dt              recorder (step = O.iter + 1 in the last engine)
-kinetic_energy              runner, from the body states, over all bodies (refdem counts free
-                            DOFs only: the two differ only while blocked bodies move)
+kinetic_energy              runner, from the body states, free DOFs only (as refdem)
 elastic_energy_*            runner, ½|Fn|²/kn and ½|Fs|²/ks of the live contacts
 friction_dissipation        ``O.energy['plastDissip']`` (the same formula as refdem)
 damping_dissipation         ``O.energy['nonviscDamp']`` (YADE's estimate λ dt Σ|v||f+mg|, *not*

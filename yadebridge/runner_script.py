@@ -45,9 +45,10 @@ Records (the state after ``step`` completed steps, i.e. what YADE holds after ``
     are taken at step 0, whenever ``step % record_every == 0``, at the final step and at the step
     where a monitor fired. Series (one value per record, see :data:`SERIES_KEYS`):
 
-    * ``kinetic_energy`` = Σ_b ½ m_b v_b·v_b + ½ ω_b'·(I_b ω_b') over *all* bodies, ω' = ω in the
-      body frame and I_b the principal inertia (:func:`kinetic_energy`). Bodies with zero mass add
-      nothing; fixed boxes have a mass (8 e_x e_y e_z ρ) and count as soon as they move.
+    * ``kinetic_energy`` = Σ_b ½ m_b v_b·v_b + ½ ω_b'·(I_b ω_b'), ω' = ω in the body frame and I_b
+      the principal inertia (:func:`kinetic_energy`), with the velocity components of blocked DOFs
+      set to zero first, as refdem counts it: imposed motions (driven walls) are not kinetic energy
+      of the sample.
     * ``elastic_energy_normal`` = Σ ½ |Fn|²/kn and ``elastic_energy_shear`` = Σ ½ |Fs|²/ks over
       real contacts (:func:`elastic_energies`), with the forces held by the contacts (computed in
       the step just done). At step 0 no normal force exists yet: the normal part is then
@@ -854,8 +855,10 @@ class Run:
         """Read the state; return (series, energies, bodies, contacts)."""
         bodies = body_arrays(self.O, with_forces=not initial)
         contacts = contact_arrays(self.O)
-        e_tr, e_rot = kinetic_energy(self.mass, self.inertia, bodies["vel"], bodies["angvel"],
-                                     bodies["orientation"])
+        # as refdem: only free DOFs count, imposed motions are the boundary's business
+        m = self.monitor
+        e_tr, e_rot = kinetic_energy(self.mass, self.inertia, np.where(m.blocked_lin, 0.0, bodies["vel"]),
+                                     np.where(m.blocked_rot, 0.0, bodies["angvel"]), bodies["orientation"])
         fn = contacts["fn"]
         if initial:   # no law has run yet: Fn = kn max(un, 0) n from the current overlap
             fn = (contacts["kn"] * np.maximum(contacts["un"], 0.0))[:, None] * contacts["normal"]

@@ -36,9 +36,9 @@ def sphere(center, radius, material="a", velocity=(0, 0, 0), spin=(0, 0, 0), **e
                 velocity=list(velocity), angular_velocity=list(spin), **extra)
 
 
-def box(center, half, material="a", orientation=(1, 0, 0, 0)):
+def box(center, half, material="a", orientation=(1, 0, 0, 0), velocity=(0, 0, 0)):
     return dict(shape="box", center=list(center), half_size=list(half), material=material,
-                orientation=list(orientation), fixed=True)
+                orientation=list(orientation), fixed=True, velocity=list(velocity))
 
 
 def tilt(deg):
@@ -132,6 +132,14 @@ ROWS = {
         ], dt=1e-8, steps=1500),
         "kn_x1.1",
     ),
+    # a plate driven at imposed velocity (all DOFs blocked, YADE keeps its velocity) pushes a sphere
+    "box-sphere driven plate": (
+        case("bs-driven", {"a": SOFT}, [
+            sphere((0, 0, R + 1e-6), R, velocity=(0.0, 0.0, -0.05)),
+            box((0, 0, -0.01), (0.2, 0.2, 0.01), velocity=(0.02, 0.0, 0.1)),
+        ], dt=5e-6, steps=800),
+        "kn_x1.1",
+    ),
     # the global-stiffness time stepper (dt from the contact stiffness, <= 5 % growth per step), on a
     # sphere that stays in contact: bouncing at this large step (8 steps per impact) would amplify
     # round-off ~15x per bounce and compare chaos, not formulas; it stops before the slip-to-roll
@@ -176,6 +184,9 @@ def test_engines_agree(tmp_path, row):
     assert touched(ref), "the row must exercise a contact"
     diff = worst_relative_difference(ref, yade)
     diff["dt"] = float(np.max(np.abs(ref.series["dt"] - yade.series["dt"]) / yade.series["dt"]))
+    for name in ("kinetic_energy", "elastic_energy_normal", "friction_dissipation"):
+        scale = max(float(np.max(np.abs(yade.series[name]))), 1e-300)
+        diff[name] = float(np.max(np.abs(ref.series[name] - yade.series[name]))) / scale
     assert max(diff.values()) <= TOLERANCE, diff
 
 
