@@ -100,6 +100,7 @@ def job_from_resolved(resolved, output_dir) -> dict:
             },
         },
         "output_dir": str(Path(output_dir).resolve()),
+        **({"lab": resolved.extra["lab"]} if "lab" in resolved.extra else {}),
     }
 
 
@@ -119,7 +120,9 @@ def _series(records: dict) -> dict[str, np.ndarray]:
         "boundary_work": np.full(n, np.nan),
         "n_contacts": np.asarray(records.get("n_contacts", np.zeros(n)), np.int64),
     }
-    out.update({k: np.asarray(v, float) for k, v in records.items() if k.startswith("yade_energy_")})
+    # everything else the runner records (laboratory series, YADE's energy keys) passes through
+    body_keys = {"pos", "vel", "angvel", "force", "torque", "orientation"}
+    out.update({k: np.asarray(v) for k, v in records.items() if k not in out and k not in body_keys and np.ndim(v) == 1})
     return out
 
 
