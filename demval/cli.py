@@ -11,8 +11,9 @@ import sys
 from pathlib import Path
 
 from demval.case import CaseError, list_bundled_cases, load_case
-from demval.engines import ENGINES, run_engine
-from demval.resolve import RestartError, resolve, resolve_restart
+from demval.engines import ENGINES, resolve_case, run_engine
+from demval.lab import SampleError
+from demval.resolve import RestartError
 from demval.results import read_results
 
 
@@ -29,7 +30,7 @@ def cmd_cases(args) -> int:
 
 def cmd_run(args) -> int:
     case = load_case(args.case, args.set or [])
-    resolved = resolve_restart(case, args.restart) if args.restart else resolve(case)
+    resolved = resolve_case(case, args.out, restart=args.restart, progress=not args.quiet)
     worst = 0
     for engine in _engines(args.engine):
         path = run_engine(engine, resolved, args.out, progress=not args.quiet, threads=args.threads)
@@ -78,7 +79,7 @@ def main(argv=None) -> int:
     except CaseError as exc:
         print(f"demval: {exc}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, RestartError) as exc:
+    except (FileNotFoundError, RestartError, SampleError) as exc:
         print(f"demval: {exc}", file=sys.stderr)
         return 2
     except Exception as exc:  # the yade bridge's "not installed" error, reported plainly

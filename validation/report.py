@@ -18,8 +18,7 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from demval.case import list_bundled_cases, load_case  # noqa: E402
-from demval.engines import run_engine  # noqa: E402
-from demval.resolve import resolve  # noqa: E402
+from demval.engines import resolve_case, run_engine  # noqa: E402
 from demval.results import read_results  # noqa: E402
 from validation.analytic import reference_for  # noqa: E402
 
@@ -67,7 +66,7 @@ def build_report(out: Path, engines=("ref", "yade"), progress: bool = True) -> P
     names = list_bundled_cases()
     for name in tqdm(names, desc="cases", disable=not progress):
         case = load_case(name)
-        resolved = resolve(case)
+        resolved = resolve_case(case, runs, progress=progress)
         results = {e: read_results(run_engine(e, resolved, runs, progress=progress)) for e in engines}
         row = dict(name=name, kind=case.kind, sha=case.sha256()[:12], seed=case.seed, engines={})
         for e, res in results.items():

@@ -1,0 +1,286 @@
+"""Laboratory tests: generate a sample, prepare it once, load it on each engine from the same state.
+
+The seed paper's procedure (its Sect. 4.1, YADE's GenTriaxialTest): a random, non-overlapping
+cloud of spheres in a box larger than the target, compacted isotropically to a confining stress
+(with a compaction friction: 0 gives the densest sample) by servo-controlled walls or by radius
+growth. Here the *preparation* stages of a case (``prepare = true``) run once, on refdem; the
+packing (spheres, walls and contacts with their history) is saved and every engine runs the
+remaining stages from that very state (:func:`demval.resolve.restart_state`).
+
+Walls are six fixed boxes, body ids 0-5 in TriaxialStressController's order (left, right,
+bottom, top, back, front), followed by the spheres. The sample occupies [0, w] x [0, h] x [0, d];
+in the biaxial test the spheres lie in z = 0 with DOFs ``zXY`` blocked and the z walls stand idle
+at z = +-depth/2 with depth = 1 m, so that stresses are forces per unit length.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from demval.resolve import ResolvedRun, build_scene, material_table, restart_state
+from refdem.scene import blocked_mask, pwave_time_step
+
+WALL_NAMES = ("left", "right", "bottom", "top", "back", "front")
+BIAXIAL_DEPTH = 1.0
+#: solid fraction above which random insertion is hopeless
+MAX_CLOUD_FRACTION = {"triaxial": 0.3, "biaxial": 0.45}  # random sequential insertion jams near 0.38 (3D) and 0.55 (2D)
+
+
+class SampleError(ValueError):
+    """The sample cannot be generated as asked (the message says why and what to change)."""
+
+
+# --- access to the case's laboratory sections ------------------------------------------------------
+def sample_of(case):
+    return getattr(case, "sample", None) or case.sections["sample"]
+
+
+def stages_of(case):
+    return tuple(getattr(case, "stages", None) or case.sections["stages"])
+
+
+def _get(obj, name, default=None):
+    return obj.get(name, default) if isinstance(obj, dict) else getattr(obj, name, default)
+
+
+# --- the cloud ------------------------------------------------------------------------------------
+def draw_radii(sample, rng: np.random.Generator) -> np.ndarray:
+    """Radii from a mean and a uniform spread, or from sieve fractions (by volume), largest first."""
+    n = int(_get(sample, "count"))
+    sieve = _get(sample, "sieve")
+    if sieve:
+        r = np.array([row[0] for row in sieve], float)
+        frac = np.array([row[1] for row in sieve], float)
+        # number fractions from volume fractions: n_i ~ f_i / r_i^3
+        weights = frac / r**3
+        counts = np.floor(n * weights / weights.sum()).astype(int)
+        counts[np.argmax(frac)] += n - counts.sum()
+        radii = np.repeat(r, counts)
+    else:
+        mean, spread = float(_get(sample, "radius")), float(_get(sample, "radius_spread", 0.0))
+        radii = mean * (1.0 + spread * rng.uniform(-1.0, 1.0, n))
+    return np.sort(radii)[::-1]
+
+
+def random_cloud(radii: np.ndarray, box, rng: np.random.Generator, planar: bool = False, max_tries: int = 2000) -> np.ndarray:
+    """Non-overlapping random centres inside ``box`` (spheres entirely inside), largest first.
+
+    Random sequential insertion with a hash grid of cell size 2 r_max. ``planar``: z = 0 (discs).
+    Raises :class:`SampleError` when a sphere finds no room after ``max_tries`` attempts.
+    """
+    box = np.asarray(box, float)
+    cell = 2.0 * radii.max()
+    grid: dict[tuple, list[int]] = {}
+    pos = np.zeros((len(radii), 3))
+    for i, r in enumerate(radii):
+        lo, hi = np.full(3, r), box - r
+        if planar:
+            lo[2] = hi[2] = 0.0
+        if np.any(hi < lo):
+            raise SampleError(f"a sphere of radius {r:g} m does not fit in the sample box {box.tolist()}")
+        for _ in range(max_tries):
+            x = rng.uniform(lo, hi)
+            key = tuple((x // cell).astype(int))
+            near = [
+                j
+                for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in ((0,) if planar else (-1, 0, 1))
+                for j in grid.get((key[0] + dx, key[1] + dy, key[2] + dz), ())
+            ]
+            if not near or np.all(np.linalg.norm(pos[near] - x, axis=1) >= radii[near] + r):
+                pos[i] = x
+                grid.setdefault(key, []).append(i)
+                break
+        else:
+            raise SampleError(
+                f"no room for sphere {i} of {len(radii)} after {max_tries} tries: enlarge sample.box or reduce sample.count"
+            )
+    return pos
+
+
+def _cloud_fraction(radii, box, planar) -> float:
+    if planar:
+        return float(np.sum(np.pi * radii**2) / (box[0] * box[1]))
+    return float(np.sum(4.0 / 3.0 * np.pi * radii**3) / np.prod(box))
+
+
+# --- walls and the initial state ---------------------------------------------------------------------
+def wall_boxes(size, thickness: float, planar: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Centres and half sizes of the 6 walls around [0,w]x[0,h]x[0,d] (planar: z walls at +-depth/2).
+
+    Wall faces are 1.5 x the sample size (as YADE's aabbWalls) so that a moving wall never lets a
+    sphere out at the edges.
+    """
+    w, h = size[0], size[1]
+    d = BIAXIAL_DEPTH if planar else size[2]
+    zc = 0.0 if planar else d / 2
+    c = np.array([w / 2, h / 2, zc])
+    ext = 1.5 * np.array([w, h, d]) / 2
+    t = thickness / 2
+    centres, halves = [], []
+    for axis in range(3):
+        lo_face = -d / 2 if (planar and axis == 2) else 0.0
+        hi_face = lo_face + (w, h, d)[axis]
+        for face, sign in ((lo_face, -1.0), (hi_face, 1.0)):
+            centre = c.copy()
+            centre[axis] = face + sign * t
+            half = ext.copy()
+            half[axis] = t
+            centres.append(centre)
+            halves.append(half)
+    return np.array(centres), np.array(halves)
+
+
+def initial_state(case) -> dict:
+    """Walls (ids 0-5) and a random cloud of spheres, as the body arrays of :mod:`demval.resolve`."""
+    sample = sample_of(case)
+    planar = case.kind == "biaxial"
+    rng = np.random.default_rng(case.seed)
+    size = list(map(float, _get(sample, "box")))
+    box = np.array(size + [0.0]) if planar else np.array(size)
+    radii = draw_radii(sample, rng)
+    frac = _cloud_fraction(radii, box, planar)
+    if frac > MAX_CLOUD_FRACTION[case.kind]:
+        raise SampleError(
+            f"{case.source or case.name}: sample.box {size} is too small for {len(radii)} spheres: solid fraction "
+            f"{frac:.3f} > {MAX_CLOUD_FRACTION[case.kind]} (enlarge sample.box or reduce sample.count / sample.radius)"
+        )
+    pos = random_cloud(radii, box, rng, planar=planar)
+    materials = material_table(case)
+    index = {name: i for i, name in enumerate(materials.names)}
+    mat = index[_get(sample, "material")]
+    wall_mat = index[_get(sample, "wall_material") or _get(sample, "material")]
+    wc, wh = wall_boxes(size if not planar else size + [BIAXIAL_DEPTH], float(_get(sample, "wall_thickness", 0.01)), planar)
+    n_w, n_s = len(wc), len(radii)
+    n = n_w + n_s
+    blocked = np.zeros((n, 6), bool)
+    blocked[:n_w] = True
+    if planar:
+        blocked[n_w:] = blocked_mask("zXY")
+    return dict(
+        pos=np.concatenate((wc, pos)),
+        radius=np.concatenate((np.zeros(n_w), radii)),
+        half_size=np.concatenate((wh, np.zeros((n_s, 3)))),
+        ori=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+        vel=np.zeros((n, 3)),
+        angvel=np.zeros((n, 3)),
+        material=np.concatenate((np.full(n_w, wall_mat), np.full(n_s, mat))).astype(np.int64),
+        blocked=blocked,
+    )
+
+
+# --- the protocol --------------------------------------------------------------------------------------
+def _control(axis_spec):
+    if axis_spec is None:
+        return ["idle", 0.0]
+    kind = _get(axis_spec, "kind")
+    if kind is None:  # a plain {"stress": x} / {"strain_rate": x} table
+        (kind, value), = dict(axis_spec).items()
+    else:
+        value = _get(axis_spec, "value")
+    return [str(kind), float(value)]
+
+
+def stage_dict(stage, planar: bool) -> dict:
+    stop = _get(stage, "stop")
+    out = {
+        "name": _get(stage, "name"),
+        "control": [_control(_get(stage, "x")), _control(_get(stage, "y")), ["idle", 0.0] if planar else _control(_get(stage, "z"))],
+        "method": _get(stage, "method", "walls"),
+        "max_vel": float(_get(stage, "max_vel", 1.0)),
+        "stress_damping": float(_get(stage, "stress_damping", 0.25)),
+        "strain_damping": float(_get(stage, "strain_damping", 0.99)),
+        "max_multiplier": float(_get(stage, "max_multiplier", 1.001)),
+        "final_max_multiplier": float(_get(stage, "final_max_multiplier", 1.00001)),
+        "record_every": int(_get(stage, "record_every", 100)),
+        "stop": {k: _get(stop, k) for k in ("max_steps", "steps", "axial_strain", "unbalanced", "stress_tolerance")},
+    }
+    phi = _get(stage, "friction_deg")
+    if phi is not None:
+        out["friction_deg"] = float(phi)
+    return out
+
+
+def lab_dict(case, stages) -> dict:
+    planar = case.kind == "biaxial"
+    sample = sample_of(case)
+    return {
+        "kind": case.kind,
+        "walls": {name: i for i, name in enumerate(WALL_NAMES)},
+        "thickness": float(_get(sample, "wall_thickness", 0.01)),
+        "stress_update_every": int(_get(case.numerics, "stress_update_every", 10) or 10),
+        "stages": [stage_dict(s, planar) for s in stages],
+    }
+
+
+def resolved_lab(case, state: dict, contacts, stages) -> ResolvedRun:
+    """A resolved run of ``stages`` from ``state`` (walls first, then spheres)."""
+    materials = material_table(case)
+    num = case.numerics
+    scene = build_scene(state, materials, 1.0, num)
+    skin = num.skin * float(scene.bodies.radius[scene.bodies.is_sphere].min())
+    if num.dt is not None:
+        dt, safety = float(num.dt), 0.8
+    else:
+        dt, safety = float(num.dt_factor) * pwave_time_step(scene.bodies, materials), float(num.dt_factor)
+    return ResolvedRun(
+        case=case, materials=materials, state=state, dt=dt, steps=None, duration=None,
+        timestepper=num.timestepper, safety=safety, skin=skin, contacts=contacts,
+        extra={"lab": lab_dict(case, stages)},
+    )
+
+
+def split_stages(case):
+    stages = stages_of(case)
+    prep = tuple(s for s in stages if _get(s, "prepare", False))
+    rest = tuple(s for s in stages if not _get(s, "prepare", False))
+    return prep, rest
+
+
+def packing_key(case) -> str:
+    """Hash of everything the packing depends on: materials, sample, numerics, seed, preparation stages."""
+    d = case.to_dict()
+    prep = [s for s in d.get("stages", []) if s.get("prepare")]
+    key = {k: d.get(k) for k in ("kind", "seed", "materials", "sample", "numerics")}
+    key["stages"] = prep
+    return hashlib.sha256(json.dumps(key, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def prepare_packing(case, out_dir, *, progress: bool = True) -> Path:
+    """Run the preparation stages once on refdem (or reuse the packing made with the same key)."""
+    from demval.results import read_results
+    from refdem.run import run_resolved
+
+    # the file name carries the key: a packing is reused only for the very same preparation
+    path = Path(out_dir) / case.name / f"packing-{packing_key(case)[:16]}.h5"
+    if path.exists():
+        try:
+            if read_results(path).status == "ok":
+                return path
+        except OSError:
+            pass
+    prep, _ = split_stages(case)
+    state = initial_state(case)
+    if not prep:
+        raise SampleError(f"{case.source or case.name}: no preparation stage (prepare = true) to build the packing")
+    path = run_resolved(resolved_lab(case, state, None, prep), path, progress=progress)
+    res = read_results(path)
+    if res.status != "ok":
+        raise SampleError(f"{case.name}: preparing the packing ended {res.status}: {res.attrs['message']}")
+    return path
+
+
+def resolve_loading(case, packing_path) -> ResolvedRun:
+    """The non-preparation stages of ``case``, from the saved packing."""
+    from demval.results import read_results
+
+    state, contacts = restart_state(read_results(packing_path))
+    _, rest = split_stages(case)
+    return resolved_lab(case, state, contacts, rest)
+
+
+def is_lab(case) -> bool:
+    return case.kind in ("triaxial", "biaxial")
