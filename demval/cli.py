@@ -3,6 +3,7 @@
     demval cases                                   list the bundled cases
     demval run CASE [--engine ref|yade|both] [--set key.path=value ...] [--out DIR] [--restart FILE]
     demval report [--out DIR] [--engine ...]       every bundled case, then the report
+    demval vtk RESULTS.h5 DIR [--every N]          ParaView files of a run
 """
 from __future__ import annotations
 
@@ -50,6 +51,13 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_vtk(args) -> int:
+    from validation.vtk import write_series
+
+    print(write_series(args.results, args.directory, every=args.every))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="demval", description="DEM verification: refdem beside YADE")
     sub = p.add_subparsers(dest="command", required=True)
@@ -69,6 +77,11 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--engine", choices=(*ENGINES, "both"), default="both")
     rep.add_argument("--quiet", action="store_true")
     rep.set_defaults(func=cmd_report)
+    v = sub.add_parser("vtk", help="ParaView files (.vtu per record, .pvd series, walls) from a results file")
+    v.add_argument("results", type=Path)
+    v.add_argument("directory", type=Path)
+    v.add_argument("--every", type=int, default=1)
+    v.set_defaults(func=cmd_vtk)
     return p
 
 

@@ -103,3 +103,9 @@ def test_cli_restart_continues_a_run(tmp_path):
 def test_cli_restart_from_a_missing_file_is_exit_2(tmp_path, capsys):
     assert main(["run", "impact-head-on", "--quiet", "--restart", str(tmp_path / "nope.h5")]) == 2
     assert "nope.h5" in capsys.readouterr().err
+
+
+def test_cli_vtk_writes_a_series(tmp_path):
+    assert main(["run", "impact-head-on", "--out", str(tmp_path), "--quiet", "--set", "run.steps=20"]) == 0
+    assert main(["vtk", str(tmp_path / "impact-head-on" / "ref.h5"), str(tmp_path / "vtk"), "--every", "5"]) == 0
+    assert (tmp_path / "vtk" / "spheres.pvd").exists() and (tmp_path / "vtk" / "final.vtu").exists()
