@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from .kinds import get_kind, kind_names
 from .model import case_table
-from .schema import REQUIRED, Key, Table, TableList, TableMap, show
+from .schema import REQUIRED, Key, Refused, Table, TableList, TableMap, join, show
 
 __all__ = ["render_reference", "BEGIN", "END"]
 
@@ -42,8 +42,10 @@ def _row(entry, table: Table) -> str:
                  f"`{allowed}`" if allowed else "-", meaning)
     else:
         what = {TableMap: "tables", TableList: "array of tables", Table: "table"}[type(entry)]
-        cells = (f"`{entry.name}`", what, "-", "required" if entry.required else "optional",
-                 f"see `{entry.title}`", f"See `{entry.title}` below.")
+        title = entry.item.title if isinstance(entry, TableList) else entry.title
+        given = "required" if entry.required else "-" if getattr(entry, "nullable", False) \
+            else "optional"
+        cells = (f"`{entry.name}`", what, "-", given, f"see `{title}`", f"See `{title}` below.")
     return "| " + " | ".join(_cell(c) for c in cells) + " |"
 
 
@@ -55,21 +57,96 @@ def _table(title: str, table: Table, doc: str) -> list[str]:
     return lines
 
 
-def render_reference(kind: str = "dynamics") -> str:
-    """Markdown tables for every section of a case of ``kind``, then the list of kinds."""
-    root = case_table(kind)
+def _subtables(table: Table) -> list[Table]:
+    """The tables inside ``table``, depth first, each once (tables sharing their entries, such
+    as the per-axis tables of a stage, count as one)."""
+    out: list[Table] = []
+    for entry in table.entries:
+        sub = entry.item if isinstance(entry, (TableMap, TableList)) else entry
+        if isinstance(sub, Table):
+            out.append(sub)
+            out += _subtables(sub)
+    return out
+
+
+def _render_tables(tables: list[Table], seen: set) -> list[str]:
+    """Reference tables of ``tables`` not rendered yet; tables with the same entries share one
+    table, headed by all their titles."""
+    lines: list[str] = []
+    for t in tables:
+        if id(t.entries) in seen:
+            continue
+        seen.add(id(t.entries))
+        titles = [u.title for u in tables if u.entries is t.entries]
+        titles = list(dict.fromkeys(titles))
+        lines += _table("`, `".join(titles), t, t.doc)
+    return lines
+
+
+def _changes(kind: str) -> list[tuple[str, str]]:
+    """(key path, change) rows: how ``kind`` reads the core tables differently."""
+    core = {e.name: e for e in case_table(None).entries}
+    rows: list[tuple[str, str]] = []
+
+    def compare(new, old, path: str) -> None:
+        if isinstance(new, Refused):
+            rows.append((path, f"not allowed: {new.why}"))
+            return
+        if not isinstance(new, Table) or not isinstance(old, Table):
+            return
+        if new.required != old.required:
+            rows.append((path, "required" if new.required else "optional"))
+        old_names = set(old.names())
+        for e in new.entries:
+            where = join(path, e.name)
+            if e.name not in old_names:
+                allowed = f", `{e.allowed()}`" if isinstance(e, Key) and e.allowed() else ""
+                rows.append((where, f"added: {e.type.name}, default {_default(e)}{allowed}. "
+                                    f"{e.doc}"))
+            else:
+                compare(e, old.entry(e.name), where)
+
+    for new in get_kind(kind).replaces:
+        compare(new, core[new.name], new.name)
+    return rows
+
+
+def render_reference(kind: str | None = None) -> str:
+    """Markdown tables of the case-file keys.
+
+    ``kind=None``: the core tables, the list of kinds, then for each other kind its changes to
+    the core tables and its own sections. ``kind="dynamics"`` (or another name): the tables of
+    a case of that kind.
+    """
+    root = case_table(kind or "dynamics")
+    seen: set = set()
     lines = _table("top level", root, "")
-    for entry in root.entries:
-        if isinstance(entry, (TableMap, TableList)):
-            lines += _table(entry.item.title, entry.item, entry.item.doc)
-        elif isinstance(entry, Table):
-            lines += _table(entry.title, entry, entry.doc)
+    lines += _render_tables(_subtables(root), seen)
+    if kind is not None:
+        return "\n".join(lines) + "\n"
     lines += ["### Kinds", ""]
     for name in kind_names():
         k = get_kind(name)
         extra = ", ".join(f"`{s.title}`" for s in k.sections) or "no extra section"
         lines.append(f"- `{name}` ({extra}): {k.doc}")
-    return "\n".join(lines) + "\n"
+    lines.append("")
+    groups: dict[tuple, list[str]] = {}
+    for name in kind_names():
+        groups.setdefault(tuple(_changes(name)), []).append(name)
+    for rows, names in groups.items():
+        if not rows:
+            continue
+        lines += [f"### Kinds {', '.join(f'`{n}`' for n in names)}: changes to the core tables",
+                  "", "| key | change |", "|---|---|"]
+        lines += [f"| `{_cell(key)}` | {_cell(change)} |" for key, change in rows] + [""]
+    for name in kind_names():
+        sections = get_kind(name).sections
+        tables: list[Table] = []
+        for section in sections:
+            top = section.item if isinstance(section, (TableMap, TableList)) else section
+            tables += [top] + _subtables(top)
+        lines += _render_tables(tables, seen)
+    return "\n".join(lines).rstrip("\n") + "\n"
 
 
 if __name__ == "__main__":

@@ -2,9 +2,10 @@
 
 Each section of a case file has a dataclass (:class:`Material`, :class:`Body`,
 :class:`Numerics`, :class:`RunSettings`, :class:`Monitors`) and a :class:`~.schema.Table`
-describing its keys (``MATERIAL``, ``BODY``, ...). :meth:`Case.from_dict` validates a raw
-dict (as read by ``tomllib``) against them; :meth:`Case.to_dict` writes the resolved case back
-with every default filled in, so ``Case.from_dict(case.to_dict()) == case``.
+describing its keys (``MATERIAL``, ``BODY``, ...); the sections of the laboratory kinds
+(``[sample]``, ``[[stages]]``) are in :mod:`demval.case.laboratory`. :meth:`Case.from_dict`
+validates a raw dict (as read by ``tomllib``) against them; :meth:`Case.to_dict` writes the
+resolved case back with every default filled in, so ``Case.from_dict(case.to_dict()) == case``.
 
 Every key, its unit, default and allowed range is listed in ``docs/cases.md`` (generated from
 this module by ``python -m demval.case.docs``).
@@ -24,8 +25,8 @@ from typing import Any
 from .errors import CaseError, Invalid, display_path
 from .kinds import CORE_KEYS, get_kind, kind_names
 from .schema import (BOOL, DOFS, FLOAT, INT, STRING, STRING_OR_BOOL, VEC3, VEC4, Choice, DofString,
-                     Each, Interval, Key, Pattern, Table, TableList, TableMap, UnitQuaternion,
-                     index, join, show)
+                     Each, Interval, Key, Pattern, Refused, Table, TableList, TableMap,
+                     UnitQuaternion, index, join, show)
 
 __all__ = ["Material", "Body", "Numerics", "RunSettings", "Monitors", "Case", "case_table",
            "MATERIAL", "BODY", "NUMERICS", "RUN", "MONITORS", "AUTO_RECORD_MAX_BODIES"]
@@ -116,6 +117,9 @@ class Numerics:
     """Time integration (YADE ``NewtonIntegrator``, ``GlobalStiffnessTimeStepper``).
 
     Exactly one of ``dt`` and ``dt_factor`` is set (the other is None).
+    ``stress_update_every`` is the wall-servo refresh interval of the laboratory kinds (YADE
+    ``TriaxialStressController.computeStressStrainInterval = stiffnessUpdateInterval``); None
+    for the other kinds.
     """
 
     dt: float | None
@@ -125,11 +129,16 @@ class Numerics:
     damp_gravity: bool
     gravity: Vec3
     skin: float
+    stress_update_every: int | None = None
 
 
 @dataclass(frozen=True)
 class RunSettings:
-    """Run length and recording. Exactly one of ``duration`` and ``steps`` is set."""
+    """Run length and recording.
+
+    Exactly one of ``duration`` and ``steps`` is set, except for the laboratory kinds, whose
+    stages set the length (both None; each stage has its own ``record_every`` too).
+    """
 
     duration: float | None
     steps: int | None
@@ -157,7 +166,11 @@ def _field_names(cls: type) -> tuple[str, ...]:
 
 
 def _plain(obj: Any) -> Any:
-    """Dataclasses, tuples and dicts as JSON types; None-valued fields are left out."""
+    """Dataclasses, tuples and dicts as JSON types; None-valued fields are left out.
+
+    A dataclass with a ``to_dict()`` method is written by it (e.g. ``AxisControl`` as
+    ``{"stress": 1e4}``, the way the file says it).
+    """
     if isinstance(obj, _SCALARS):
         return obj
     if isinstance(obj, (tuple, list)):
@@ -165,6 +178,8 @@ def _plain(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {k: _plain(v) for k, v in obj.items()}
     if dataclasses.is_dataclass(obj):
+        if hasattr(obj, "to_dict"):
+            return _plain(obj.to_dict())
         values = ((name, getattr(obj, name)) for name in _field_names(type(obj)))
         return {k: _plain(v) for k, v in values if v is not None}
     raise TypeError(f"cannot write {type(obj).__name__} to a case dict")
@@ -180,11 +195,14 @@ class Case:
     seed : int
     materials : dict[str, Material]
     bodies : tuple[Body, ...]
+        Empty for the laboratory kinds (their sample is generated).
     numerics : Numerics
     run : RunSettings
     monitors : Monitors
     sections : dict[str, object]
         Extra sections of the kind (see :mod:`demval.case.kinds`); empty for ``dynamics``.
+        The laboratory kinds have ``"sample"`` (a ``Sample``) and ``"stages"`` (a tuple of
+        ``Stage``), also reachable as :attr:`sample` and :attr:`stages`.
     source : Path or None
         The file the case was read from (not part of equality or of ``sha256``).
     """
@@ -226,10 +244,15 @@ class Case:
         return dataclasses.replace(case, source=source if isinstance(source, Path) else None)
 
     def to_dict(self) -> dict:
-        """The resolved case as plain JSON types, every default filled in."""
+        """The resolved case as plain JSON types, every default filled in.
+
+        Keys the kind refuses (``bodies`` of a laboratory kind) are left out, so the dict
+        reads back to an equal case.
+        """
         d = _plain({f.name: getattr(self, f.name) for f in dataclasses.fields(self)
                     if f.name not in ("sections", "source")})
         d.update(_plain(self.sections))
+        _drop_refused(d, case_table(self.kind))
         return d
 
     def sha256(self) -> str:
@@ -238,11 +261,40 @@ class Case:
         return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
     @property
+    def sample(self) -> Any:
+        """The ``[sample]`` section (``Sample``) of a laboratory kind; None for other kinds."""
+        return self.sections.get("sample")
+
+    @property
+    def stages(self) -> tuple:
+        """The ``[[stages]]`` (tuple of ``Stage``) of a laboratory kind; ``()`` for others."""
+        return self.sections.get("stages", ())
+
+    @property
+    def body_count(self) -> int:
+        """Number of bodies the engines simulate: the listed ones, or for a laboratory kind
+        the sample's spheres plus its 6 walls."""
+        sample = self.sample
+        return len(self.bodies) + (sample.count + 6 if sample is not None else 0)
+
+    @property
     def records_bodies(self) -> bool:
-        """``run.record_bodies`` resolved: "auto" means at most 100 bodies."""
+        """``run.record_bodies`` resolved: "auto" means at most 100 bodies (:attr:`body_count`)."""
         if self.run.record_bodies == "auto":
-            return len(self.bodies) <= AUTO_RECORD_MAX_BODIES
+            return self.body_count <= AUTO_RECORD_MAX_BODIES
         return bool(self.run.record_bodies)
+
+
+def _drop_refused(d: dict, table: Table) -> None:
+    """Remove from ``d`` (in place) the keys that are :class:`Refused` in ``table``, at any
+    depth of nested tables."""
+    for entry in table.entries:
+        if entry.name not in d:
+            continue
+        if isinstance(entry, Refused):
+            del d[entry.name]
+        elif isinstance(entry, Table) and isinstance(d[entry.name], dict):
+            _drop_refused(d[entry.name], entry)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -439,10 +491,14 @@ assert tuple(e.name for e in _CORE_ENTRIES) == CORE_KEYS
 def case_table(kind: str | None) -> Table:
     """The root schema of a case of ``kind`` (core entries plus the kind's sections).
 
-    ``kind=None`` (or an unregistered name) gives the core entries only.
+    ``kind=None`` (or an unregistered name) gives the core entries only. Core entries the kind
+    replaces (``Kind.replaces``) are swapped for its own, in place.
     """
-    sections = get_kind(kind).sections if kind in kind_names() else ()
-    return Table("", title="(top level)", entries=_CORE_ENTRIES + tuple(sections),
+    known = kind in kind_names()
+    sections = get_kind(kind).sections if known else ()
+    replaced = {r.name: r for r in get_kind(kind).replaces} if known else {}
+    core = tuple(replaced.get(e.name, e) for e in _CORE_ENTRIES)
+    return Table("", title="(top level)", entries=core + tuple(sections),
                  build=lambda values, path: _build_case(values, sections))
 
 

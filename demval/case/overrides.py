@@ -7,8 +7,10 @@ not valid TOML, such as ``global_stiffness``, is taken as a string.
 
 A path must exist in the schema of the case's kind; materials and bodies must already exist in
 the file (``--set`` does not create list elements or materials). Setting one key of an
-exactly-one group (``numerics.dt`` / ``numerics.dt_factor``, ``run.duration`` / ``run.steps``)
-removes the other from the file.
+exactly-one group (``numerics.dt`` / ``numerics.dt_factor``, ``run.duration`` / ``run.steps``,
+``stages[i].x.stress`` / ``stages[i].x.strain_rate``, ``sample.radius`` / ``sample.sieve``)
+removes the other from the file. A key the case's kind refuses (``run.steps`` of a
+``triaxial`` case) is refused with the kind's reason.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 from .errors import Invalid
-from .schema import Key, Table, TableList, TableMap, index, join
+from .schema import Key, Refused, Table, TableList, TableMap, index, join
 
 __all__ = ["Override", "OverrideError", "parse_override", "apply_overrides", "path_text"]
 
@@ -139,6 +141,8 @@ def _apply(raw: dict, ov: Override, root: Table) -> None:
                 raise fail(f"unknown key {path_text(here + [seg])} (allowed: "
                            f"{', '.join(node.names())})")
             child = node.entry(seg)
+            if isinstance(child, Refused):  # a key the kind does not use: say why now
+                raise fail(child.refusal(path_text(here + [seg])).detail)
         elif isinstance(node, TableMap):
             if not isinstance(seg, str) or seg not in container:
                 raise fail(f"{path_text(here + [seg])} is not in the file (existing: "

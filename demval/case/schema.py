@@ -26,8 +26,8 @@ from .errors import Invalid
 
 __all__ = [
     "REQUIRED", "ValueType", "FLOAT", "INT", "BOOL", "STRING", "STRING_OR_BOOL", "Vector",
-    "VEC3", "VEC4", "Check", "Interval", "Each", "Choice", "Pattern", "DofString",
-    "UnitQuaternion", "Key", "Table", "TableMap", "TableList", "Node",
+    "VEC3", "VEC4", "Vectors", "Rows", "Check", "Interval", "Each", "Choice", "Pattern",
+    "DofString", "UnitQuaternion", "Key", "Refused", "Table", "TableMap", "TableList", "Node",
     "DOFS", "join", "index", "show", "fmt_number",
 ]
 
@@ -172,6 +172,36 @@ def Vector(n: int) -> ValueType:
 
 VEC3 = Vector(3)
 VEC4 = Vector(4)
+
+
+def Vectors(*lengths: int) -> ValueType:
+    """A list of finite numbers of one of ``lengths`` (e.g. 2 or 3), converted to a tuple."""
+
+    def convert(v: Any) -> tuple[float, ...]:
+        if not isinstance(v, (list, tuple)) or len(v) not in lengths:
+            raise _WrongType
+        return tuple(_finite_float(x) for x in v)
+
+    names = " or ".join("[" + ", ".join(["float"] * n) + "]" for n in lengths)
+    counts = " or ".join(str(n) for n in lengths)
+    return ValueType(names, f"a list of {counts} numbers", convert)
+
+
+def Rows(width: int, what: str) -> ValueType:
+    """A non-empty list of rows, each a list of ``width`` finite numbers; a tuple of tuples.
+
+    ``what`` names a row in messages (``"[radius, volume fraction]"``).
+    """
+
+    def convert(v: Any) -> tuple[tuple[float, ...], ...]:
+        if not isinstance(v, (list, tuple)) or not v:
+            raise _WrongType
+        if not all(isinstance(row, (list, tuple)) and len(row) == width for row in v):
+            raise _WrongType
+        return tuple(tuple(_finite_float(x) for x in row) for row in v)
+
+    name = "[[" + ", ".join(["float"] * width) + "], ...]"
+    return ValueType(name, f"a non-empty list of {what} rows of {width} numbers", convert)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -382,6 +412,37 @@ class Key:
                           path) from None
 
 
+@dataclass(frozen=True)
+class Refused(Key):
+    """A key that a kind does not use: giving it, with any value, is an error saying why.
+
+    A kind puts it in place of a core key (see :attr:`demval.case.kinds.Kind.replaces`); when
+    the key is absent its value is ``default`` (e.g. ``()`` for ``bodies``, None for
+    ``run.steps``), and :meth:`demval.case.model.Case.to_dict` does not write it. The message
+    is ``<path> is not allowed for kind "<kind>": <why>``.
+
+    Attributes
+    ----------
+    kind : str
+        The kind that refuses the key.
+    why : str
+        The reason and what to do instead (``the sample is generated from [sample]``).
+    """
+
+    kind: str = ""
+    why: str = ""
+
+    @property
+    def required(self) -> bool:
+        return False
+
+    def refusal(self, path: str) -> Invalid:
+        return Invalid(f'{path} is not allowed for kind "{self.kind}": {self.why}', path)
+
+    def read(self, raw: Any, path: str) -> Any:
+        raise self.refusal(path)
+
+
 def _expect_table(raw: Any, path: str, title: str) -> dict:
     if not isinstance(raw, dict):
         raise Invalid(f"{path} = {show(raw)} has the wrong type: expected a table {title}", path)
@@ -405,7 +466,11 @@ class Table:
         Pairs of keys of which exactly one must be given (``("dt", "dt_factor")``). A ``--set``
         of one key of a pair removes the other.
     required : bool
-        Whether the table must appear in its parent; if not, a missing table reads as ``{}``.
+        Whether the table must appear in its parent; if not, a missing table reads as ``{}``
+        (or as None when ``nullable``).
+    nullable : bool
+        A missing (optional) table reads as None instead of being built from ``{}``; the
+        parent's ``build`` decides whether it was needed.
     title : str
         How the table is written in TOML (``[numerics]``), for messages and documentation.
     doc : str
@@ -417,6 +482,7 @@ class Table:
     build: Callable[[dict, str], Any] = lambda values, path: values
     exactly_one: tuple[tuple[str, str], ...] = ()
     required: bool = True
+    nullable: bool = False
     title: str = ""
     doc: str = ""
 
@@ -463,6 +529,8 @@ class Table:
                 values[e.name] = e.default
             elif e.required:
                 raise Invalid(f"missing required table {e.title}", where)
+            elif getattr(e, "nullable", False):
+                values[e.name] = None
             else:
                 values[e.name] = e.read({}, where)
         return self.build(values, path)

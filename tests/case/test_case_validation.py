@@ -163,7 +163,7 @@ def test_record_bodies_values(raw, value):
 
 @pytest.mark.parametrize("path, expected", [
     ("name", "missing required key name (allowed name matching ^[a-z0-9]"),
-    ("kind", 'missing required key kind (allowed: "dynamics")'),
+    ("kind", 'missing required key kind (allowed: "dynamics", "triaxial", "biaxial")'),
     ("materials", "missing required table [materials.NAME]"),
     ("bodies", "missing required table [[bodies]]"),
     ("numerics", "missing required table [numerics]"),
@@ -408,7 +408,7 @@ def test_good_name(raw, name):
 
 def test_unknown_kind(raw, expect_error):
     raw["kind"] = "triax"
-    expect_error(raw, 'cases/x.toml: kind = "triax" is not a known kind (allowed: "dynamics")')
+    expect_error(raw, 'cases/x.toml: kind = "triax" is not a known kind (allowed: "dynamics", "triaxial", "biaxial")')
 
 
 def test_not_a_table(expect_error):

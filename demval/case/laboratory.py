@@ -1,0 +1,533 @@
+"""The laboratory kinds ``triaxial`` and ``biaxial``: a generated sample loaded by servo walls.
+
+A laboratory case has no ``[[bodies]]``: its sample (``[sample]``) is a random cloud of spheres
+in a box of six walls, and its ``[[stages]]`` drive the walls in order, as YADE's
+``TriaxialStressController`` (TSC, yade-facts §7.1) with its attributes changed between stages.
+The loading axis is y. Everything in the file is **compression positive**: a stress goal is a
+compressive stress, a positive strain rate shortens the axis, ``axial_strain`` is the shortening
+-ln(L_y / L_y0) since the start of the run; the engines convert to TSC's tension-positive goals.
+
+* ``triaxial``: 3D, six active walls; ``sample.box = [w, h, d]``; every stage controls x, y, z.
+* ``biaxial``: 2D, spheres with blocked DOFs ``zXY`` in the plane z = 0, four active x / y walls,
+  the two z walls idle at z = +-depth/2 with depth = 1 m (stresses are forces per unit length,
+  N/m, yade-facts §7.5); ``sample.box = [w, h]``; stages control x and y only.
+
+``run.steps`` / ``run.duration`` are refused (the stages' stop rules set the run length) and
+``numerics`` gains ``stress_update_every`` (TSC ``computeStressStrainInterval`` =
+``stiffnessUpdateInterval``). Preparation stages (``prepare = true``) come first and build the
+packing that the other stages share.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from .errors import Invalid
+from .kinds import Kind, register_kind
+from .model import NUMERICS, RUN
+from .schema import (BOOL, FLOAT, INT, STRING, Choice, Interval, Key, Pattern, Refused, Rows,
+                     Table, TableList, Vectors, fmt_number, index, join, show)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .model import Case
+
+__all__ = ["Sample", "AxisControl", "StopRule", "Stage", "SAMPLE", "STAGE", "STOP", "STAGES",
+           "LAB_KINDS", "BIAXIAL_DEPTH", "SIEVE_SUM_TOL", "WALL_COUNT", "AXES"]
+
+#: Depth of the biaxial sample [m]: the idle z walls stand at z = +-BIAXIAL_DEPTH / 2.
+BIAXIAL_DEPTH = 1.0
+#: The sieve's volume fractions must sum to 1 within this.
+SIEVE_SUM_TOL = 1e-9
+#: Walls around a laboratory sample (TSC order: left, right, bottom, top, back, front).
+WALL_COUNT = 6
+#: Controlled axes of each laboratory kind.
+AXES = {"triaxial": ("x", "y", "z"), "biaxial": ("x", "y")}
+LAB_KINDS = tuple(AXES)
+
+_POSITIVE = Interval(0, lo_open=True)
+_FRACTION = Interval(0, 1, hi_open=True)
+
+
+# ----------------------------------------------------------------------------------------------
+# Dataclasses
+
+
+@dataclass(frozen=True)
+class Sample:
+    """The generated sample: sphere sizes, initial wall box, materials.
+
+    Exactly one of ``radius`` (with ``radius_spread``) and ``sieve`` is set, the other None.
+
+    Attributes
+    ----------
+    count : int
+        Number of spheres.
+    radius : float or None
+        Mean radius [m]; radii are uniform in ``radius (1 -+ radius_spread)``.
+    radius_spread : float or None
+        Relative half-width of the radius distribution, 0 <= s < 1 (None with a sieve).
+    sieve : tuple of (radius [m], volume fraction) or None
+        Discrete size classes; the fractions are > 0 and sum to 1.
+    box : (3,) floats (triaxial) or (2,) floats (biaxial)
+        Initial inner size of the wall box [m]: (w, h, d) or (w, h); the biaxial depth is
+        :data:`BIAXIAL_DEPTH`.
+    material, wall_material : str
+        Keys of ``Case.materials`` for the spheres and the six walls.
+    wall_thickness : float
+        Wall thickness [m] (TSC ``thickness``: 2 x the wall half size along its normal).
+    disc_mass : bool
+        Biaxial only: mass and inertia of discs of unit thickness (m = rho pi r^2,
+        I_z = m r^2 / 2) instead of spheres.
+    """
+
+    count: int
+    radius: float | None
+    radius_spread: float | None
+    sieve: tuple[tuple[float, float], ...] | None
+    box: tuple[float, ...]
+    material: str
+    wall_material: str
+    wall_thickness: float
+    disc_mass: bool
+
+    @property
+    def radius_range(self) -> tuple[float, float]:
+        """Smallest and largest possible radius [m]."""
+        if self.sieve is not None:
+            radii = [r for r, _ in self.sieve]
+            return min(radii), max(radii)
+        return self.radius * (1.0 - self.radius_spread), self.radius * (1.0 + self.radius_spread)
+
+
+@dataclass(frozen=True)
+class AxisControl:
+    """How a stage drives one axis (compression positive).
+
+    Attributes
+    ----------
+    kind : {"stress", "strain_rate"}
+        ``"stress"``: the walls servo to a compressive stress ``value`` [Pa; biaxial N/m];
+        ``"strain_rate"``: the walls move at the shortening rate ``value`` [1/s]
+        (positive compresses, negative extends).
+    value : float
+    """
+
+    kind: str
+    value: float
+
+    def to_dict(self) -> dict:
+        """As written in the case file: ``{"stress": 1e4}``."""
+        return {self.kind: self.value}
+
+
+@dataclass(frozen=True)
+class StopRule:
+    """When a stage ends: at the first rule that holds, and at ``max_steps`` in any case.
+
+    Attributes
+    ----------
+    max_steps : int
+        Upper bound on the stage length (ends it "ok" with a note).
+    steps : int or None
+        Exactly this many steps.
+    axial_strain : float or None
+        Strain_y (compression +, since the run start) >= this.
+    unbalanced, stress_tolerance : float or None (both or neither)
+        Unbalanced force <= ``unbalanced`` and every stress-controlled axis within
+        ``stress_tolerance`` x |goal| of its goal, checked on stress-refresh steps.
+    """
+
+    max_steps: int
+    steps: int | None
+    axial_strain: float | None
+    unbalanced: float | None
+    stress_tolerance: float | None
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One loading stage: the TSC goals and parameters while it lasts.
+
+    Attributes
+    ----------
+    name : str
+    prepare : bool
+        A preparation stage (they come first and build the packing the others share).
+    x, y : AxisControl
+    z : AxisControl or None
+        None for the biaxial kind (idle z walls).
+    method : {"walls", "growth"}
+        Servo-controlled walls, or TSC internal compaction (radius growth, walls fixed).
+    max_vel, stress_damping, strain_damping : float
+        TSC ``max_vel`` [m/s], ``stressDamping``, ``strainDamping``.
+    max_multiplier, final_max_multiplier : float
+        TSC ``maxMultiplier``, ``finalMaxMultiplier`` (growth only).
+    friction_deg : float or None
+        Friction angle set at the stage start on the sample's material and every live contact
+        (YADE ``setContactFriction``); None leaves it as it is.
+    record_every : int
+    stop : StopRule
+    """
+
+    name: str
+    prepare: bool
+    x: AxisControl
+    y: AxisControl
+    z: AxisControl | None
+    method: str
+    max_vel: float
+    stress_damping: float
+    strain_damping: float
+    max_multiplier: float
+    final_max_multiplier: float
+    friction_deg: float | None
+    record_every: int
+    stop: StopRule
+
+    @property
+    def axes(self) -> tuple[AxisControl | None, AxisControl | None, AxisControl | None]:
+        """The controls of x, y, z (z None for biaxial)."""
+        return (self.x, self.y, self.z)
+
+    @property
+    def control(self) -> tuple[tuple[str, float], ...]:
+        """Per axis x, y, z: ``(kind, value)``, ``("idle", 0.0)`` for an uncontrolled axis
+        (the ``control`` of a lab-job stage)."""
+        return tuple((a.kind, a.value) if a is not None else ("idle", 0.0) for a in self.axes)
+
+
+# ----------------------------------------------------------------------------------------------
+# [sample]
+
+
+def _build_sample(v: dict, path: str) -> Sample:
+    """Size-distribution rules and the default wall material."""
+    if v["sieve"] is not None:
+        spread = v["radius_spread"]
+        if spread not in (None, 0.0):
+            where = join(path, "radius_spread")
+            raise Invalid(f"{where} = {show(spread)} is not used with {join(path, 'sieve')} (the "
+                          f"sieve gives the radii; remove it or set it to 0)", where)
+        spread = None
+        for i, (r, f) in enumerate(v["sieve"]):
+            if not (r > 0 and f > 0):
+                where = index(join(path, "sieve"), i)
+                raise Invalid(f"{where} = {show([r, f])} is out of range (allowed [radius, "
+                              f"volume fraction] with radius > 0 and volume fraction > 0)", where)
+        total = math.fsum(f for _, f in v["sieve"])
+        if not abs(total - 1.0) <= SIEVE_SUM_TOL:
+            where = join(path, "sieve")
+            raise Invalid(f"{where} volume fractions sum to {total:.12g} (allowed: they sum to 1 "
+                          f"within {fmt_number(SIEVE_SUM_TOL)})", where)
+    else:
+        spread = 0.0 if v["radius_spread"] is None else v["radius_spread"]
+    sample = Sample(**{**v, "radius_spread": spread,
+                       "wall_material": v["wall_material"] or v["material"]})
+    diameter = 2.0 * sample.radius_range[1]
+    small = [s for s in sample.box if not s > diameter]
+    if small:
+        where = join(path, "box")
+        raise Invalid(f"{where} = {show(list(sample.box))} is too small: every side must exceed "
+                      f"the largest sphere diameter {diameter:g} m", where,
+                      join(path, "radius"), join(path, "sieve"))
+    return sample
+
+
+SAMPLE = Table(
+    "sample",
+    title="[sample]",
+    doc="The generated sample: a random cloud of `count` non-overlapping spheres inside the "
+        "wall box, with seed `seed`. Give exactly one of `radius` (with `radius_spread`) and "
+        "`sieve`.",
+    exactly_one=(("radius", "sieve"),),
+    entries=(
+        Key("count", INT, check=Interval(2, 1_000_000), doc="Number of spheres."),
+        Key("radius", FLOAT, default=None, check=_POSITIVE, unit="m",
+            doc="Mean radius: radii uniform in radius (1 - radius_spread) .. radius "
+                "(1 + radius_spread)."),
+        Key("radius_spread", FLOAT, default=None, check=_FRACTION,
+            doc="Relative half-width of the uniform radius distribution (with `radius`; "
+                "default 0, i.e. equal spheres)."),
+        Key("sieve", Rows(2, "[radius, volume fraction]"), default=None, unit="m, -",
+            doc="Size classes as [radius, volume fraction] rows, radius > 0, fraction > 0, the "
+                f"fractions summing to 1 within {fmt_number(SIEVE_SUM_TOL)}."),
+        Key("box", Vectors(3, 2), unit="m",
+            doc="Initial inner size of the wall box: [w, h, d] (triaxial) or [w, h] (biaxial, "
+                f"depth {BIAXIAL_DEPTH:g} m); every side must exceed the largest diameter."),
+        Key("material", STRING, doc="Name of a `[materials.NAME]` table: the spheres."),
+        Key("wall_material", STRING, default=None,
+            doc="Name of a `[materials.NAME]` table: the six walls (default: `material`)."),
+        Key("wall_thickness", FLOAT, default=0.01, check=_POSITIVE, unit="m",
+            doc="Wall thickness (TSC `thickness`)."),
+        Key("disc_mass", BOOL, default=False,
+            doc="Biaxial only: masses of discs of unit thickness (m = rho pi r^2, "
+                "I_z = m r^2 / 2) instead of spheres."),
+    ),
+    build=_build_sample,
+)
+
+
+# ----------------------------------------------------------------------------------------------
+# [[stages]]
+
+
+#: Keys of an axis control, shared by the x, y and z tables of a stage.
+_AXIS_ENTRIES = (
+    Key("stress", FLOAT, default=None, check=_POSITIVE, unit="Pa",
+        doc="Compressive stress goal (biaxial: N/m, force per unit length)."),
+    Key("strain_rate", FLOAT, default=None, unit="1/s",
+        doc="Shortening rate -d ln(L)/dt of the axis, compression positive; any finite value "
+            "(negative extends, 0 brings the walls to rest)."),
+)
+
+
+def _axis_table(axis: str) -> Table:
+    """``stages[i].<axis>``: ``{ stress = Pa }`` or ``{ strain_rate = 1/s }``; absent: None."""
+    return Table(
+        axis,
+        title=f"[stages.{axis}]",
+        required=False,
+        nullable=True,
+        doc="How a stage drives an axis, usually written inline (`y = { strain_rate = 0.1 }`): "
+            "`stress` (servo-controlled walls, TSC stress mask bit set) or `strain_rate` "
+            "(walls at a constant rate); exactly one of the two.",
+        exactly_one=(("stress", "strain_rate"),),
+        entries=_AXIS_ENTRIES,
+        build=lambda v, path: (AxisControl("stress", v["stress"]) if v["stress"] is not None
+                               else AxisControl("strain_rate", v["strain_rate"])),
+    )
+
+
+_STOP_RULES = ("steps", "axial_strain", "unbalanced")
+
+
+def _build_stop(v: dict, path: str) -> StopRule:
+    """At least one rule; unbalanced goes with stress_tolerance; steps within max_steps."""
+    paired = ("unbalanced", "stress_tolerance")
+    given = [k for k in paired if v[k] is not None]
+    if len(given) == 1:
+        other = next(k for k in paired if k != given[0])
+        raise Invalid(f"{join(path, given[0])} requires {join(path, other)} (the rule is "
+                      f"unbalanced force <= unbalanced and every stressed axis within "
+                      f"stress_tolerance of its goal)", join(path, given[0]), join(path, other))
+    if all(v[k] is None for k in _STOP_RULES):
+        raise Invalid(f"{path} has no stop rule (give at least one of {join(path, 'steps')}, "
+                      f"{join(path, 'axial_strain')}, {join(path, 'unbalanced')} with "
+                      f"{join(path, 'stress_tolerance')}; max_steps only bounds a stage)",
+                      path)
+    if v["steps"] is not None and v["steps"] > v["max_steps"]:
+        raise Invalid(f"{join(path, 'steps')} = {v['steps']} exceeds {join(path, 'max_steps')} = "
+                      f"{v['max_steps']} (the stage would always end at max_steps)",
+                      join(path, "steps"), join(path, "max_steps"))
+    return StopRule(**v)
+
+
+STOP = Table(
+    "stop",
+    title="[stages.stop]",
+    required=False,
+    doc="When the stage ends: at the first rule that holds; `max_steps` always applies. Give "
+        "at least one of `steps`, `axial_strain`, `unbalanced` (with `stress_tolerance`).",
+    entries=(
+        Key("max_steps", INT, default=1_000_000, check=Interval(1, 10**9),
+            doc="Upper bound on the stage length; reaching it ends the stage (status ok, "
+                "with a note)."),
+        Key("steps", INT, default=None, check=Interval(1, 10**9),
+            doc="End after exactly this many steps in the stage (at most max_steps)."),
+        Key("axial_strain", FLOAT, default=None, check=Interval(0, 1, lo_open=True, hi_open=True),
+            doc="End when strain_y = -ln(h / h0) (compression +, since the start of the run) "
+                "reaches this."),
+        Key("unbalanced", FLOAT, default=None, check=_POSITIVE,
+            doc="End when YADE's unbalanced force is at most this and every stress-controlled "
+                "axis is within stress_tolerance (checked on stress-refresh steps); requires "
+                "stress_tolerance."),
+        Key("stress_tolerance", FLOAT, default=None, check=_POSITIVE,
+            doc="Relative tolerance |sigma - goal| <= stress_tolerance |goal| of the "
+                "unbalanced rule; requires unbalanced."),
+    ),
+    build=lambda v, path: _build_stop(v, path),
+)
+
+
+def _build_stage(v: dict, path: str) -> Stage:
+    """x and y present; growth only with stresses; final multiplier within the first."""
+    for axis in ("x", "y"):
+        if v[axis] is None:
+            where = join(path, axis)
+            raise Invalid(f"missing required key {where} (allowed {{ stress = Pa }} with "
+                          f"stress > 0, or {{ strain_rate = 1/s }})", where)
+    if v["method"] == "growth":
+        rated = [a for a in ("x", "y", "z") if v[a] is not None and v[a].kind != "stress"]
+        if rated:
+            raise Invalid(f'{join(path, "method")} = "growth" requires a stress on every axis '
+                          f"({', '.join(join(path, a) for a in rated)} is a strain_rate; radius "
+                          "growth servoes the mean stress, the walls stay fixed)",
+                          join(path, "method"), *(join(path, a) for a in rated))
+    if v["final_max_multiplier"] > v["max_multiplier"]:
+        raise Invalid(f"{join(path, 'final_max_multiplier')} = {show(v['final_max_multiplier'])} "
+                      f"exceeds {join(path, 'max_multiplier')} = {show(v['max_multiplier'])} "
+                      "(allowed 1 < final_max_multiplier <= max_multiplier)",
+                      join(path, "final_max_multiplier"), join(path, "max_multiplier"))
+    return Stage(**v)
+
+
+STAGE = Table(
+    "stage",
+    title="[[stages]]",
+    doc="The stages, run in order; at least one. `x` and `y` are required; `z` is required "
+        "for kind triaxial and not allowed for kind biaxial (idle z walls). A stage's goals, "
+        "masks and friction take effect at the step after the previous stage ended; the "
+        "servo's memory (wall velocities, stiffnesses) carries over. Preparation stages "
+        "(`prepare = true`) come first, and at least one other stage follows them. Defaults "
+        "are TSC's.",
+    entries=(
+        Key("name", STRING, check=Pattern(r"^[a-z0-9][a-z0-9_-]{0,31}$",
+                                          "lower-case letters, digits, '_', '-', starting with "
+                                          "a letter or digit, at most 32 characters"),
+            doc="Stage name, unique in the case."),
+        Key("prepare", BOOL, default=False,
+            doc="A preparation stage: the preparation stages build the packing once, shared by "
+                "the stages that follow."),
+        _axis_table("x"),
+        _axis_table("y"),
+        _axis_table("z"),
+        Key("method", STRING, default="walls", check=Choice(("walls", "growth")),
+            doc='"walls": servo-controlled walls; "growth": TSC internal compaction (radii '
+                "grow, walls fixed; every axis must be a stress)."),
+        Key("max_vel", FLOAT, default=1.0, check=_POSITIVE, unit="m/s",
+            doc="TSC `max_vel`: wall speed limit per step, scaled per axis by 3 L_i/(w+h+d)."),
+        Key("stress_damping", FLOAT, default=0.25, check=_FRACTION,
+            doc="TSC `stressDamping`."),
+        Key("strain_damping", FLOAT, default=0.99, check=_FRACTION,
+            doc="TSC `strainDamping`: strain-rate walls approach their speed like "
+                "strain_damping^n."),
+        Key("max_multiplier", FLOAT, default=1.001, check=Interval(1, 1.1, lo_open=True),
+            doc="TSC `maxMultiplier`: largest radius factor per growth step (growth only)."),
+        Key("final_max_multiplier", FLOAT, default=1.00001,
+            check=Interval(1, 1.1, lo_open=True),
+            doc="TSC `finalMaxMultiplier`, used once the mean stress has reached the goal "
+                "(growth only); at most max_multiplier."),
+        Key("friction_deg", FLOAT, default=None, check=Interval(0, 90, hi_open=True),
+            unit="deg",
+            doc="Friction angle set at the stage start on the sample material and every live "
+                "contact (YADE `setContactFriction`); absent: unchanged."),
+        Key("record_every", INT, default=100, check=Interval(1),
+            doc="Record every N steps (and the first and last step of the stage)."),
+        STOP,
+    ),
+    build=lambda v, path: _build_stage(v, path),
+)
+
+STAGES = TableList("stages", STAGE, title="[[stages]]")
+
+
+# ----------------------------------------------------------------------------------------------
+# Rules on the whole case
+
+
+def check_sample_materials(case: "Case") -> None:
+    """``sample.material`` and ``sample.wall_material`` name materials."""
+    for key in ("material", "wall_material"):
+        name = getattr(case.sample, key)
+        if name not in case.materials:
+            where = join("sample", key)
+            raise Invalid(f"{where} = {show(name)} names no material (allowed: "
+                          f"{', '.join(case.materials)})", where)
+
+
+def check_sample_kind(case: "Case") -> None:
+    """The box has one side per axis of the kind; disc masses only in 2D."""
+    n = len(AXES[case.kind])
+    box = case.sample.box
+    if len(box) != n:
+        what = ("3 numbers [w, h, d]" if n == 3 else
+                f"2 numbers [w, h] (the depth is {BIAXIAL_DEPTH:g} m)")
+        raise Invalid(f"sample.box = {show(list(box))} has the wrong length for kind "
+                      f'"{case.kind}": expected {what}', "sample.box")
+    if case.sample.disc_mass and case.kind != "biaxial":
+        raise Invalid(f'sample.disc_mass = true is for kind "biaxial" only (kind '
+                      f'"{case.kind}" has sphere masses)', "sample.disc_mass")
+
+
+def check_stage_axes(case: "Case") -> None:
+    """Triaxial stages control x, y, z; biaxial stages x and y, never z."""
+    for i, stage in enumerate(case.stages):
+        where = join(index("stages", i), "z")
+        if case.kind == "triaxial" and stage.z is None:
+            raise Invalid(f'missing required key {where} (kind "triaxial" controls x, y and z: '
+                          "allowed { stress = Pa } with stress > 0, or { strain_rate = 1/s })",
+                          where)
+        if case.kind == "biaxial" and stage.z is not None:
+            raise Invalid(f'{where} is not allowed for kind "biaxial" (its z walls are idle at '
+                          f"z = +-{BIAXIAL_DEPTH / 2:g} m; control x and y only)", where)
+
+
+def check_stage_order(case: "Case") -> None:
+    """Unique names; preparation stages first, then at least one other stage."""
+    seen: dict[str, int] = {}
+    for i, stage in enumerate(case.stages):
+        if stage.name in seen:
+            first, again = index("stages", seen[stage.name]), index("stages", i)
+            raise Invalid(f"{join(again, 'name')} = {show(stage.name)} repeats "
+                          f"{join(first, 'name')} (stage names must be unique)",
+                          join(again, "name"), join(first, "name"))
+        seen[stage.name] = i
+    flags = [s.prepare for s in case.stages]
+    for i in range(1, len(flags)):
+        if flags[i] and not flags[i - 1]:
+            where = join(index("stages", i), "prepare")
+            raise Invalid(f"{where} = true follows the non-preparation stage "
+                          f"{index('stages', i - 1)} (preparation stages must come first)", where)
+    if all(flags):
+        raise Invalid(f"every stage is a preparation stage (prepare = true); at least one "
+                      f"non-preparation stage must follow them (stages[{len(flags) - 1}] is "
+                      "the last)", "stages")
+
+
+# ----------------------------------------------------------------------------------------------
+# The kinds
+
+
+def _refusals(kind: str) -> tuple:
+    """The core entries a laboratory kind reads differently."""
+    length = "its stages set the run length (use stages[i].stop)"
+    run_entries = tuple(Refused(e.name, e.type, default=None, unit=e.unit, doc=e.doc,
+                                kind=kind, why=length) if e.name in ("duration", "steps") else e
+                        for e in RUN.entries)
+    run = dataclasses.replace(
+        RUN, entries=run_entries, exactly_one=(), required=False,
+        doc="Optional for the laboratory kinds; `duration` and `steps` are refused (the stages "
+            "set the run length).")
+    numerics = dataclasses.replace(NUMERICS, entries=NUMERICS.entries + (
+        Key("stress_update_every", INT, default=10, check=Interval(1),
+            doc="Laboratory kinds: wall-servo refresh interval, TSC "
+                "`computeStressStrainInterval` = `stiffnessUpdateInterval` (stresses, strains "
+                "and wall stiffnesses are refreshed every N steps)."),))
+    bodies = Refused("bodies", STRING, default=(), kind=kind,
+                     why="the sample is generated from [sample] (remove the [[bodies]] tables)")
+    return (bodies, numerics, run)
+
+
+_LAB_CHECKS = (check_sample_materials, check_sample_kind, check_stage_axes, check_stage_order)
+
+TRIAXIAL = register_kind(Kind(
+    name="triaxial",
+    doc="3D laboratory test: a generated sample in six servo-controlled walls (YADE "
+        "TriaxialStressController), loaded in stages along y; compression positive.",
+    sections=(SAMPLE, STAGES),
+    replaces=_refusals("triaxial"),
+    checks=_LAB_CHECKS,
+))
+
+BIAXIAL = register_kind(Kind(
+    name="biaxial",
+    doc="2D laboratory test: spheres in the plane z = 0 (blocked DOFs zXY), four active x / y "
+        f"walls and two idle z walls {BIAXIAL_DEPTH:g} m apart (stresses in N/m), loaded in "
+        "stages along y; compression positive.",
+    sections=(SAMPLE, STAGES),
+    replaces=_refusals("biaxial"),
+    checks=_LAB_CHECKS,
+))
