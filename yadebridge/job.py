@@ -8,6 +8,11 @@ constants and adds what our side needs:
 * :func:`read_records`, :func:`read_json` — the runner's ``records.npz`` / ``*.json`` into NumPy,
 * :func:`restart_job` — a job that continues from a ``final_state.json``.
 
+A laboratory job is an ordinary job plus the key ``lab`` (kind, walls, thickness,
+stress_update_every, stages; see the runner's docstring, "Laboratory runs"); its records add
+the series :data:`LAB_SERIES_KEYS` and :data:`LAB_DIAGNOSTIC_KEYS`, its summary a ``lab`` entry
+with the stages as run.
+
 Example::
 
     job = {...}                                   # see tests/yadebridge/conftest.py
@@ -20,6 +25,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -27,12 +33,15 @@ from pathlib import Path
 import numpy as np
 
 from .runner_script import (BODY_KEYS, EXIT_BAD_JOB, FINAL_STATE_FILE, FINAL_STATE_FORMAT,
-                            JOB_FORMAT, PROGRESS_TAG, RECORDS_FILE, SERIES_KEYS, SUMMARY_FILE,
-                            SUMMARY_FORMAT, YADE_ENERGY_PREFIX, JobError, validate_job)
+                            JOB_FORMAT, LAB_DIAGNOSTIC_KEYS, LAB_KINDS, LAB_SERIES_KEYS,
+                            LAB_WALLS, PROGRESS_TAG, RECORDS_FILE, SERIES_KEYS, STOP_REASONS,
+                            SUMMARY_FILE, SUMMARY_FORMAT, YADE_ENERGY_PREFIX, JobError,
+                            validate_job)
 
 __all__ = [
     "JOB_FORMAT", "SUMMARY_FORMAT", "FINAL_STATE_FORMAT", "RECORDS_FILE", "FINAL_STATE_FILE",
     "SUMMARY_FILE", "PROGRESS_TAG", "SERIES_KEYS", "BODY_KEYS", "YADE_ENERGY_PREFIX",
+    "LAB_KINDS", "LAB_WALLS", "LAB_SERIES_KEYS", "LAB_DIAGNOSTIC_KEYS", "STOP_REASONS",
     "EXIT_BAD_JOB", "JobError", "validate_job", "write_job", "read_job", "read_records",
     "read_json", "restart_job",
 ]
@@ -95,15 +104,21 @@ def restart_job(job: dict, final_state: dict, *, steps: int | None = None,
                 duration: float | None = None, output_dir=None) -> dict:
     """A job that continues ``job`` from ``final_state`` (the runner's ``final_state.json``).
 
-    Bodies take the final positions, velocities, orientations (and, for boxes, the angular
-    momentum that YADE's aspherical integrator advances); ``contacts`` become the final
-    contacts (normal, shear force, kn, ks, tanφ) and ``numerics.dt`` the final dt. Exactly one of
-    ``steps`` / ``duration`` sets the length of the continuation. With a fixed time step the
-    continuation reproduces the uninterrupted run (see the runner's docstring for what is not
-    carried over: YADE's energy accumulators and the time-stepper's growth memory).
+    Bodies take the final positions, velocities, orientations, sphere radii (a growth stage
+    changes them) and, for boxes, the angular momentum that YADE's aspherical integrator
+    advances; ``contacts`` become the final contacts (normal, shear force, kn, ks, tanφ) and
+    ``numerics.dt`` the final dt. A material whose friction angle was changed during the run
+    (a laboratory stage's ``friction_deg``) takes the final angle. Exactly one of ``steps`` /
+    ``duration`` sets the length of the continuation; a laboratory job keeps its ``lab`` (edit
+    its stages for the continuation) and takes ``steps`` as a cap, ``duration`` must then be
+    None. With a fixed time step the continuation reproduces the uninterrupted run (see the
+    runner's docstring for what is not carried over: YADE's energy accumulators, the
+    time-stepper's growth memory and, in laboratory runs, the TSC's memory).
     """
-    if (steps is None) == (duration is None):
-        raise ValueError("restart_job: give exactly one of steps / duration")
+    lab = job.get("lab") is not None
+    if (not lab and (steps is None) == (duration is None)) or (lab and duration is not None):
+        raise ValueError("restart_job: give exactly one of steps / duration "
+                         "(a laboratory job: at most a steps cap)")
     new = copy.deepcopy(job)
     if len(final_state["bodies"]) != len(job["bodies"]):
         raise ValueError("restart_job: final state has %d bodies, the job %d"
@@ -115,8 +130,15 @@ def restart_job(job: dict, final_state: dict, *, steps: int | None = None,
         b["orientation"] = list(fb["orientation"])
         if b["shape"] == "box" and fb.get("angular_momentum") is not None:
             b["angular_momentum"] = list(fb["angular_momentum"])    # exact for free boxes
+        if b["shape"] == "sphere" and fb.get("radius") is not None:
+            b["radius"] = fb["radius"]
     new["contacts"] = [{k: c[k] for k in ("id1", "id2", "normal", "shear_force", "kn", "ks",
                                           "tan_phi")} for c in final_state["contacts"]]
+    for m, fm in zip(new["materials"], final_state.get("materials", ())):
+        phi = fm.get("friction_rad")
+        # only a changed angle is rewritten: degrees -> radians need not round-trip exactly
+        if phi is not None and phi != math.radians(m["friction_deg"]):
+            m["friction_deg"] = math.degrees(phi)
     new["numerics"]["dt"] = final_state["dt"]
     new["run"]["steps"] = steps
     new["run"]["duration"] = duration

@@ -100,13 +100,63 @@ Monitors (every ``check_every`` steps and at every record; see :class:`Monitor`)
     status "unstable", writes the records so far, the final state and the summary, and exits
     with code 0.
 
+Laboratory runs (job key ``lab``: the lab contract of issue 4, checked by :func:`_validate_lab`)
+    Triaxial (six walls) and biaxial (2D: spheres blocking ``zXY``, z walls idle) tests driven by
+    YADE's ``TriaxialStressController`` (TSC, yade-facts §7.1, pkg/dem/TriaxialStressController.cpp),
+    inserted after the InteractionLoop and the GlobalStiffnessTimeStepper, before Newton. Fixed
+    settings: wall ids (TSC order left, right, bottom, top, back, front, set at construction:
+    TSC copies them only at its first step), ``thickness``, ``computeStressStrainInterval =
+    stiffnessUpdateInterval = radiusControlInterval = stress_update_every``; biaxial
+    ``wall_back_activated = wall_front_activated = False``. Per stage
+    (:func:`tsc_stage_attributes`): goals converted to TSC's tension-positive convention (stress
+    goal -σ with its stressMask bit, strain-rate goal -rate), ``max_vel``, ``stressDamping``,
+    ``strainDamping``, ``maxMultiplier``, ``finalMaxMultiplier`` and ``internalCompaction`` =
+    (method == "growth"). TSC's own traps apply as in YADE: the steady wall speed is 3.75
+    max_vel_i with max_vel_i = 3 L_i/(w+h+d) max_vel; growth switches to finalMaxMultiplier for
+    good once |meanStress| >= |goal| and its meanStress averages all six walls, so a biaxial
+    growth stage ends with (σxx+σyy)/3 at the goal. There is one TSC for the whole run; a new
+    stage only changes its attributes, so its memory (wall translations, stiffness) carries over.
+
+    Stages (:class:`LabProtocol`): step k is the k-th step of the run; stage j covers steps
+    s_j+1 .. s_{j+1}. After every step the recorder checks the current stage's stop rules in
+    the order steps (k - s_j >= steps), axial_strain (strain_y >= value, from the two y walls),
+    unbalanced (``utils.unbalancedForce() <= u`` and every stress-controlled axis within
+    ``stress_tolerance`` of its goal, wall stresses as in the series below; only on the steps
+    where TSC refreshed, i.e. O.iter % stress_update_every == 0 during the step), max_steps
+    (ends the stage "ok" with a note in the summary message). When one holds, the step is
+    recorded and the next stage's settings and friction change (``utils.setContactFriction``:
+    materials of dynamic bodies and tanφ = tan(min φ) of every live contact, yade-facts §7.6)
+    are applied, acting from the next step on; the first stage's friction change is applied
+    before step 1. The run ends with the last stage (or at an integer ``run.steps`` cap;
+    ``run.duration`` must be null and ``run.record_every`` is not used). ``summary.json`` gets a
+    ``lab`` entry listing every stage's start and end step, why it ended and the TSC attributes
+    it ran with, read back from YADE at its end (``tsc``).
+
+    Records: step 0, and in each stage its first step, every ``record_every`` steps counted from
+    the stage start and its last step. Besides the series above, :data:`LAB_SERIES_KEYS`
+    (:func:`lab_series`, compression positive, from the positions x^k of the record, the forces
+    of step k and the live contacts; never from TSC's 10-step cached values): ``stage``, strains
+    -ln(L/L0) (L inner distances, L0 at the run start; axial = y, lateral = mean of x and z or
+    x in 2D, volumetric = sum over x, y(, z)), wall stresses σ_ii = (F_minus - F_plus)/(2 A_i)
+    with F the force of the wall on the sample (:func:`wall_stresses`), q and p
+    (:func:`invariants`), porosity (3D spheres / 2D discs), coordination (2 x sphere–sphere
+    contacts with |Fn| > 0 per sphere), unbalanced (:func:`unbalanced_force`) and the Love–Weber
+    stress lw_* (:func:`love_weber_stress`, V = w h d); plus ``yade_unbalanced_force``, YADE's
+    own ``unbalancedForce()`` at the same record (equal to ``unbalanced`` to round-off). At step
+    0 no force exists yet: the force-based series are 0 and unbalanced is NaN. In a biaxial job
+    the z walls' inner faces should be 1 m apart so that stresses are per unit length [N/m]
+    (d enters every area and V). ``lab.disc_mass`` (biaxial) gives every sphere the mass of a
+    unit-thickness disc (:func:`apply_disc_masses`).
+
 Outputs in ``output_dir`` (all written to a temporary name and moved into place with
 ``os.replace``, so readers never see half a file)
     ``records.npz`` — series arrays (R,) and, with ``record_bodies``, ``pos, vel, angvel, force,
     torque`` (R, N, 3) and ``orientation`` (R, N, 4) as w, x, y, z; rewritten every
     ``flush_every_s`` seconds and at the end. ``final_state.json`` — bodies and every real contact
     (restart input). ``summary.json`` — status, message, steps, time, wall time, YADE version,
-    threads. Progress: a line ``DEMVAL-PROGRESS <step> <total>`` on stdout about every second.
+    threads (and ``lab`` for laboratory runs). Final states also list every material's current
+    friction angle. Progress: a line ``DEMVAL-PROGRESS <step> <total>`` on stdout about every
+    second.
 
 Remote-access ports
     Every ``yade`` process opens a TCP Python prompt (first free port from 9000 up) and an XML-RPC
@@ -126,6 +176,7 @@ Exit codes: 0 = finished (status "ok" or "unstable" in the summary), 2 = invalid
 1 = any other error (partial records are still written).
 """
 
+import gc
 import json
 import math
 import os
@@ -261,8 +312,9 @@ def validate_job(job, source="<job>"):
     Returns
     -------
     dict
-        The same job with all numbers as floats/ints, ``contacts`` present (possibly empty) and
-        ``run.steps`` / ``run.duration`` / ``numerics.gsts_safety`` present (possibly None).
+        The same job with all numbers as floats/ints, ``contacts`` present (possibly empty),
+        ``run.steps`` / ``run.duration`` / ``numerics.gsts_safety`` present (possibly None) and
+        ``lab`` present (None, or the checked laboratory protocol of :func:`_validate_lab`).
 
     Raises
     ------
@@ -270,7 +322,7 @@ def validate_job(job, source="<job>"):
         On the first problem, naming the file, the field and the allowed range.
     """
     c = _Checker(source)
-    c.keys(job, "job", _TOP_REQUIRED, ("contacts",))
+    c.keys(job, "job", _TOP_REQUIRED, ("contacts", "lab"))
     if job["format"] != JOB_FORMAT:
         c.fail("format", "must be %r" % JOB_FORMAT, job["format"])
     out = {"format": JOB_FORMAT, "case_name": c.string(job["case_name"], "case_name")}
@@ -306,7 +358,9 @@ def validate_job(job, source="<job>"):
     out["contacts"] = [_validate_contact(c, ct, k, len(bodies)) for k, ct in enumerate(contacts)]
 
     out["numerics"] = _validate_numerics(c, job["numerics"])
-    out["run"] = _validate_run(c, job["run"])
+    has_lab = job.get("lab") is not None
+    out["run"] = _validate_run(c, job["run"], lab=has_lab)
+    out["lab"] = _validate_lab(c, job["lab"], out["bodies"]) if has_lab else None
     od = c.string(job["output_dir"], "output_dir")
     if not os.path.isabs(od):
         c.fail("output_dir", "must be an absolute path", od)
@@ -385,10 +439,15 @@ def _validate_numerics(c, n):
     return out
 
 
-def _validate_run(c, r):
+def _validate_run(c, r, lab=False):
     c.keys(r, "run", _RUN_REQUIRED, ("steps", "duration"))
     steps, duration = r.get("steps"), r.get("duration")
-    if (steps is None) == (duration is None):
+    if lab:
+        # the stages set the length; an integer run.steps is an overall cap
+        if duration is not None:
+            c.fail("run.duration", "must be null in a laboratory job (the stages set the length; "
+                   "run.steps may cap it)", duration)
+    elif (steps is None) == (duration is None):
         c.fail("run", "needs exactly one of steps / duration (the other null or absent)",
                {"steps": steps, "duration": duration})
     out = {
@@ -408,6 +467,178 @@ def _validate_run(c, r):
         "energy_growth_factor": c.number(m["energy_growth_factor"],
                                          "run.monitors.energy_growth_factor", lo=1.0, lo_open=True),
     }
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Laboratory protocol: schema (the job key "lab"; see the module docstring, "Laboratory runs")
+# --------------------------------------------------------------------------------------------
+LAB_KINDS = ("triaxial", "biaxial")
+#: wall names in TriaxialStressController's internal order (yade-facts §7.1)
+LAB_WALLS = ("left", "right", "bottom", "top", "back", "front")
+#: axis (0 = x, 1 = y, 2 = z) of each wall of LAB_WALLS
+LAB_WALL_AXIS = (0, 0, 1, 1, 2, 2)
+LAB_METHODS = ("walls", "growth")
+#: per-axis controls; "idle" only for the z axis of a biaxial test
+AXIS_CONTROLS = ("stress", "strain_rate", "idle")
+#: why a stage ended, in the order the rules are tried
+STOP_REASONS = ("steps", "axial_strain", "unbalanced", "max_steps")
+#: TSC defaults of the growth multipliers (pkg/dem/TriaxialStressController.hpp)
+TSC_MAX_MULTIPLIER = 1.001
+TSC_FINAL_MAX_MULTIPLIER = 1.00001
+#: series a laboratory run records besides SERIES_KEYS, each (R,), compression positive
+LAB_SERIES_KEYS = ("stage", "strain_x", "strain_y", "strain_z", "strain_axial", "strain_lateral",
+                   "strain_vol", "stress_xx", "stress_yy", "stress_zz", "q", "p", "porosity",
+                   "coordination", "unbalanced", "lw_xx", "lw_yy", "lw_zz", "lw_xy", "lw_xz",
+                   "lw_yz")
+#: YADE's own unbalancedForce() at the same records (a cross-check of the "unbalanced" series)
+LAB_DIAGNOSTIC_KEYS = ("yade_unbalanced_force",)
+#: relative tolerance on thickness == 2 half_size of a wall along its axis
+WALL_THICKNESS_RTOL = 1e-9
+
+_LAB_KEYS = ("kind", "walls", "thickness", "stress_update_every", "stages")
+_STAGE_REQUIRED = ("name", "control", "method", "max_vel", "stress_damping", "strain_damping",
+                   "record_every", "stop")
+_STAGE_OPTIONAL = ("max_multiplier", "final_max_multiplier", "friction_deg")
+_STOP_OPTIONAL = ("steps", "axial_strain", "unbalanced", "stress_tolerance")
+
+
+def _validate_lab(c, lab, bodies):
+    """Check the laboratory protocol (lab contract of issue 4) against the job's bodies.
+
+    Returns a dict with the same keys plus ``wall_ids`` (6 body ids in :data:`LAB_WALLS` order),
+    every stage complete (optional keys filled: multipliers with TSC's defaults, absent
+    ``friction_deg`` and stop rules as None) and ``disc_mass`` (bool, default False).
+    """
+    c.keys(lab, "lab", _LAB_KEYS, ("disc_mass",))
+    kind = lab["kind"]
+    if kind not in LAB_KINDS:
+        c.fail("lab.kind", "must be one of %s" % ", ".join(LAB_KINDS), kind)
+    out = {"kind": kind,
+           "thickness": c.number(lab["thickness"], "lab.thickness", lo=0.0, lo_open=True),
+           "stress_update_every": c.integer(lab["stress_update_every"],
+                                            "lab.stress_update_every", lo=1),
+           "disc_mass": c.boolean(lab.get("disc_mass", False), "lab.disc_mass")}
+    if out["disc_mass"] and kind != "biaxial":
+        c.fail("lab.disc_mass", "is only allowed for kind 'biaxial'", True)
+    out["walls"], out["wall_ids"] = _validate_lab_walls(c, lab["walls"], bodies, out["thickness"])
+    spheres = [k for k, b in enumerate(bodies) if b["shape"] == "sphere"]
+    if not spheres:
+        c.fail("bodies", "must contain at least one sphere in a laboratory job", len(bodies))
+    if kind == "biaxial":
+        for k in spheres:
+            if not all(d in bodies[k]["blocked_dofs"] for d in "zXY"):
+                c.fail("bodies[%d].blocked_dofs" % k, "must block z, X and Y in a biaxial test "
+                       "(spheres move in the x-y plane and spin about z)",
+                       bodies[k]["blocked_dofs"])
+    stages = lab["stages"]
+    if not (isinstance(stages, list) and stages):
+        c.fail("lab.stages", "must be a non-empty list", stages)
+    out["stages"] = [_validate_stage(c, st, "lab.stages[%d]" % k, kind)
+                     for k, st in enumerate(stages)]
+    return out
+
+
+def _validate_lab_walls(c, walls, bodies, thickness):
+    c.keys(walls, "lab.walls", LAB_WALLS)
+    ids = [c.integer(walls[name], "lab.walls." + name) for name in LAB_WALLS]
+    for name, i in zip(LAB_WALLS, ids):
+        f = "lab.walls." + name
+        if i >= len(bodies):
+            c.fail(f, "must be a body index (0..%d)" % (len(bodies) - 1), i)
+        b = bodies[i]
+        if b["shape"] != "box":
+            c.fail(f, "must be the id of a box (body %d is a %s)" % (i, b["shape"]), i)
+        if sorted(b["blocked_dofs"]) != sorted(DOF_LETTERS):
+            c.fail("bodies[%d].blocked_dofs" % i, "must be 'xyzXYZ' for the %s wall" % name,
+                   b["blocked_dofs"])
+        if max(abs(b["orientation"][0]) - 1.0, *map(abs, b["orientation"][1:])) > 1e-12:
+            c.fail("bodies[%d].orientation" % i, "must be [1, 0, 0, 0] (axis-aligned %s wall)"
+                   % name, b["orientation"])
+        half = b["half_size"][LAB_WALL_AXIS[LAB_WALLS.index(name)]]
+        if abs(2.0 * half - thickness) > WALL_THICKNESS_RTOL * thickness:
+            c.fail("lab.thickness", "must equal 2 x half_size of the %s wall along its axis "
+                   "(%r)" % (name, 2.0 * half), thickness)
+    if len(set(ids)) != 6:
+        c.fail("lab.walls", "must name 6 different bodies", walls)
+    for a, (lo, hi) in enumerate(((0, 1), (2, 3), (4, 5))):
+        inner = bodies[ids[hi]]["center"][a] - bodies[ids[lo]]["center"][a] - thickness
+        if not inner > 0.0:
+            c.fail("lab.walls", "%s/%s: centre distance minus thickness along %s must be > 0"
+                   % (LAB_WALLS[lo], LAB_WALLS[hi], "xyz"[a]), inner)
+    return {name: i for name, i in zip(LAB_WALLS, ids)}, ids
+
+
+def _validate_stage(c, st, f, kind):
+    c.keys(st, f, _STAGE_REQUIRED, _STAGE_OPTIONAL)
+    out = {"name": c.string(st["name"], f + ".name")}
+    ctrl = st["control"]
+    if not (isinstance(ctrl, list) and len(ctrl) == 3):
+        c.fail(f + ".control", "must be a list of 3 [kind, value] pairs (axes x, y, z)", ctrl)
+    out["control"] = []
+    for a, pair in enumerate(ctrl):
+        fa = "%s.control[%d]" % (f, a)
+        if not (isinstance(pair, list) and len(pair) == 2):
+            c.fail(fa, "must be a [kind, value] pair", pair)
+        what = pair[0]
+        idle_axis = kind == "biaxial" and a == 2
+        if idle_axis:
+            if what != "idle":
+                c.fail(fa, "must be ['idle', 0] (the z walls of a biaxial test never move)", pair)
+            value = c.number(pair[1], fa + "[1]", 0.0, 0.0)
+        elif what == "stress":
+            value = c.number(pair[1], fa + "[1]", lo=0.0, lo_open=True)   # [Pa], compression +
+        elif what == "strain_rate":
+            value = c.number(pair[1], fa + "[1]")                       # [1/s], compression +
+        else:
+            c.fail(fa + "[0]", "must be 'stress' or 'strain_rate' for axis %s of a %s test"
+                   % ("xyz"[a], kind), what)
+        out["control"].append([what, value])
+    method = st["method"]
+    if method not in LAB_METHODS:
+        c.fail(f + ".method", "must be one of %s" % ", ".join(LAB_METHODS), method)
+    if method == "growth" and any(w == "strain_rate" for w, _ in out["control"]):
+        c.fail(f + ".method", "'growth' needs every active axis stress-controlled",
+               out["control"])
+    out["method"] = method
+    out["max_vel"] = c.number(st["max_vel"], f + ".max_vel", lo=0.0, lo_open=True)
+    out["stress_damping"] = c.number(st["stress_damping"], f + ".stress_damping", 0.0, 1.0,
+                                     hi_open=True)
+    out["strain_damping"] = c.number(st["strain_damping"], f + ".strain_damping", 0.0, 1.0,
+                                     hi_open=True)
+    mm = st.get("max_multiplier")
+    out["max_multiplier"] = (TSC_MAX_MULTIPLIER if mm is None else
+                             c.number(mm, f + ".max_multiplier", 1.0, 1.1, lo_open=True))
+    fm = st.get("final_max_multiplier")
+    out["final_max_multiplier"] = (TSC_FINAL_MAX_MULTIPLIER if fm is None else
+                                   c.number(fm, f + ".final_max_multiplier", 1.0,
+                                            out["max_multiplier"], lo_open=True))
+    if out["final_max_multiplier"] > out["max_multiplier"]:
+        c.fail(f + ".final_max_multiplier", "must be <= max_multiplier (%r)"
+               % out["max_multiplier"], out["final_max_multiplier"])
+    phi = st.get("friction_deg")
+    out["friction_deg"] = None if phi is None else c.number(phi, f + ".friction_deg", 0.0, 90.0,
+                                                            hi_open=True)
+    out["record_every"] = c.integer(st["record_every"], f + ".record_every", lo=1)
+    out["stop"] = _validate_stop(c, st["stop"], f + ".stop")
+    return out
+
+
+def _validate_stop(c, stop, f):
+    c.keys(stop, f, ("max_steps",), _STOP_OPTIONAL)
+    get = lambda k: stop.get(k)     # noqa: E731  (absent == null)
+    out = {"max_steps": c.integer(stop["max_steps"], f + ".max_steps", lo=1),
+           "steps": None if get("steps") is None else c.integer(get("steps"), f + ".steps", lo=1),
+           "axial_strain": None if get("axial_strain") is None else
+           c.number(get("axial_strain"), f + ".axial_strain", 0.0, 1.0, lo_open=True,
+                    hi_open=True),
+           "unbalanced": None if get("unbalanced") is None else
+           c.number(get("unbalanced"), f + ".unbalanced", lo=0.0, lo_open=True),
+           "stress_tolerance": None if get("stress_tolerance") is None else
+           c.number(get("stress_tolerance"), f + ".stress_tolerance", lo=0.0, lo_open=True)}
+    if (out["unbalanced"] is None) != (out["stress_tolerance"] is None):
+        c.fail(f, "needs unbalanced and stress_tolerance together (or neither)",
+               {"unbalanced": get("unbalanced"), "stress_tolerance": get("stress_tolerance")})
     return out
 
 
@@ -480,6 +711,285 @@ def worst_overlap(un, r1, r2):
 
 
 # --------------------------------------------------------------------------------------------
+# Laboratory measurements (NumPy, no YADE; compression positive throughout)
+# --------------------------------------------------------------------------------------------
+def lab_box_size(pos, wall_ids, thickness):
+    """Inner size of the wall box.
+
+    pos : (N, 3) body positions; wall_ids : 6 ids in LAB_WALLS order; thickness : wall thickness.
+    Returns (3,) [w, h, d] = centre distance of opposite walls - thickness (TSC width, height,
+    depth, yade-facts §7.1).
+    """
+    p = pos[np.asarray(wall_ids)]
+    return np.array([p[1, 0] - p[0, 0], p[3, 1] - p[2, 1], p[5, 2] - p[4, 2]]) - thickness
+
+
+def lab_strains(size, size0):
+    """Logarithmic strains, shortening positive: e_i = -ln(L_i / L0_i).  (3,), (3,) -> (3,)"""
+    return -np.log(np.asarray(size, float) / np.asarray(size0, float))
+
+
+def wall_stresses(wall_forces, size):
+    """Normal stress on each pair of opposite walls, compression positive.
+
+    wall_forces : (6, 3) contact force ON each wall (``O.forces.f``), LAB_WALLS order;
+    size : (3,) inner size [w, h, d].  Returns (3,) [σxx, σyy, σzz] with
+    σ_ii = (F_minus,i - F_plus,i) / (2 A_i), F = force of the wall on the sample (= -f),
+    A = (h d, w d, w h): the mean of TSC's two wall stresses of that axis with the sign flipped.
+    """
+    f = np.asarray(wall_forces, float)
+    w, h, d = size
+    area = np.array([h * d, w * d, w * h])
+    axis = np.arange(3)
+    return (f[2 * axis + 1, axis] - f[2 * axis, axis]) / (2.0 * area)
+
+
+def love_weber_stress(pos, is_sphere, id1, id2, force2, point, volume):
+    """Love–Weber stress of the sample, compression positive.
+
+    σ = (1/V) Σ_c sym(f_c ⊗ l_c) over sphere–sphere contacts (l = x2 - x1, f = force on body 2)
+    and sphere–box contacts (l = sphere centre - contact point, f = force on the sphere); a
+    pushing contact has f ∥ l, hence positive.
+
+    pos : (N, 3); is_sphere : (N,) bool; id1, id2 : (C,) int; force2 : (C, 3) Fn + Fs, the force
+    on body 2 (yade-facts §3.1); point : (C, 3) contact points; volume : V [m³].
+    Returns (3, 3).
+    """
+    id1, id2 = np.asarray(id1, np.int64), np.asarray(id2, np.int64)
+    if len(id1) == 0:
+        return np.zeros((3, 3))
+    s1, s2 = is_sphere[id1], is_sphere[id2]
+    branch = np.zeros((len(id1), 3))
+    f = np.zeros((len(id1), 3))
+    ss = s1 & s2
+    branch[ss] = pos[id2[ss]] - pos[id1[ss]]
+    f[ss] = force2[ss]
+    box1 = ~s1 & s2                     # the usual sphere–box order: id1 = box (yade-facts §1.3)
+    branch[box1] = pos[id2[box1]] - point[box1]
+    f[box1] = force2[box1]
+    box2 = s1 & ~s2
+    branch[box2] = pos[id1[box2]] - point[box2]
+    f[box2] = -force2[box2]
+    t = np.einsum("ci,cj->ij", f, branch)
+    return 0.5 * (t + t.T) / volume
+
+
+def unbalanced_force(force, mass, gravity, dynamic, contact_force):
+    """YADE's unbalancedForce (yade-facts §7.6, Shop::unbalancedForce).
+
+    mean over dynamic bodies of |f + m g| / mean over real contacts of |Fn + Fs|.
+    force : (N, 3); mass : (N,); gravity : (3,); dynamic : (N,) bool (not all DOFs blocked);
+    contact_force : (C, 3) Fn + Fs.  NaN without contacts or dynamic bodies.
+    """
+    if len(contact_force) == 0 or not np.any(dynamic):
+        return math.nan
+    num = np.linalg.norm(force[dynamic] + mass[dynamic, None] * np.asarray(gravity), axis=1)
+    den = np.linalg.norm(contact_force, axis=1).mean()
+    return float(num.mean() / den) if den > 0 else math.nan
+
+
+def coordination_number(id1, id2, fn, is_sphere):
+    """2 x (sphere–sphere contacts with |Fn| > 0) / number of spheres.
+
+    id1, id2 : (C,); fn : (C, 3) normal forces; is_sphere : (N,) bool.
+    """
+    id1, id2 = np.asarray(id1, np.int64), np.asarray(id2, np.int64)
+    n_spheres = int(np.count_nonzero(is_sphere))
+    if len(id1) == 0:
+        return 0.0
+    live = is_sphere[id1] & is_sphere[id2] & np.any(fn != 0.0, axis=1)
+    return 2.0 * int(np.count_nonzero(live)) / n_spheres
+
+
+def lab_porosity(kind, radii, size):
+    """Porosity of the sample in the wall box.
+
+    triaxial: 1 - Σ 4/3 π r³ / (w h d);  biaxial: 1 - Σ π r² / (w h) (discs, 2D).
+    radii : (S,) current sphere radii; size : (3,) [w, h, d].
+    """
+    w, h, d = size
+    if kind == "biaxial":
+        return float(1.0 - np.sum(np.pi * radii ** 2) / (w * h))
+    return float(1.0 - np.sum(4.0 / 3.0 * np.pi * radii ** 3) / (w * h * d))
+
+
+def invariants(kind, stress):
+    """(q, p) from the axial-axis-y wall stresses [σxx, σyy, σzz].
+
+    triaxial: q = σyy - (σxx + σzz)/2, p = (σxx + σyy + σzz)/3;
+    biaxial:  q = σyy - σxx,          p = (σxx + σyy)/2.
+    """
+    sxx, syy, szz = stress
+    if kind == "biaxial":
+        return float(syy - sxx), float(0.5 * (sxx + syy))
+    return float(syy - 0.5 * (sxx + szz)), float((sxx + syy + szz) / 3.0)
+
+
+def lab_series(kind, stage, wall_ids, thickness, size0, pos, force, radii, is_sphere, mass,
+               dynamic, gravity, contacts):
+    """One row of the laboratory series (LAB_SERIES_KEYS) from a state, compression positive.
+
+    stage : stage index; wall_ids : 6 ids (LAB_WALLS order); thickness : wall thickness;
+    size0 : (3,) inner box size at the run start; pos, force : (N, 3) positions and forces of
+    all bodies; radii : (S,) sphere radii; is_sphere, dynamic : (N,) bool; mass : (N,);
+    gravity : (3,); contacts : real contacts, dict with id1, id2 (C,) and fn, fs, point (C, 3)
+    (:func:`contact_arrays`). V = w h d (biaxial: w h times the z inner distance).
+    """
+    size = lab_box_size(pos, wall_ids, thickness)
+    e = lab_strains(size, size0)
+    sig = wall_stresses(force[np.asarray(wall_ids)], size)
+    q, p = invariants(kind, sig)
+    f2 = contacts["fn"] + contacts["fs"]
+    w, h, d = size
+    lw = love_weber_stress(pos, is_sphere, contacts["id1"], contacts["id2"], f2,
+                           contacts["point"], w * h * d)
+    lateral = e[0] if kind == "biaxial" else 0.5 * (e[0] + e[2])
+    vol = e[0] + e[1] if kind == "biaxial" else e[0] + e[1] + e[2]
+    return {
+        "stage": stage, "strain_x": e[0], "strain_y": e[1], "strain_z": e[2],
+        "strain_axial": e[1], "strain_lateral": lateral, "strain_vol": vol,
+        "stress_xx": sig[0], "stress_yy": sig[1], "stress_zz": sig[2], "q": q, "p": p,
+        "porosity": lab_porosity(kind, radii, size),
+        "coordination": coordination_number(contacts["id1"], contacts["id2"], contacts["fn"],
+                                            is_sphere),
+        "unbalanced": unbalanced_force(force, mass, gravity, dynamic, f2),
+        "lw_xx": lw[0, 0], "lw_yy": lw[1, 1], "lw_zz": lw[2, 2], "lw_xy": lw[0, 1],
+        "lw_xz": lw[0, 2], "lw_yz": lw[1, 2],
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Laboratory protocol: TSC settings and stages (pure Python)
+# --------------------------------------------------------------------------------------------
+def tsc_fixed_attributes(lab):
+    """TriaxialStressController attributes set once (ids, thickness, intervals, active walls).
+
+    The ids must be set before the engine's first step: TSC copies them into its internal table
+    only then (``first`` in pkg/dem/TriaxialStressController.cpp). The radius-control interval
+    of the growth method is the refresh interval too.
+    """
+    ids = dict(zip(LAB_WALLS, lab["wall_ids"]))
+    n = lab["stress_update_every"]
+    attrs = {"wall_%s_id" % name: ids[name] for name in LAB_WALLS}
+    attrs.update(thickness=lab["thickness"], computeStressStrainInterval=n,
+                 stiffnessUpdateInterval=n, radiusControlInterval=n)
+    for name in LAB_WALLS:
+        attrs["wall_%s_activated" % name] = not (lab["kind"] == "biaxial"
+                                                 and name in ("back", "front"))
+    return attrs
+
+
+def tsc_stage_attributes(stage):
+    """TSC attributes of one stage, converted to TSC's tension-positive convention.
+
+    stress goal_i = -σ_i [Pa] (stressMask bit i set), strain-rate goal_i = -rate_i [1/s];
+    idle axes: goal 0, bit clear. method "growth" = internalCompaction.
+    """
+    goals, mask = [0.0, 0.0, 0.0], 0
+    for a, (what, value) in enumerate(stage["control"]):
+        if what == "stress":
+            goals[a], mask = -value, mask | (1 << a)
+        elif what == "strain_rate":
+            goals[a] = -value
+    return {"goal1": goals[0], "goal2": goals[1], "goal3": goals[2], "stressMask": mask,
+            "internalCompaction": stage["method"] == "growth", "max_vel": stage["max_vel"],
+            "stressDamping": stage["stress_damping"], "strainDamping": stage["strain_damping"],
+            "maxMultiplier": stage["max_multiplier"],
+            "finalMaxMultiplier": stage["final_max_multiplier"]}
+
+
+def balanced(stop, control, unbalanced, stresses):
+    """The unbalanced / stress_tolerance rule: unbalanced <= u and, on every stress-controlled
+    axis, |σ_i - goal_i| <= tol |goal_i|.  stresses : (3,) compression positive."""
+    if not unbalanced <= stop["unbalanced"]:        # NaN (no contact yet) never passes
+        return False
+    tol = stop["stress_tolerance"]
+    return all(abs(stresses[a] - goal) <= tol * abs(goal)
+               for a, (what, goal) in enumerate(control) if what == "stress")
+
+
+class LabProtocol:
+    """Stages in order, their stop rules and their record steps.
+
+    Steps are numbered as the records: step k is the k-th step of the run, the one that takes
+    the state from k-1 to k; stage j covers steps start+1 .. end. ``iteration`` is YADE's
+    ``O.iter`` during a step (= k - 1), the counter TSC uses for its refreshes.
+    """
+
+    def __init__(self, lab):
+        self.lab = lab
+        self.index = 0
+        self.start = 0          # completed steps when the current stage began
+        self.log = []           # one dict per ended stage
+
+    @property
+    def stage(self):
+        return self.lab["stages"][self.index]
+
+    @property
+    def is_last(self):
+        return self.index == len(self.lab["stages"]) - 1
+
+    @property
+    def wants_axial_strain(self):
+        return self.stage["stop"]["axial_strain"] is not None
+
+    def wants_balance(self, iteration):
+        """True on the steps where TSC refreshes its stresses (iteration % N == 0) if the stage
+        has the unbalanced rule: the only steps where that rule is checked."""
+        return (self.stage["stop"]["unbalanced"] is not None
+                and iteration % self.lab["stress_update_every"] == 0)
+
+    def is_record_step(self, step):
+        """First step of the stage and every record_every steps counted from its start."""
+        n = step - self.start
+        return n == 1 or n % self.stage["record_every"] == 0
+
+    def stop_reason(self, step, strain_y=None, balance=None):
+        """Name of the first stop rule (STOP_REASONS order) that holds after ``step``, or None.
+
+        strain_y : axial strain (compression +) after the step, needed with an axial_strain
+        rule; balance : (unbalanced, (3,) wall stresses) on refresh steps, else None.
+        """
+        stop, n = self.stage["stop"], step - self.start
+        if stop["steps"] is not None and n >= stop["steps"]:
+            return "steps"
+        if stop["axial_strain"] is not None and strain_y >= stop["axial_strain"]:
+            return "axial_strain"
+        if balance is not None and balanced(stop, self.stage["control"], *balance):
+            return "unbalanced"
+        if n >= stop["max_steps"]:
+            return "max_steps"
+        return None
+
+    def end_stage(self, step, reason, run_ends=False):
+        """Close the current stage after ``step`` for ``reason`` (a STOP_REASONS entry, or
+        "run.steps" / "unstable" when the run ends inside it); return the next stage, or None
+        if it was the last one or ``run_ends``."""
+        entry = {"index": self.index, "name": self.stage["name"], "start_step": self.start,
+                 "end_step": step, "steps": step - self.start, "reason": reason}
+        if reason == "max_steps":
+            entry["note"] = ("stage %r ended at max_steps = %d before its stop rule held"
+                             % (self.stage["name"], self.stage["stop"]["max_steps"]))
+        elif reason == "run.steps":
+            entry["note"] = ("the run.steps cap ended the run in stage %r" % self.stage["name"])
+        self.log.append(entry)
+        if self.is_last or run_ends:
+            return None
+        self.index += 1
+        self.start = step
+        return self.stage
+
+    def max_total_steps(self, step):
+        """Upper bound of the run length seen from ``step`` (for progress reports)."""
+        left = self.stage["stop"]["max_steps"] - (step - self.start)
+        left = min(left, self.stage["stop"]["steps"] or left)
+        for st in self.lab["stages"][self.index + 1:]:
+            left += min(st["stop"]["max_steps"], st["stop"]["steps"] or st["stop"]["max_steps"])
+        return step + max(left, 0)
+
+
+# --------------------------------------------------------------------------------------------
 # Atomic output
 # --------------------------------------------------------------------------------------------
 def _atomic_write(path, write):
@@ -525,13 +1035,15 @@ def _json_list(a):
 class Recorder:
     """Collects records in memory and turns them into the arrays of records.npz.
 
-    Each record is a dict of series scalars, a dict of YADE energies and, optionally, the body
-    arrays (N, 3) / (N, 4). Energy keys that appear later are zero-filled in earlier records.
+    Each record is a dict of series scalars (SERIES_KEYS + ``extra_keys``, e.g. the laboratory
+    series), a dict of YADE energies and, optionally, the body arrays (N, 3) / (N, 4). Energy keys
+    that appear later are zero-filled in earlier records.
     """
 
-    def __init__(self, record_bodies):
+    def __init__(self, record_bodies, extra_keys=()):
         self.record_bodies = record_bodies
-        self.series = {k: [] for k in SERIES_KEYS}
+        self.keys = tuple(SERIES_KEYS) + tuple(extra_keys)
+        self.series = {k: [] for k in self.keys}
         self.energies = []
         self.energy_keys = []
         self.bodies = {k: [] for k in BODY_KEYS}
@@ -544,7 +1056,7 @@ class Recorder:
         return self.series["step"][-1] if len(self) else None
 
     def add(self, series, energies, bodies):
-        for k in SERIES_KEYS:
+        for k in self.keys:
             self.series[k].append(series[k])
         self.energies.append(dict(energies))
         for key in energies:
@@ -557,8 +1069,8 @@ class Recorder:
     def arrays(self):
         """dict name -> array: series (R,), yade_energy_<key> (R,), body arrays (R, N, k)."""
         out = {}
-        for k in SERIES_KEYS:
-            dtype = np.int64 if k in ("step", "n_contacts") else float
+        for k in self.keys:
+            dtype = np.int64 if k in ("step", "n_contacts", "stage") else float
             out[k] = np.array(self.series[k], dtype=dtype)
         for key in self.energy_keys:
             out[YADE_ENERGY_PREFIX + key] = np.array([e.get(key, 0.0) for e in self.energies],
@@ -579,7 +1091,8 @@ class Monitor:
     overlaps become contacts in the first step; step 1 is always checked), where W_blocked
     accumulates |f_i v_i| + |t_i ω_i| dt over the *blocked* components of moving bodies at each
     check (times the steps since the previous check): an approximate upper bound of the work done on
-    the packing by driven plates, so that loading does not trigger the monitor.
+    the packing by driven plates, so that loading does not trigger the monitor. ``w_extra`` is
+    energy fed in by other means, set by laboratory runs (:meth:`LabDriver.energy_input_bound`).
     """
 
     def __init__(self, cfg, blocked_lin, blocked_rot):
@@ -590,6 +1103,7 @@ class Monitor:
         self.blocked_rot = blocked_rot      # (N, 3) bool
         self.e_kin0 = self.e_el0 = self.e_initial = None
         self.w_blocked = 0.0
+        self.w_extra = 0.0      # energy fed in otherwise (particle growth), set by the run
         self.last_step = 0
 
     def start(self, e_kin, e_el):
@@ -617,12 +1131,13 @@ class Monitor:
             + (np.abs(bodies["torque"] * bodies["angvel"]) * self.blocked_rot).sum()
         self.w_blocked += float(power) * dt * (step - self.last_step)
         self.last_step = step
-        e_ref = self.e_initial + abs(grav_work) + self.w_blocked + 1e-300
+        e_ref = self.e_initial + abs(grav_work) + self.w_blocked + self.w_extra + 1e-300
         if not e_kin <= self.growth * e_ref:     # also catches NaN
             return ("step %d: kinetic energy %.6g J > energy_growth_factor %g x E_ref %.6g J "
-                    "(initial kinetic+elastic %.6g J, |gravWork| %.6g J, blocked-body work %.6g J)"
+                    "(initial kinetic+elastic %.6g J, |gravWork| %.6g J, blocked-body work %.6g J, "
+                    "growth %.6g J)"
                     % (step, e_kin, self.growth, e_ref, self.e_initial, abs(grav_work),
-                       self.w_blocked))
+                       self.w_blocked, self.w_extra))
         return None
 
 
@@ -739,15 +1254,138 @@ def make_integrator(yw, numerics):
 
 
 def make_engines(yw, job):
-    """The engine list of the module docstring; boundary-control engines go before Newton."""
+    """The engine list of the module docstring; the laboratory TSC goes before Newton."""
     engines = [yw.ForceResetter(), make_collider(yw, job["numerics"]),
                make_interaction_loop(yw, job)]
     ts = make_timestepper(yw, job["numerics"])
     if ts is not None:
         engines.append(ts)
+    if job.get("lab") is not None:     # after the interactions and the time step, before Newton
+        engines.append(make_triaxial_controller(yw, job["lab"]))
     engines.append(make_integrator(yw, job["numerics"]))
     engines.append(yw.PyRunner(iterPeriod=1, initRun=True, command=STEP_COMMAND))
     return engines
+
+
+def make_triaxial_controller(yw, lab):
+    """TriaxialStressController with the fixed attributes and those of the first stage."""
+    tsc = yw.TriaxialStressController(**tsc_fixed_attributes(lab))
+    for key, value in tsc_stage_attributes(lab["stages"][0]).items():
+        setattr(tsc, key, value)
+    return tsc
+
+
+def apply_disc_masses(O, job):
+    """Biaxial ``disc_mass``: every sphere gets the mass of a disc of unit thickness,
+    m = ρ π r² (1 m), and I = m r²/2 on all three axes (only I_z acts: X, Y are blocked)."""
+    for k, b in enumerate(job["bodies"]):
+        if b["shape"] != "sphere":
+            continue
+        rho = job["materials"][b["material"]]["density"]
+        m = rho * math.pi * b["radius"] ** 2
+        st = O.bodies[k].state
+        st.mass = m
+        i = 0.5 * m * b["radius"] ** 2
+        st.inertia = type(st.inertia)(i, i, i)
+
+
+def mass_inertia(O):
+    """Current masses (N,) and principal inertias (N, 3) of all bodies (growth changes them)."""
+    states = [b.state for b in O.bodies]
+    return (np.array([s.mass for s in states], dtype=float),
+            np.array([s.inertia for s in states], dtype=float).reshape(len(states), 3))
+
+
+class LabDriver:
+    """The laboratory protocol inside YADE: stage settings of the TSC, friction changes, stop
+    rules (evaluated by the recorder after every step) and the laboratory series."""
+
+    def __init__(self, yw, utils, job):
+        self.O = yw.Omega()
+        self.utils = utils
+        self.lab = job["lab"]
+        self.protocol = LabProtocol(self.lab)
+        self.tsc = [e for e in self.O.engines if isinstance(e, yw.TriaxialStressController)][0]
+        bodies = job["bodies"]
+        self.wall_ids = list(self.lab["wall_ids"])
+        self.thickness = self.lab["thickness"]
+        self.is_sphere = np.array([b["shape"] == "sphere" for b in bodies], dtype=bool)
+        self.sphere_ids = np.flatnonzero(self.is_sphere)
+        self.dynamic = np.array([sorted(b["blocked_dofs"]) != sorted(DOF_LETTERS)
+                                 for b in bodies], dtype=bool)
+        self.gravity = np.array(job["numerics"]["gravity"], dtype=float)
+        pos0 = np.array([b["center"] for b in bodies], dtype=float)
+        self.size0 = lab_box_size(pos0, self.wall_ids, self.thickness)
+        self.grows = any(st["method"] == "growth" for st in self.lab["stages"])
+        self.w_walls = self.w_growth = 0.0        # energy-monitor bounds [J]
+
+    # -- stages --------------------------------------------------------------------------------
+    def apply_stage(self):
+        """Goals, masks, dampings, method of the current stage into the TSC (effective from the
+        next step) and its friction change: utils.setContactFriction (yade-facts §7.6)."""
+        stage = self.protocol.stage
+        for key, value in tsc_stage_attributes(stage).items():
+            setattr(self.tsc, key, value)
+        if stage["friction_deg"] is not None:
+            self.utils.setContactFriction(math.radians(stage["friction_deg"]))
+
+    def tsc_settings(self):
+        """The TSC attributes this driver sets, read back from YADE's object (``dict()``)."""
+        d = self.tsc.dict()
+        keys = list(tsc_fixed_attributes(self.lab))
+        keys += list(tsc_stage_attributes(self.protocol.stage))
+        return {k: (d[k] if isinstance(d[k], (bool, int, str)) else float(d[k])) for k in keys}
+
+    def stop_reason(self, step, iteration):
+        """The stop rule of the current stage that holds after ``step`` (None if none); reads
+        only what the rules need: two wall positions, and on refresh steps the six wall forces
+        and YADE's unbalancedForce() (the same formula as :func:`unbalanced_force`)."""
+        p = self.protocol
+        strain_y = balance = None
+        if p.wants_axial_strain:
+            top, bottom = (self.O.bodies[self.wall_ids[k]].state.pos[1] for k in (3, 2))
+            strain_y = -math.log((top - bottom - self.thickness) / self.size0[1])
+        if p.wants_balance(iteration):
+            pos = np.zeros((max(self.wall_ids) + 1, 3))
+            force = np.zeros_like(pos)
+            for i in self.wall_ids:
+                pos[i] = self.O.bodies[i].state.pos
+                force[i] = self.O.forces.f(i)
+            sig = wall_stresses(force[self.wall_ids],
+                                lab_box_size(pos, self.wall_ids, self.thickness))
+            balance = (float(self.utils.unbalancedForce()), sig)
+        return p.stop_reason(step, strain_y, balance)
+
+    def energy_input_bound(self, e_el, energies):
+        """Energy the protocol may have fed into the sample, for the energy monitor [J].
+
+        Walls: the running maximum of -TSC.externalWork (TSC sums wall displacement · force on
+        the wall every step, so -externalWork is the net work of the walls on the sample).
+        Growth stages: YADE does not track what growing particles inject; the running maximum
+        of (elastic energy + plastDissip + nonviscDamp) at the checks stands for it, which
+        leaves the energy monitor little power in those stages (the overlap and non-finite
+        monitors still act).
+        """
+        self.w_walls = max(self.w_walls, -float(self.tsc.externalWork))
+        if self.protocol.stage["method"] == "growth":
+            stored = e_el + energies.get("plastDissip", 0.0) + energies.get("nonviscDamp", 0.0)
+            self.w_growth = max(self.w_growth, stored)
+        return self.w_walls + self.w_growth
+
+    # -- records -------------------------------------------------------------------------------
+    def series(self, bodies, contacts, mass, initial=False):
+        """LAB_SERIES_KEYS and LAB_DIAGNOSTIC_KEYS of a record. At step 0 (``initial``) no
+        force exists yet: stresses, Love–Weber, coordination are 0 and unbalanced NaN."""
+        if initial:
+            contacts = dict(contacts, fn=np.zeros_like(contacts["fn"]),
+                            fs=np.zeros_like(contacts["fs"]))
+        radii = np.array([self.O.bodies[int(k)].shape.radius for k in self.sphere_ids])
+        row = lab_series(self.lab["kind"], self.protocol.index, self.wall_ids, self.thickness,
+                         self.size0, bodies["pos"], bodies["force"], radii, self.is_sphere,
+                         mass, self.dynamic, self.gravity, contacts)
+        row["yade_unbalanced_force"] = (math.nan if initial or len(contacts["id1"]) == 0
+                                        else float(self.utils.unbalancedForce()))
+        return row
 
 
 def make_restart_contacts(yw, utils, Vector3, contacts):
@@ -766,21 +1404,30 @@ def make_restart_contacts(yw, utils, Vector3, contacts):
 # --------------------------------------------------------------------------------------------
 # Reading the YADE state into NumPy
 # --------------------------------------------------------------------------------------------
+def vec3_array(vectors):
+    """(len, 3) float array from YADE Vector3 objects.
+
+    Indexing each vector is about 10x faster than letting NumPy iterate over them (measured:
+    1.3 ms against 14 ms for 3000 vectors); the values are the same doubles.
+    """
+    return np.array([(v[0], v[1], v[2]) for v in vectors], dtype=float).reshape(-1, 3)
+
+
 def body_arrays(O, with_forces=True):
     """pos, vel, angvel, force, torque (N, 3) and orientation (N, 4) w, x, y, z of all bodies."""
     states = [b.state for b in O.bodies]
     n = len(states)
     out = {
-        "pos": np.array([s.pos for s in states], dtype=float).reshape(n, 3),
-        "vel": np.array([s.vel for s in states], dtype=float).reshape(n, 3),
-        "angvel": np.array([s.angVel for s in states], dtype=float).reshape(n, 3),
+        "pos": vec3_array([s.pos for s in states]),
+        "vel": vec3_array([s.vel for s in states]),
+        "angvel": vec3_array([s.angVel for s in states]),
         # YADE's Quaternion indexes as x, y, z, w (Eigen coefficient order)
-        "orientation": np.array([s.ori for s in states],
-                                dtype=float).reshape(n, 4)[:, [3, 0, 1, 2]],
+        "orientation": np.array([(q[3], q[0], q[1], q[2]) for q in (s.ori for s in states)],
+                                dtype=float).reshape(n, 4),
     }
     if with_forces:
-        out["force"] = np.array([O.forces.f(k) for k in range(n)], dtype=float).reshape(n, 3)
-        out["torque"] = np.array([O.forces.t(k) for k in range(n)], dtype=float).reshape(n, 3)
+        out["force"] = vec3_array([O.forces.f(k) for k in range(n)])
+        out["torque"] = vec3_array([O.forces.t(k) for k in range(n)])
     else:
         out["force"] = np.zeros((n, 3))
         out["torque"] = np.zeros((n, 3))
@@ -791,22 +1438,22 @@ def contact_arrays(O):
     """Real interactions as arrays: id1, id2 (C,) int; normal, fn, fs, point (C, 3);
     un, r1, r2, kn, ks, tan_phi (C,)."""
     rows = [(i.id1, i.id2, i.geom, i.phys) for i in O.interactions if i.isReal]
-    c = len(rows)
-    vec = lambda get: np.array([get(g, p) for _, _, g, p in rows], dtype=float).reshape(c, 3)
-    sca = lambda get: np.array([get(g, p) for _, _, g, p in rows], dtype=float).reshape(c)
+    geom = [r[2] for r in rows]
+    phys = [r[3] for r in rows]
+    sca = lambda values: np.array(values, dtype=float).reshape(len(rows))   # noqa: E731
     return {
         "id1": np.array([r[0] for r in rows], dtype=np.int64),
         "id2": np.array([r[1] for r in rows], dtype=np.int64),
-        "normal": vec(lambda g, p: g.normal),
-        "point": vec(lambda g, p: g.contactPoint),
-        "fn": vec(lambda g, p: p.normalForce),
-        "fs": vec(lambda g, p: p.shearForce),
-        "un": sca(lambda g, p: g.penetrationDepth),
-        "r1": sca(lambda g, p: g.refR1),
-        "r2": sca(lambda g, p: g.refR2),
-        "kn": sca(lambda g, p: p.kn),
-        "ks": sca(lambda g, p: p.ks),
-        "tan_phi": sca(lambda g, p: p.tangensOfFrictionAngle),
+        "normal": vec3_array([g.normal for g in geom]),
+        "point": vec3_array([g.contactPoint for g in geom]),
+        "fn": vec3_array([p.normalForce for p in phys]),
+        "fs": vec3_array([p.shearForce for p in phys]),
+        "un": sca([g.penetrationDepth for g in geom]),
+        "r1": sca([g.refR1 for g in geom]),
+        "r2": sca([g.refR2 for g in geom]),
+        "kn": sca([p.kn for p in phys]),
+        "ks": sca([p.ks for p in phys]),
+        "tan_phi": sca([p.tangensOfFrictionAngle for p in phys]),
     }
 
 
@@ -816,7 +1463,7 @@ def contact_arrays(O):
 class Run:
     """Drives one job inside YADE; :meth:`on_step` is called by the PyRunner after every step."""
 
-    def __init__(self, yw, job, job_path):
+    def __init__(self, yw, job, job_path, utils=None):
         self.O = yw.Omega()
         self.job = job
         self.job_path = job_path
@@ -825,11 +1472,11 @@ class Run:
         self.t_start = time.monotonic()
         self.status, self.message = "ok", ""
         self.error = None
-        self.recorder = Recorder(self.run_cfg["record_bodies"])
+        self.lab = LabDriver(yw, utils, job) if job.get("lab") is not None else None
+        extra = LAB_SERIES_KEYS + LAB_DIAGNOSTIC_KEYS if self.lab is not None else ()
+        self.recorder = Recorder(self.run_cfg["record_bodies"], extra_keys=extra)
         n = len(job["bodies"])
-        states = [b.state for b in self.O.bodies]
-        self.mass = np.array([s.mass for s in states], dtype=float)
-        self.inertia = np.array([s.inertia for s in states], dtype=float).reshape(n, 3)
+        self.mass, self.inertia = mass_inertia(self.O)
         blocked = [b["blocked_dofs"] for b in job["bodies"]]
         lin = np.array([[a in d for a in "xyz"] for d in blocked], dtype=bool).reshape(n, 3)
         rot = np.array([[a in d for a in "XYZ"] for d in blocked], dtype=bool).reshape(n, 3)
@@ -839,6 +1486,10 @@ class Run:
 
     # -- progress and totals -----------------------------------------------------------------
     def total_steps(self, step, t):
+        if self.lab is not None:
+            total = self.lab.protocol.max_total_steps(step)
+            cap = self.run_cfg["steps"]
+            return total if cap is None else min(total, cap)
         if self.run_cfg["steps"] is not None:
             return self.run_cfg["steps"]
         remaining = max(self.run_cfg["duration"] - t, 0.0) / self.O.dt
@@ -855,6 +1506,8 @@ class Run:
         """Read the state; return (series, energies, bodies, contacts)."""
         bodies = body_arrays(self.O, with_forces=not initial)
         contacts = contact_arrays(self.O)
+        if self.lab is not None and self.lab.grows:      # growParticles scales m and I
+            self.mass, self.inertia = mass_inertia(self.O)
         # as refdem: only free DOFs count, imposed motions are the boundary's business
         m = self.monitor
         e_tr, e_rot = kinetic_energy(self.mass, self.inertia, np.where(m.blocked_lin, 0.0, bodies["vel"]),
@@ -866,6 +1519,8 @@ class Run:
         series = {"time": t, "step": step, "dt": dt, "kinetic_energy": e_tr + e_rot,
                   "elastic_energy_normal": e_n, "elastic_energy_shear": e_s,
                   "n_contacts": len(contacts["kn"])}
+        if self.lab is not None:
+            series.update(self.lab.series(bodies, contacts, self.mass, initial=initial))
         energies = dict(self.O.energy.items()) if self.O.trackEnergy else {}
         return series, energies, bodies, contacts
 
@@ -881,6 +1536,9 @@ class Run:
             self.status, self.message = "unstable", msg
 
     def is_final(self, step, t):
+        """End of the run by its length (laboratory runs: only the optional run.steps cap)."""
+        if self.lab is not None:
+            return self.run_cfg["steps"] is not None and step >= self.run_cfg["steps"]
         if self.run_cfg["steps"] is not None:
             return step >= self.run_cfg["steps"]
         return t >= self.run_cfg["duration"] - 1e-6 * self.O.dt
@@ -896,26 +1554,44 @@ class Run:
     def _on_step(self):
         O = self.O
         step, t, dt = O.iter + 1, O.time + O.dt, O.dt
-        final = self.is_final(step, t)
-        is_record = final or step % self.run_cfg["record_every"] == 0
+        reason = None
+        if self.lab is not None:
+            reason = self.lab.stop_reason(step, int(O.iter))
+            final = (reason is not None and self.lab.protocol.is_last) or self.is_final(step, t)
+            is_record = final or reason is not None or self.lab.protocol.is_record_step(step)
+        else:
+            final = self.is_final(step, t)
+            is_record = final or step % self.run_cfg["record_every"] == 0
         is_check = is_record or step == 1 or step % self.monitor.check_every == 0
         if is_check:
             series, energies, bodies, contacts = self.snapshot(step, t, dt)
+            e_el = series["elastic_energy_normal"] + series["elastic_energy_shear"]
+            if self.lab is not None:
+                self.monitor.w_extra = self.lab.energy_input_bound(e_el, energies)
             msg = self.monitor.check(step, dt, bodies, contacts, series["kinetic_energy"],
-                                     energies.get("gravWork", 0.0),
-                                     series["elastic_energy_normal"]
-                                     + series["elastic_energy_shear"])
+                                     energies.get("gravWork", 0.0), e_el)
             if msg is not None:
                 self.status, self.message = "unstable", msg
                 final = is_record = True
+                reason = "unstable"
             if is_record:
                 self.recorder.add(series, energies, bodies)
+        if self.lab is not None and (reason is not None or final):
+            self.end_lab_stage(step, reason or "run.steps", final)
         if final:
             self.finished = True
             O.pause()
         self.progress(step, t)
         if time.monotonic() - self.last_flush >= self.run_cfg["flush_every_s"]:
             self.flush()
+
+    def end_lab_stage(self, step, reason, final):
+        """Close the current stage after ``step``; unless the run ends, start the next one (its
+        TSC settings and friction act from the next step on)."""
+        settings = self.lab.tsc_settings()
+        if self.lab.protocol.end_stage(step, reason, run_ends=final) is not None:
+            self.lab.apply_stage()
+        self.lab.protocol.log[-1]["tsc"] = settings
 
     # -- outputs -----------------------------------------------------------------------------
     def flush(self):
@@ -947,14 +1623,19 @@ class Run:
             "penetration_depth": _json_float(c["un"][k]),
             "contact_point": _json_list(c["point"][k]),
         } for k in range(len(c["kn"]))]
+        # friction angles as they are now (a laboratory stage may have changed them)
+        materials = [{"name": m["name"], "friction_rad": _json_float(O.materials[k].frictionAngle)}
+                     for k, m in enumerate(self.job["materials"])]
         write_json_atomic(os.path.join(self.out_dir, FINAL_STATE_FILE), {
             "format": FINAL_STATE_FORMAT, "case_name": self.job["case_name"],
             "step": int(O.iter), "time": _json_float(O.time), "dt": _json_float(O.dt),
-            "bodies": out_bodies, "contacts": out_contacts})
+            "materials": materials, "bodies": out_bodies, "contacts": out_contacts})
 
     def write_summary(self, threads, remote_ports):
         import yade.config
         O = self.O
+        if self.lab is not None and self.status == "ok" and not self.message:
+            self.message = "; ".join(e["note"] for e in self.lab.protocol.log if "note" in e)
         write_json_atomic(os.path.join(self.out_dir, SUMMARY_FILE), {
             "format": SUMMARY_FORMAT, "case_name": self.job["case_name"],
             "material_names": [m["name"] for m in self.job["materials"]],
@@ -964,7 +1645,14 @@ class Run:
             "wall_time_s": time.monotonic() - self.t_start,
             "yade_version": str(yade.config.version), "threads": threads,
             "reproducible": threads == 1, "remote_ports_closed": remote_ports,
-            "job_file": os.path.abspath(self.job_path)})
+            "job_file": os.path.abspath(self.job_path),
+            **({"lab": self.lab_summary()} if self.lab is not None else {})})
+
+    def lab_summary(self):
+        """Kind and the stages as run: index, name, start/end step, reason (and note)."""
+        return {"kind": self.job["lab"]["kind"], "stages": list(self.lab.protocol.log),
+                "stages_completed": sum(1 for e in self.lab.protocol.log
+                                        if e["reason"] in STOP_REASONS)}
 
 
 _RUN = None
@@ -1010,18 +1698,26 @@ def main(argv):
     O.reset()
     make_bodies(yw, utils, Vector3, Quaternion, job["bodies"],
                 make_materials(yw, job["materials"]))
+    if job["lab"] is not None and job["lab"]["disc_mass"]:
+        apply_disc_masses(O, job)
     O.engines = make_engines(yw, job)
     make_restart_contacts(yw, utils, Vector3, job["contacts"])
     O.dt = job["numerics"]["dt"]
     O.trackEnergy = True
 
-    _RUN = run = Run(yw, job, argv[1])
+    _RUN = run = Run(yw, job, argv[1], utils)
+    if run.lab is not None:
+        run.lab.apply_stage()          # the first stage's friction change, before step 1
+    # The ~10^5 objects alive now (modules, scene wrappers) live until the end; keeping them out
+    # of the cyclic garbage collector's scans halves the cost of a record (measured: 35 -> 18 ms
+    # for 1000 spheres and 2400 contacts).
+    gc.freeze()
     # the PyRunner executes its command in __main__'s namespace; make the hook reachable there
     sys.modules["__main__"].__dict__["demval_step"] = demval_step
     try:
         run.record_initial()
         if run.status == "ok" and not run.is_final(0, O.time):
-            if job["run"]["steps"] is not None:
+            if job["run"]["steps"] is not None and run.lab is None:
                 O.run(job["run"]["steps"], True)
             else:
                 O.run(-1, True)
