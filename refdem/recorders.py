@@ -50,10 +50,15 @@ def elastic_energies(scene) -> tuple[float, float, int]:
 
 
 class Recorder:
-    """Collects series rows (and body arrays when asked) in memory."""
+    """Collects series rows (and body arrays when asked) in memory.
 
-    def __init__(self, record_bodies: bool):
+    ``extra(scene) -> dict`` adds more series to every record (a laboratory run's series); the
+    same keys at every record.
+    """
+
+    def __init__(self, record_bodies: bool, extra=None):
         self.record_bodies = record_bodies
+        self.extra = extra
         self.rows = {k: [] for k in SERIES}
         self.body_rows = {k: [] for k in BODY_FIELDS}
         self.last_step = None
@@ -77,8 +82,10 @@ class Recorder:
             boundary_work=e.get("boundary_work", 0.0),
             n_contacts=count,
         )
+        if self.extra is not None:
+            values.update(self.extra(scene))
         for k, v in values.items():
-            self.rows[k].append(v)
+            self.rows.setdefault(k, []).append(v)
         if self.record_bodies:
             b = scene.bodies
             for k, arr in zip(BODY_FIELDS, (b.pos, b.vel, b.angvel, b.force, b.torque, b.ori)):
@@ -91,6 +98,8 @@ class Recorder:
         out = {k: np.asarray(v, dtype=float) for k, v in self.rows.items()}
         out["step"] = out["step"].astype(np.int64)
         out["n_contacts"] = out["n_contacts"].astype(np.int64)
+        if "stage" in out:
+            out["stage"] = out["stage"].astype(np.int64)
         return out
 
     def bodies(self, radius: np.ndarray) -> dict[str, np.ndarray] | None:

@@ -1,6 +1,8 @@
 """Run a resolved case on refdem and write its results file."""
 from __future__ import annotations
 
+import dataclasses
+import json
 import time as _time
 from pathlib import Path
 
@@ -12,6 +14,7 @@ from demval.results import write_results
 from refdem import __version__
 from refdem.engines import Simulation, build_pipeline, contact_arrays
 from refdem.interactions import ContactTable
+from refdem.lab.protocol import LabRun, LabStabilityMonitor, lab_engine, parse_lab
 from refdem.monitors import Instability, StabilityMonitor
 from refdem.recorders import Recorder, elastic_energies, kinetic_energy
 
@@ -31,11 +34,20 @@ def seed_contacts(scene, contacts: dict) -> None:
                 table.history[field][:] = np.asarray(contacts[field])[sel][order]
 
 
-def make_simulation(resolved: ResolvedRun) -> Simulation:
-    """The scene and the pipeline of a resolved run (a restart's contacts included)."""
+def make_simulation(resolved: ResolvedRun, boundary_engines=()) -> Simulation:
+    """The scene and the pipeline of a resolved run (a restart's contacts included).
+
+    ``boundary_engines`` run after the interaction loop (and the time stepper) and before Newton.
+    A state carrying ``mass`` (N,) / ``inertia`` (N,3) overrides the masses computed from the
+    shapes (e.g. discs of unit thickness in a biaxial test).
+    """
     case = resolved.case
     scene = build_scene(resolved.state, resolved.materials, resolved.dt, case.numerics)
-    engines = build_pipeline(scene, skin=resolved.skin, timestepper=resolved.timestepper, safety=resolved.safety)
+    for key in ("mass", "inertia"):
+        if key in resolved.state:
+            getattr(scene.bodies, key)[:] = np.asarray(resolved.state[key], float)
+    engines = build_pipeline(scene, skin=resolved.skin, timestepper=resolved.timestepper, safety=resolved.safety,
+                             boundary_engines=boundary_engines)
     if resolved.contacts:
         seed_contacts(scene, resolved.contacts)
     return Simulation(scene, engines)
@@ -56,7 +68,12 @@ def final_state(scene) -> dict:
 
 
 def run_resolved(resolved: ResolvedRun, out_path, *, progress: bool = True) -> Path:
-    """Run to the end (or to an instability or the timeout) and write ``out_path`` atomically."""
+    """Run to the end (or to an instability or the timeout) and write ``out_path`` atomically.
+
+    A laboratory run (``resolved.extra["lab"]``) goes through :func:`run_lab`.
+    """
+    if "lab" in resolved.extra:
+        return run_lab(resolved, out_path, progress=progress)
     case = resolved.case
     sim = make_simulation(resolved)
     scene = sim.scene
@@ -109,5 +126,48 @@ def run_resolved(resolved: ResolvedRun, out_path, *, progress: bool = True) -> P
         wall_time_s=wall,
         status=status,
         message=message,
+    )
+    return write_results(out_path, attrs, recorder.series(), recorder.bodies(scene.bodies.radius), final_state(scene))
+
+
+def run_lab(resolved: ResolvedRun, out_path, *, progress: bool = True) -> Path:
+    """Run the stages of a laboratory test (``resolved.extra["lab"]``) and write ``out_path``.
+
+    The servo engine sits after the interaction loop (and the time stepper) and before Newton;
+    records follow each stage's ``record_every`` plus the first and last step of every stage and
+    carry the lab series (:data:`refdem.lab.LAB_SERIES`) after the dynamics series. The run length
+    comes from the stages; ``resolved.steps`` / ``resolved.duration``, when set, cap it.
+    """
+    case = resolved.case
+    source = str(getattr(case, "source", None) or f"case {case.name}")
+    spec = parse_lab(resolved.extra["lab"], source)
+    sim = make_simulation(resolved, boundary_engines=[lab_engine(spec)])
+    scene = sim.scene
+    lab = LabRun(sim, spec, source)
+    record_bodies = case.run.record_bodies
+    if record_bodies == "auto":
+        record_bodies = len(scene.bodies) <= 100
+    recorder = Recorder(bool(record_bodies), extra=lab.record_values)
+    monitor = LabStabilityMonitor(case.monitors.check_every, case.monitors.max_overlap_fraction, case.monitors.energy_growth_factor)
+    start = _time.perf_counter()
+    bar = tqdm(total=resolved.steps, disable=not progress, desc=f"refdem {case.name}", unit="step", leave=False, mininterval=0.5)
+    try:
+        outcome = lab.run(recorder, monitor, deadline=start + case.run.timeout_s, max_steps=resolved.steps,
+                          max_time=resolved.duration, bar=bar)
+    finally:
+        bar.close()
+    wall = _time.perf_counter() - start
+    attrs = dict(
+        engine="refdem",
+        engine_version=__version__,
+        case_name=case.name,
+        case_sha256=case.sha256(),
+        seed=case.seed,
+        dt=scene.dt,
+        steps=scene.step,
+        wall_time_s=wall,
+        status=outcome.status,
+        message=outcome.message,
+        lab_stages=json.dumps([dataclasses.asdict(log) for log in outcome.stages]),
     )
     return write_results(out_path, attrs, recorder.series(), recorder.bodies(scene.bodies.radius), final_state(scene))
