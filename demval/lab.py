@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from demval.resolve import ResolvedRun, build_scene, material_table, restart_state
-from refdem.scene import blocked_mask, pwave_time_step
+from refdem.scene import blocked_mask, box_mass_inertia, disc_mass_inertia, pwave_time_step
 
 WALL_NAMES = ("left", "right", "bottom", "top", "back", "front")
 BIAXIAL_DEPTH = 1.0
@@ -212,13 +212,27 @@ def lab_dict(case, stages) -> dict:
         "walls": {name: i for i, name in enumerate(WALL_NAMES)},
         "thickness": float(_get(sample, "wall_thickness", 0.01)),
         "stress_update_every": int(_get(case.numerics, "stress_update_every", 10) or 10),
+        "disc_mass": bool(case.kind == "biaxial" and _get(sample_of(case), "disc_mass", False)),
         "stages": [stage_dict(s, planar) for s in stages],
     }
+
+
+def with_disc_masses(case, state: dict, materials) -> dict:
+    """Biaxial ``sample.disc_mass``: spheres get the mass and inertia of unit-thickness discs."""
+    if not (case.kind == "biaxial" and _get(sample_of(case), "disc_mass", False)):
+        return state
+    s = state["radius"] > 0
+    density = materials.density[state["material"]]
+    mass, inertia = np.zeros(len(s)), np.zeros((len(s), 3))
+    mass[s], inertia[s] = disc_mass_inertia(state["radius"][s], density[s])
+    mass[~s], inertia[~s] = box_mass_inertia(state["half_size"][~s], density[~s])
+    return {**state, "mass": mass, "inertia": inertia}
 
 
 def resolved_lab(case, state: dict, contacts, stages) -> ResolvedRun:
     """A resolved run of ``stages`` from ``state`` (walls first, then spheres)."""
     materials = material_table(case)
+    state = with_disc_masses(case, state, materials)
     num = case.numerics
     scene = build_scene(state, materials, 1.0, num)
     skin = num.skin * float(scene.bodies.radius[scene.bodies.is_sphere].min())
@@ -274,10 +288,12 @@ def prepare_packing(case, out_dir, *, progress: bool = True) -> Path:
 
 
 def resolve_loading(case, packing_path) -> ResolvedRun:
-    """The non-preparation stages of ``case``, from the saved packing."""
+    """The non-preparation stages of ``case``, from a saved packing (or any lab results file)."""
     from demval.results import read_results
 
     state, contacts = restart_state(read_results(packing_path))
+    if len(state["pos"]) != _get(sample_of(case), "count") + len(WALL_NAMES):
+        raise SampleError(f"{packing_path}: {len(state['pos'])} bodies, the case has {case.body_count}")
     _, rest = split_stages(case)
     return resolved_lab(case, state, contacts, rest)
 

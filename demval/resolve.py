@@ -85,6 +85,8 @@ def build_scene(state: dict, materials: MaterialTable, dt: float, numerics) -> S
 
 def resolve(case, state: dict | None = None, contacts: dict | None = None) -> ResolvedRun:
     """Resolve ``case`` (optionally from an explicit restart ``state`` and ``contacts``)."""
+    if case.kind != "dynamics":
+        raise ValueError(f"{case.name}: a {case.kind} case is resolved by demval.engines.resolve_case (it needs its packing)")
     materials = material_table(case)
     state = initial_state(case, materials) if state is None else state
     num = case.numerics
@@ -153,6 +155,10 @@ def resolve_restart(case, results_path) -> ResolvedRun:
     from demval.results import read_results
 
     res = read_results(results_path)
+    if case.kind != "dynamics":  # a laboratory test continues with its loading stages
+        from demval.lab import resolve_loading
+
+        return resolve_loading(case, results_path)
     if res.attrs.get("case_name") != case.name:
         raise RestartError(f"{results_path}: results of case {res.attrs.get('case_name')!r}, not {case.name!r}")
     state, contacts = restart_state(res)

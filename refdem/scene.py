@@ -23,6 +23,13 @@ def sphere_mass_inertia(radius: np.ndarray, density: np.ndarray) -> tuple[np.nda
     return mass, np.repeat(inertia[:, None], 3, axis=1)
 
 
+def disc_mass_inertia(radius: np.ndarray, density: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mass ``rho pi R^2`` (unit thickness) and inertia ``m R^2 / 2`` on every axis of discs (2D tests;
+    only I_z acts when X, Y rotations are blocked)."""
+    mass = np.pi * radius**2 * density
+    return mass, np.repeat((0.5 * mass * radius**2)[:, None], 3, axis=1)
+
+
 def box_mass_inertia(half_size: np.ndarray, density: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Mass ``8 ex ey ez rho`` and principal inertia ``m/3 (ey^2+ez^2, ...)`` of cuboids (YADE utils.box)."""
     ex, ey, ez = half_size.T

@@ -261,6 +261,9 @@ def parse_lab(d, source: str = "<lab>") -> LabSpec:
         walls_raw.fail(f"the six walls must be six different bodies, got {dict(zip(WALL_NAMES, walls))}")
     thickness = f.number("thickness", lo=0.0, lo_open=True)
     every = f.integer("stress_update_every", 10)
+    disc_mass = f.get("disc_mass", False)  # applied to the state by demval.lab (masses travel in it)
+    if not isinstance(disc_mass, bool) or (disc_mass and kind != "biaxial"):
+        f.fail(f"must be true or false, and true only for biaxial tests, got {disc_mass!r}", "disc_mass")
     stages_raw = f.get("stages")
     if not isinstance(stages_raw, (list, tuple)) or not stages_raw:
         f.fail("must be a non-empty list of stage tables", "stages")
