@@ -23,7 +23,8 @@ from demval.results import read_results  # noqa: E402
 from validation.analytic import reference_for  # noqa: E402
 
 QUANTITIES = ("pos", "vel", "angvel", "force", "torque")
-AGREEMENT_TOL = 1e-9
+AGREEMENT_TOL = 1e-9  # elementary cases, every body quantity (tests/crossengine)
+LAB_AGREEMENT_TOL = 1e-6  # q in the shared-state window of laboratory tests (tests/lab)
 ANALYTIC_TOL = {"head-on impact": 2e-3, "oblique impact in gross sliding": 1e-3, "sphere on an incline": 1e-3}
 
 
@@ -37,6 +38,42 @@ def engine_difference(ref, yade) -> float | None:
         scale = np.max(np.abs(b))
         worst = max(worst, float(np.max(np.abs(a - b)) / scale) if scale > 0 else float(np.max(np.abs(a))))
     return worst
+
+
+#: strain window in which the engines are compared record by record in laboratory tests (chaos
+#: beyond it, see tests/lab/test_shared_state.py)
+LAB_WINDOW = 0.001
+
+
+def lab_difference(ref, yade) -> float | None:
+    """max |q_ref - q_yade| / max |q_yade| over the records with axial strain <= LAB_WINDOW."""
+    if "q" not in ref.series or "q" not in yade.series or len(ref.series) != len(yade.series):
+        return None
+    inside = (ref.series["strain_axial"] <= LAB_WINDOW).to_numpy()
+    a, b = ref.series["q"].to_numpy()[inside], yade.series["q"].to_numpy()[inside]
+    return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300)) if inside.any() else None
+
+
+def lab_metrics(res) -> dict:
+    s = res.series
+    k = int(np.argmax(s["q"].to_numpy()))
+    return dict(peak_q=float(s["q"].iloc[k]), strain_at_peak=float(s["strain_axial"].iloc[k]),
+                final_strain_vol=float(s["strain_vol"].iloc[-1]), final_q=float(s["q"].iloc[-1]))
+
+
+def plot_lab(results: dict, path: Path) -> None:
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    for engine, res in results.items():
+        s = res.series
+        style = "-" if engine == "ref" else "--"
+        a1.plot(100 * s["strain_axial"], s["q"], style, label=engine)
+        a2.plot(100 * s["strain_axial"], 100 * s["strain_vol"], style, label=engine)
+    a1.set_xlabel("axial strain [%]"), a1.set_ylabel("q [Pa]")
+    a2.set_xlabel("axial strain [%]"), a2.set_ylabel("volumetric strain [%] (contraction +)")
+    a1.legend(), a2.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def plot_energies(results: dict, path: Path) -> None:
@@ -73,7 +110,11 @@ def build_report(out: Path, engines=("ref", "yade"), progress: bool = True) -> P
             a = res.attrs
             row["engines"][e] = dict(status=a["status"], steps=int(a["steps"]), wall=float(a["wall_time_s"]),
                                      version=a["engine_version"], message=a["message"])
-        row["difference"] = engine_difference(results["ref"], results["yade"]) if {"ref", "yade"} <= set(results) else None
+        both = {"ref", "yade"} <= set(results)
+        lab = "q" in results["ref"].series
+        compare = lab_difference if lab else engine_difference
+        row["difference"] = compare(results["ref"], results["yade"]) if both else None
+        row["metrics"] = {e: lab_metrics(r) for e, r in results.items()} if lab else {}
         ref = reference_for(case)
         row["analytic"] = {}
         if ref is not None:
@@ -83,9 +124,9 @@ def build_report(out: Path, engines=("ref", "yade"), progress: bool = True) -> P
                     row["analytic"][e] = max(ref[1](case, res).values())
                 except (ValueError, KeyError) as exc:
                     row["analytic"][e] = f"not measurable: {exc}"
-        png = out / "img" / f"{name}-energy.png"
+        png = out / "img" / f"{name}-{'curves' if lab else 'energy'}.png"
         png.parent.mkdir(parents=True, exist_ok=True)
-        plot_energies(results, png)
+        (plot_lab if lab else plot_energies)(results, png)
         row["plot"] = png.relative_to(out).as_posix()
         rows.append(row)
     return write_report(out, rows, engines, notes)
@@ -94,7 +135,7 @@ def build_report(out: Path, engines=("ref", "yade"), progress: bool = True) -> P
 def _verdict(row) -> bool:
     ok = all(v["status"] == "ok" for v in row["engines"].values())
     if row["difference"] is not None:
-        ok &= row["difference"] <= AGREEMENT_TOL
+        ok &= row["difference"] <= (LAB_AGREEMENT_TOL if row["metrics"] else AGREEMENT_TOL)
     tol = ANALYTIC_TOL.get(row.get("reference", ""), None)
     for err in row["analytic"].values():
         ok &= isinstance(err, float) and tol is not None and err <= tol
@@ -104,7 +145,7 @@ def _verdict(row) -> bool:
 def write_report(out: Path, rows, engines, notes) -> Path:
     passed = sum(_verdict(r) for r in rows)
     lines = ["# demval report", "", f"**{passed} of {len(rows)} cases pass** (engines: {', '.join(engines)}; "
-             f"agreement tolerance {AGREEMENT_TOL:g} relative).", ""]
+             f"agreement tolerance {AGREEMENT_TOL:g} relative, laboratory window {LAB_AGREEMENT_TOL:g}).", ""]
     lines += [f"- {n}" for n in notes]
     lines += ["", "| case | verdict | engine | status | steps | wall [s] | steps/s | ref vs yade | analytic error |",
               "|---|---|---|---|---|---|---|---|---|"]
@@ -115,6 +156,13 @@ def write_report(out: Path, rows, engines, notes) -> Path:
             an = f"{an:.2e} ({r['reference']})" if isinstance(an, float) else an
             lines.append(f"| {r['name']} | {'pass' if _verdict(r) else 'FAIL'} | {e} {v['version']} | {v['status']} | "
                          f"{v['steps']} | {v['wall']:.2f} | {v['steps'] / max(v['wall'], 1e-9):.0f} | {diff} | {an} |")
+    lab_rows = [r for r in rows if r["metrics"]]
+    if lab_rows:
+        lines += ["", f"Laboratory tests (ref vs yade above: q over the first {100 * LAB_WINDOW:g} % of axial strain):", "",
+                  "| case | engine | peak q [Pa] | strain at peak | final q [Pa] | final strain_vol |", "|---|---|---|---|---|---|"]
+        for r in lab_rows:
+            for e, m in r["metrics"].items():
+                lines.append(f"| {r['name']} | {e} | {m['peak_q']:.4g} | {m['strain_at_peak']:.4f} | {m['final_q']:.4g} | {m['final_strain_vol']:.4f} |")
     lines += ["", "Case hashes: " + ", ".join(f"{r['name']} {r['sha']}" for r in rows), ""]
     lines += [f"![{r['name']}]({r['plot']})" for r in rows]
     md = out / "report.md"
