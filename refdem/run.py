@@ -67,6 +67,15 @@ def final_state(scene) -> dict:
     )
 
 
+def results_attrs(case, scene, wall_time_s: float, status: str, message: str, **extra) -> dict:
+    """The root attributes of a refdem results file (docs/results.md)."""
+    return dict(
+        engine="refdem", engine_version=__version__, case_name=case.name, case_sha256=case.sha256(),
+        seed=case.seed, dt=scene.dt, steps=scene.step, wall_time_s=wall_time_s, status=status,
+        message=message, **extra,
+    )
+
+
 def run_resolved(resolved: ResolvedRun, out_path, *, progress: bool = True) -> Path:
     """Run to the end (or to an instability or the timeout) and write ``out_path`` atomically.
 
@@ -114,19 +123,7 @@ def run_resolved(resolved: ResolvedRun, out_path, *, progress: bool = True) -> P
         recorder(scene)
     finally:
         bar.close()
-    wall = _time.perf_counter() - start
-    attrs = dict(
-        engine="refdem",
-        engine_version=__version__,
-        case_name=case.name,
-        case_sha256=case.sha256(),
-        seed=case.seed,
-        dt=scene.dt,
-        steps=scene.step,
-        wall_time_s=wall,
-        status=status,
-        message=message,
-    )
+    attrs = results_attrs(case, scene, _time.perf_counter() - start, status, message)
     return write_results(out_path, attrs, recorder.series(), recorder.bodies(scene.bodies.radius), final_state(scene))
 
 
@@ -156,18 +153,6 @@ def run_lab(resolved: ResolvedRun, out_path, *, progress: bool = True) -> Path:
                           max_time=resolved.duration, bar=bar)
     finally:
         bar.close()
-    wall = _time.perf_counter() - start
-    attrs = dict(
-        engine="refdem",
-        engine_version=__version__,
-        case_name=case.name,
-        case_sha256=case.sha256(),
-        seed=case.seed,
-        dt=scene.dt,
-        steps=scene.step,
-        wall_time_s=wall,
-        status=outcome.status,
-        message=outcome.message,
-        lab_stages=json.dumps([dataclasses.asdict(log) for log in outcome.stages]),
-    )
+    attrs = results_attrs(case, scene, _time.perf_counter() - start, outcome.status, outcome.message,
+                          lab_stages=json.dumps([dataclasses.asdict(log) for log in outcome.stages]))
     return write_results(out_path, attrs, recorder.series(), recorder.bodies(scene.bodies.radius), final_state(scene))
