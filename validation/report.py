@@ -46,12 +46,18 @@ LAB_WINDOW = 0.001
 
 
 def lab_difference(ref, yade) -> float | None:
-    """max |q_ref - q_yade| / max |q_yade| over the records with axial strain <= LAB_WINDOW."""
-    if "q" not in ref.series or "q" not in yade.series or len(ref.series) != len(yade.series):
+    """max |q_ref - q_yade| / max |q_yade| over the records both engines took at the same step with
+    0 < axial strain <= LAB_WINDOW; None when there is no such record (then nothing was compared)."""
+    if "q" not in ref.series or "q" not in yade.series:
         return None
-    inside = (ref.series["strain_axial"] <= LAB_WINDOW).to_numpy()
-    a, b = ref.series["q"].to_numpy()[inside], yade.series["q"].to_numpy()[inside]
-    return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300)) if inside.any() else None
+    a = ref.series.set_index("step")
+    b = yade.series.set_index("step")
+    steps = a.index.intersection(b.index)
+    steps = [k for k in steps if k > 0 and a.at[k, "strain_axial"] <= LAB_WINDOW]
+    if not steps:
+        return None
+    qa, qb = a.loc[steps, "q"].to_numpy(), b.loc[steps, "q"].to_numpy()
+    return float(np.max(np.abs(qa - qb)) / max(np.max(np.abs(qb)), 1e-300))
 
 
 def lab_metrics(res) -> dict:
@@ -136,6 +142,8 @@ def _verdict(row) -> bool:
     ok = all(v["status"] == "ok" for v in row["engines"].values())
     if row["difference"] is not None:
         ok &= row["difference"] <= (LAB_AGREEMENT_TOL if row["metrics"] else AGREEMENT_TOL)
+    elif len(row["engines"]) > 1:
+        ok = False  # both engines ran but nothing could be compared: not a pass
     tol = ANALYTIC_TOL.get(row.get("reference", ""), None)
     for err in row["analytic"].values():
         ok &= isinstance(err, float) and tol is not None and err <= tol
@@ -151,7 +159,7 @@ def write_report(out: Path, rows, engines, notes) -> Path:
               "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         for e, v in r["engines"].items():
-            diff = "" if r["difference"] is None else f"{r['difference']:.2e}"
+            diff = "not compared" if r["difference"] is None else f"{r['difference']:.2e}"
             an = r["analytic"].get(e, "")
             an = f"{an:.2e} ({r['reference']})" if isinstance(an, float) else an
             lines.append(f"| {r['name']} | {'pass' if _verdict(r) else 'FAIL'} | {e} {v['version']} | {v['status']} | "
