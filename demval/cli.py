@@ -4,6 +4,7 @@
     demval run CASE [--engine ref|yade|both] [--set key.path=value ...] [--out DIR] [--restart FILE]
     demval report [--out DIR] [--engine ...]       every bundled case, then the report
     demval vtk RESULTS.h5 DIR [--every N]          ParaView files of a run
+    demval ensemble CASE [--seeds N]               ensemble agreement of a laboratory case
 """
 from __future__ import annotations
 
@@ -51,6 +52,24 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_ensemble(args) -> int:
+    import json
+
+    from validation.ensemble import run_ensemble
+
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    result = run_ensemble(args.case, seeds, args.out, overrides=args.set or [], progress=not args.quiet)
+    print(f"{'metric':18s} {'refdem':>22s} {'yade':>22s} {'|diff|':>10s} {'noise':>10s}  verdict")
+    for metric, v in result["comparison"].items():
+        r, y = v["ref"], v["yade"]
+        print(f"{metric:18s} {r.mean:12.5g} +- {r.half_width:<8.3g}{y.mean:12.5g} +- {y.half_width:<8.3g}"
+              f"{v['difference']:10.3g} {v['noise_floor']:10.3g}  {'pass' if v['passed'] else 'FAIL'}")
+    path = args.out / "ensemble.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"case": args.case, "seeds": list(seeds), "runs": result["runs"]}, indent=1))
+    return 0 if all(v["passed"] for v in result["comparison"].values()) else 1
+
+
 def cmd_vtk(args) -> int:
     from validation.vtk import write_series
 
@@ -77,6 +96,14 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--engine", choices=(*ENGINES, "both"), default="both")
     rep.add_argument("--quiet", action="store_true")
     rep.set_defaults(func=cmd_report)
+    en = sub.add_parser("ensemble", help="a laboratory case over several seeds on both engines, with YADE's noise floor")
+    en.add_argument("case")
+    en.add_argument("--seeds", type=int, default=5)
+    en.add_argument("--first-seed", type=int, default=1)
+    en.add_argument("--set", action="append", metavar="KEY.PATH=VALUE")
+    en.add_argument("--out", default=Path("out/ensemble"), type=Path)
+    en.add_argument("--quiet", action="store_true")
+    en.set_defaults(func=cmd_ensemble)
     v = sub.add_parser("vtk", help="ParaView files (.vtu per record, .pvd series, walls) from a results file")
     v.add_argument("results", type=Path)
     v.add_argument("directory", type=Path)
