@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from refdem.physics_cohesive import RESTART_FIELDS as MOMENT_RESTART_FIELDS
+from refdem.physics_cohesive import cohesive_materials
 from refdem.scene import MaterialTable, Scene, blocked_mask, pwave_time_step
 
 
@@ -45,6 +47,7 @@ def material_table(case) -> MaterialTable:
         stiffness_ratio=np.array([m.stiffness_ratio for m in mats], float),
         friction_angle=np.radians([m.friction_deg for m in mats]),
         density=np.array([m.density for m in mats], float),
+        moments=cohesive_materials(mats),  # None unless some material has rolling / cohesion
     )
 
 
@@ -125,7 +128,8 @@ class RestartError(ValueError):
 
 
 #: contact fields a restart needs (the rest are recomputed by the first step)
-RESTART_CONTACT_FIELDS = ("kind", "id1", "id2", "normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force", "contact_point")
+RESTART_CONTACT_FIELDS = ("kind", "id1", "id2", "normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force", "contact_point",
+                          *MOMENT_RESTART_FIELDS)  # the moment-law state, where the file has it
 
 
 def restart_state(results) -> tuple[dict, dict | None]:

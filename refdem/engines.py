@@ -73,7 +73,7 @@ def build_pipeline(scene, *, skin: float, timestepper: str = "fixed", safety: fl
     if has_boxes:
         scene.contacts.setdefault("box_sphere", ContactTable("box_sphere"))
         geometries.append(BoxSphereGeometry())
-    engines = [ForceResetter(), Collider(scene, skin), InteractionLoop(geometries, FrictionalPhysics(), CundallStrack())]
+    engines = [ForceResetter(), Collider(scene, skin), contact_loop(scene, geometries)]
     if timestepper == "global_stiffness":
         engines.append(GlobalStiffnessTimeStepper(safety=safety, default_dt=scene.dt))
     elif timestepper != "fixed":
@@ -81,6 +81,22 @@ def build_pipeline(scene, *, skin: float, timestepper: str = "fixed", safety: fl
     engines.extend(boundary_engines)
     engines.append(NewtonIntegrator(scene))
     return engines
+
+
+def contact_loop(scene, geometries) -> InteractionLoop:
+    """Cundall–Strack for plain frictional scenes; the cohesion-moment law (and its history fields)
+    only when some material has a rolling or cohesion block (YADE CohFrictMat, yade-facts §3.2)."""
+    moments = getattr(scene.materials, "moments", None)
+    if moments is None:
+        return InteractionLoop(geometries, FrictionalPhysics(), CundallStrack())
+    from refdem.laws.cohesion_moment import CohesionMoment
+    from refdem.physics_cohesive import MOMENT_FIELDS, CohesiveFrictionalPhysics
+
+    for functor in geometries:
+        for name, shape in MOMENT_FIELDS.items():
+            scene.contacts[functor.table].add_field(name, shape)
+    physics = CohesiveFrictionalPhysics(moments)
+    return InteractionLoop(geometries, physics, CohesionMoment(scene, physics, moments.incremental))
 
 
 class Simulation:

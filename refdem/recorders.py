@@ -82,6 +82,11 @@ class Recorder:
             boundary_work=e.get("boundary_work", 0.0),
             n_contacts=count,
         )
+        if "rolling_dissipation" in e:  # the cohesion-moment law runs (refdem.laws.cohesion_moment)
+            from refdem.laws.cohesion_moment import rolling_elastic_energy
+
+            values.update(elastic_energy_rolling=rolling_elastic_energy(scene),
+                          rolling_dissipation=e["rolling_dissipation"])
         if self.extra is not None:
             values.update(self.extra(scene))
         for k, v in values.items():

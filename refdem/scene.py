@@ -94,6 +94,8 @@ class MaterialTable:
 
     young : contact modulus E [Pa];  stiffness_ratio : Ks/Kn (YADE ``poisson``) [-];
     friction_angle : [rad];  density : [kg/m3]
+    moments : rolling / cohesion parameters (``refdem.physics_cohesive.CohesiveMaterials``,
+        YADE CohFrictMat) when some material has them, else None (plain FrictMat)
     """
 
     names: tuple[str, ...]
@@ -101,6 +103,7 @@ class MaterialTable:
     stiffness_ratio: np.ndarray
     friction_angle: np.ndarray
     density: np.ndarray
+    moments: object = None
 
 
 @dataclass

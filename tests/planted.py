@@ -6,7 +6,9 @@ import numpy as np
 import refdem.geometry.sphere_sphere
 import refdem.integrator
 import refdem.laws.cundall_strack
+import refdem.laws.cohesion_moment
 import refdem.physics
+import refdem.physics_cohesive
 import refdem.scene
 import refdem.timestep
 
@@ -23,6 +25,14 @@ BUGS = {
     "no_shear_rotation": "old shear force not rotated onto the new contact plane",
     "gsts_sqrt2": "global-stiffness step with sqrt(2) instead of YADE's 1.41044",
     "inertia_half": "sphere inertia 1/2 m R^2 instead of 2/5 m R^2",
+    "kr_x1.1": "rolling stiffness 10 % too large",
+    "roll_cap_half": "rolling cap with the effective radius R1 R2/(R1 + R2) instead of min(eta_a R1, eta_b R2)",
+    "twist_ignored": "no twist moment (ktw = 0)",
+    "twist_cap_from_roll": "twist capped with eta_roll instead of eta_twist",
+    "adhesion_r_not_squared": "adhesion min(c) min(R) instead of min(c) min(R)^2 (times 1 m)",
+    "shear_strength_no_friction": "cohesive shear strength a_s without the friction term",
+    "cohesion_never_breaks": "fragile cohesion kept after the shear strength is exceeded",
+    "gsts_no_moment_stiffness": "global-stiffness step ignoring kr and ktw",
 }
 
 
@@ -80,5 +90,59 @@ def plant(monkeypatch, bug: str) -> None:
             return m, inertia * 1.25  # 1/2 m R^2 instead of 2/5 m R^2
 
         monkeypatch.setattr(refdem.scene, "sphere_mass_inertia", wrong)
+    elif bug in ("kr_x1.1", "roll_cap_half", "twist_ignored", "twist_cap_from_roll"):
+        original = refdem.physics_cohesive.rotational_physics
+
+        def wrong(cm, mat1, mat2, radius1, radius2, ks):
+            kr, ktw, max_roll, max_twist, law = original(cm, mat1, mat2, radius1, radius2, ks)
+            if bug == "kr_x1.1":
+                kr = 1.1 * kr
+            elif bug == "roll_cap_half":
+                max_roll = np.minimum(cm.eta_roll[mat1], cm.eta_roll[mat2]) * radius1 * radius2 / (radius1 + radius2)
+            elif bug == "twist_ignored":
+                ktw = 0.0 * ktw
+            else:
+                max_twist = max_roll
+            return kr, ktw, max_roll, max_twist, law
+
+        monkeypatch.setattr(refdem.physics_cohesive, "rotational_physics", wrong)
+    elif bug == "adhesion_r_not_squared":
+        def wrong(cm, mat1, mat2, radius1, radius2):
+            r = np.minimum(radius1, radius2)
+            return (np.minimum(cm.normal_cohesion[mat1], cm.normal_cohesion[mat2]) * r,
+                    np.minimum(cm.shear_cohesion[mat1], cm.shear_cohesion[mat2]) * r)
+
+        monkeypatch.setattr(refdem.physics_cohesive, "adhesions", wrong)
+    elif bug == "shear_strength_no_friction":
+        original = refdem.physics_cohesive.CohesiveFrictionalPhysics._set_cohesion
+
+        def wrong(self, scene, table, geom, sel):
+            original(self, scene, table, geom, sel)
+            table.history["disables_friction"][geom.idx[sel]] = 1.0
+
+        monkeypatch.setattr(refdem.physics_cohesive.CohesiveFrictionalPhysics, "_set_cohesion", wrong)
+    elif bug == "cohesion_never_breaks":
+        original = refdem.physics_cohesive.CohesiveFrictionalPhysics._set_cohesion
+
+        def wrong(self, scene, table, geom, sel):
+            original(self, scene, table, geom, sel)
+            table.history["fragile"][geom.idx[sel]] = 0.0
+
+        monkeypatch.setattr(refdem.physics_cohesive.CohesiveFrictionalPhysics, "_set_cohesion", wrong)
+    elif bug == "gsts_no_moment_stiffness":
+        original = refdem.timestep.GlobalStiffnessTimeStepper.__call__
+
+        def wrong(self, scene):
+            saved = {}
+            for name, table in scene.contacts.items():
+                if "kr" in table.history:
+                    saved[name] = table.history.pop("kr"), table.history.pop("ktw")
+            try:
+                original(self, scene)
+            finally:
+                for name, (kr, ktw) in saved.items():
+                    scene.contacts[name].history["kr"], scene.contacts[name].history["ktw"] = kr, ktw
+
+        monkeypatch.setattr(refdem.timestep.GlobalStiffnessTimeStepper, "__call__", wrong)
     else:
         raise ValueError(f"unknown planted bug {bug!r} (known: {', '.join(BUGS)})")

@@ -28,8 +28,8 @@ from .schema import (BOOL, DOFS, FLOAT, INT, STRING, STRING_OR_BOOL, VEC3, VEC4,
                      Each, Interval, Key, Pattern, Refused, Table, TableList, TableMap,
                      UnitQuaternion, index, join, show)
 
-__all__ = ["Material", "Body", "Numerics", "RunSettings", "Monitors", "Case", "case_table",
-           "MATERIAL", "BODY", "NUMERICS", "RUN", "MONITORS", "AUTO_RECORD_MAX_BODIES"]
+__all__ = ["Material", "Rolling", "Cohesion", "Body", "Numerics", "RunSettings", "Monitors", "Case", "case_table",
+           "MATERIAL", "ROLLING", "COHESION", "BODY", "NUMERICS", "RUN", "MONITORS", "AUTO_RECORD_MAX_BODIES"]
 
 Vec3 = tuple[float, float, float]
 
@@ -55,17 +55,52 @@ class Material:
         Local friction angle [deg]; a contact uses tan(min(phi_1, phi_2)).
     density : float
         [kg/m^3].
+    rolling, cohesion : Rolling, Cohesion or None
+        The optional ``[materials.NAME.rolling]`` / ``[materials.NAME.cohesion]`` blocks; with
+        either on some material the engines use the cohesion-moment law (YADE ``CohFrictMat``).
     """
 
     young: float
     stiffness_ratio: float
     friction_deg: float
     density: float
+    rolling: Rolling | None = None
+    cohesion: Cohesion | None = None
 
     @property
     def friction_rad(self) -> float:
         """Friction angle in radians (YADE ``FrictMat.frictionAngle``)."""
         return math.radians(self.friction_deg)
+
+
+@dataclass(frozen=True)
+class Rolling:
+    """Contact moments of a material (YADE ``CohFrictMat`` with ``momentRotationLaw``, yade-facts §2.2).
+
+    kr = alpha_kr R1 R2 ks and ktw = alpha_ktw R1 R2 ks (harmonic means of the two materials'
+    alphas); |M_bending| <= min(eta_roll_1 R1, eta_roll_2 R2) |Fn| and likewise for twist, no cap
+    when None. The seed's beta_r (Eq. 6): alpha_kr = beta_r if Kr = beta_r r^2 Ks, alpha_kr =
+    1/beta_r under the literal beta_r = r^2 Ks/Kr.
+    """
+
+    alpha_kr: float
+    alpha_ktw: float
+    eta_roll: float | None = None
+    eta_twist: float | None = None
+    form: str = "total"
+
+
+@dataclass(frozen=True)
+class Cohesion:
+    """Cohesion of a material (YADE ``CohFrictMat.normalCohesion/shearCohesion/fragile``).
+
+    Adhesions a_n = min(normal_1, normal_2) min(R1, R2)^2 and a_s likewise [N]."""
+
+    normal: float
+    shear: float
+    fragile: bool = True
+    disables_friction: bool = False
+    set_on: str = "new_contacts"
 
 
 @dataclass(frozen=True)
@@ -305,12 +340,75 @@ def _positive(**kw) -> Interval:
     return Interval(0, lo_open=True, **kw)
 
 
+ROLLING = Table(
+    "rolling",
+    title="[materials.NAME.rolling]",
+    required=False,
+    nullable=True,
+    doc="Rolling resistance: the seed paper's contact moment (Eq. 4-8), YADE `CohFrictMat` with "
+        "`momentRotationLaw = True` and `Law2_ScGeom6D_CohFrictPhys_CohesionMoment` "
+        "(`always_use_moment_law = True`), yade-facts §2.2, §3.2. A contact has moments only if "
+        "both its materials have this block. The seed's beta_r (Eq. 6) is alpha_kr when read "
+        "as Kr = beta_r r^2 Ks, and 1/alpha_kr under the literal beta_r = r^2 Ks / Kr.",
+    entries=(
+        Key("alpha_kr", FLOAT, check=Interval(0, 1e6, lo_open=True),
+            doc="Rolling stiffness kr = alpha_kr R1 R2 ks (harmonic mean of both materials' "
+                "values; YADE `alphaKr`)."),
+        Key("alpha_ktw", FLOAT, default=None, check=Interval(0, 1e6, lo_open=True),
+            doc="Twist stiffness ktw = alpha_ktw R1 R2 ks (YADE `alphaKtw`); default alpha_kr, "
+                "i.e. one Kr for every component of the relative rotation, as the seed's Eq. 4."),
+        Key("eta_roll", FLOAT, default=None, check=Interval(0, 1e3),
+            doc="Rolling strength: |M_bending| <= min(eta_roll_1 R1, eta_roll_2 R2) |Fn| (YADE "
+                "`etaRoll`, seed Eq. 7-8 with YADE's radius rule); absent: elastic."),
+        Key("eta_twist", FLOAT, default=None, check=Interval(0, 1e3),
+            doc="Twist strength, the same rule about the contact normal (YADE `etaTwist`); "
+                "absent: elastic."),
+        Key("form", STRING, default="total", check=Choice(("total", "incremental")),
+            doc='"total": moment from the rotation since contact creation (seed Eq. 4, YADE\'s '
+                'default; a cap is reversible); "incremental": moment increments from the '
+                "relative spin, a cap is true plasticity (YADE `useIncrementalForm`). One form "
+                "for the whole case."),
+    ),
+    build=lambda values, path: Rolling(**{**values, "alpha_ktw": values["alpha_kr"]
+                                          if values["alpha_ktw"] is None else values["alpha_ktw"]}),
+)
+
+COHESION = Table(
+    "cohesion",
+    title="[materials.NAME.cohesion]",
+    required=False,
+    nullable=True,
+    doc="Cohesive contacts (YADE `CohFrictMat.normalCohesion/shearCohesion`, "
+        "`Ip2_CohFrictMat_CohFrictMat_CohFrictPhys`, yade-facts §2.2, §3.2): a contact between "
+        "two cohesive materials holds a tension up to a_n = min(normal) min(R1, R2)^2 and a "
+        "shear force up to a_s + Fn tan(phi), a_s = min(shear) min(R1, R2)^2.",
+    entries=(
+        Key("normal", FLOAT, check=Interval(0, 1e13), unit="Pa",
+            doc="Tensile strength (YADE `normalCohesion`)."),
+        Key("shear", FLOAT, check=Interval(0, 1e13), unit="Pa",
+            doc="Cohesive part of the shear strength (YADE `shearCohesion`)."),
+        Key("fragile", BOOL, default=True,
+            doc="Cohesion is lost for good once either strength is exceeded (YADE `fragile`); "
+                "false: perfectly plastic in shear (in tension YADE's unpMax = 0 still ends "
+                "the contact)."),
+        Key("disables_friction", BOOL, default=False,
+            doc="While cohesive, the shear strength is a_s alone (YADE "
+                "`CohFrictPhys.cohesionDisablesFriction`; refdem only: the YADE runner "
+                "refuses it)."),
+        Key("set_on", STRING, default="new_contacts", check=Choice(("new_contacts", "initial")),
+            doc='"new_contacts": every new contact between cohesive materials is cohesive (YADE '
+                '`setCohesionOnNewContacts`); "initial": the contacts of the first step of the '
+                "run are, later ones are not (YADE `setCohesionNow`). One value per case."),
+    ),
+    build=lambda values, path: Cohesion(**values),
+)
+
 MATERIAL = Table(
     "NAME",
     title="[materials.NAME]",
     doc="One table per material; bodies refer to it by NAME (a letter or `_`, then letters, "
-        "digits, `_`, `-`). Sub-tables such as `[materials.NAME.rolling]` are not part of this "
-        "version of the schema and are refused as unknown keys.",
+        "digits, `_`, `-`). Optional sub-tables `[materials.NAME.rolling]` and "
+        "`[materials.NAME.cohesion]` add contact moments and cohesion (see below).",
     entries=(
         Key("young", FLOAT, check=Interval(0, 1e13, lo_open=True), unit="Pa",
             doc="Contact modulus E: a contact's normal stiffness kn is the harmonic mean of "
@@ -323,6 +421,8 @@ MATERIAL = Table(
                 "phi_2)) (YADE `FrictMat.frictionAngle`, in radians there)."),
         Key("density", FLOAT, check=_positive(), unit="kg/m^3",
             doc="Mass density (sphere mass 4/3 pi R^3 rho, box mass 8 e_x e_y e_z rho)."),
+        ROLLING,
+        COHESION,
     ),
     build=lambda values, path: Material(**values),
 )
@@ -509,11 +609,23 @@ def _build_case(v: dict, sections: tuple[Table, ...]) -> Case:
             where = join(index("bodies", i), "material")
             raise Invalid(f"{where} = {show(body.material)} names no material "
                           f"(allowed: {', '.join(v['materials'])})", where)
+    _check_moment_blocks(v["materials"])
     names = [s.name for s in sections]
     case = Case(**{k: v[k] for k in CORE_KEYS}, sections={n: v[n] for n in names})
     for check in get_kind(case.kind).checks:
         check(case)
     return case
+
+
+def _check_moment_blocks(materials: dict) -> None:
+    """One rolling form and one cohesion ``set_on`` per case (YADE sets them on the law / Ip2)."""
+    for block, key in (("rolling", "form"), ("cohesion", "set_on")):
+        given = {name: getattr(getattr(m, block), key) for name, m in materials.items()
+                 if getattr(m, block) is not None}
+        if len(set(given.values())) > 1:
+            paths = [f"materials.{name}.{block}.{key}" for name in given]
+            listing = ", ".join(f"{p} = {show(val)}" for p, val in zip(paths, given.values()))
+            raise Invalid(f"{listing} differ (allowed: one {block}.{key} for the whole case)", *paths)
 
 
 def read_case(raw: Any) -> Case:

@@ -1,0 +1,202 @@
+"""Contact physics with rolling resistance and cohesion (YADE ``CohFrictMat`` and
+``Ip2_CohFrictMat_CohFrictMat_CohFrictPhys``, yade-facts §2.2).
+
+Used only when a case has a ``rolling`` or ``cohesion`` block on some material; otherwise the
+plain :class:`refdem.physics.FrictionalPhysics` runs. On creation of a contact between materials
+a, b with YADE radii Da = radius1, Db = radius2 (kn, ks, tan(phi) exactly as §2.1):
+
+    alpha_kr  = harm(alpha_kr_a, alpha_kr_b)   (0 if either is 0);   alpha_ktw likewise
+    kr  = Da Db ks alpha_kr        ktw = Da Db ks alpha_ktw               [N m / rad]
+    max_roll  = min(eta_roll_a Da, eta_roll_b Db)     (< 0: elastic, eta = -1 without a cap)
+    max_twist = min(eta_twist_a Da, eta_twist_b Db)
+    moment_law = rolling_a and rolling_b
+    cohesive contact (both materials cohesive, and cohesion set for it, see below):
+        normal_adhesion = min(c_n,a, c_n,b) min(Da, Db)^2 ;  shear_adhesion likewise
+        fragile = fragile_a or fragile_b ;  reference orientations taken now
+
+When cohesion is set (YADE's Ip2 flags): ``set_on = "new_contacts"`` makes every new contact
+between cohesive materials cohesive (``setCohesionOnNewContacts``); ``"initial"`` makes the
+contacts that exist in the first step of a run cohesive, those that are new in that step included,
+and no later one (``setCohesionNow``); an existing contact made cohesive gets new reference
+orientations, so its total-form moment restarts from zero.
+
+Seed-paper link (Eq. 6): YADE's kr = alpha_kr R1 R2 Ks. If the seed's beta_r is read as
+Kr = beta_r r^2 Ks (the calibration literature), alpha_kr = beta_r; if read literally as
+beta_r = r^2 Ks / Kr, alpha_kr = 1 / beta_r (r^2 = R1 R2 either way, yade-facts §11).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from refdem.physics import frictional_contact_physics, harmonic_mean2
+
+#: history fields a contact of the moment law has besides ``interactions.BASE_FIELDS``
+#: (booleans stored as 0.0 / 1.0: an erased contact reads as non-cohesive, no moment law)
+MOMENT_FIELDS: dict[str, tuple[int, ...]] = {
+    "ori1_0": (4,),  # orientation of body 1 when the contact (or its cohesion) was created
+    "ori2_0": (4,),  # orientation of body 2 then
+    "moment_bending": (3,),  # Mb on body 2 [N m]
+    "moment_twist": (3,),  # Mt on body 2 [N m]
+    "kr": (),  # rolling stiffness [N m/rad]
+    "ktw": (),  # twist stiffness [N m/rad]
+    "max_roll": (),  # rolling cap per unit |Fn| [m] (< 0: none)
+    "max_twist": (),  # twist cap per unit |Fn| [m] (< 0: none)
+    "moment_law": (),  # 1.0 where both materials have a rolling block
+    "cohesive": (),  # 1.0 while cohesion is intact (YADE: not cohesionBroken)
+    "normal_adhesion": (),  # [N]
+    "shear_adhesion": (),  # [N]
+    "fragile": (),  # 1.0: cohesion lost for good once exceeded (YADE's default, also non-cohesive)
+    "unp": (),  # plastic normal displacement of non-fragile cohesive contacts [m]
+    "disables_friction": (),  # 1.0: shear strength = adhesion only while cohesive
+    "rolling_energy": (),  # elastic energy of the moments of the last update [J]
+}
+
+#: how a restart carries the moment-law state (fields of ``MOMENT_FIELDS`` to restore)
+RESTART_FIELDS = tuple(MOMENT_FIELDS)
+
+FORMS = ("total", "incremental")
+COHESION_SET_ON = ("new_contacts", "initial")
+
+
+@dataclass(frozen=True)
+class CohesiveMaterials:
+    """Per-material rolling and cohesion parameters, shape ``(M,)`` each, plus scene-wide choices.
+
+    alpha_kr, alpha_ktw : dimensionless rolling / twist stiffness (0 without a rolling block)
+    eta_roll, eta_twist : dimensionless strengths (-1: elastic)
+    rolling : bool, the material has a rolling block (YADE ``momentRotationLaw``)
+    cohesive : bool, the material has a cohesion block (YADE ``isCohesive``)
+    normal_cohesion, shear_cohesion : [Pa] (0 without cohesion)
+    fragile, disables_friction : bool
+    form : "total" (seed Eq. 4, YADE's default) or "incremental" (``useIncrementalForm``)
+    set_on : "new_contacts" or "initial" (see the module docstring)
+    """
+
+    alpha_kr: np.ndarray
+    alpha_ktw: np.ndarray
+    eta_roll: np.ndarray
+    eta_twist: np.ndarray
+    rolling: np.ndarray
+    cohesive: np.ndarray
+    normal_cohesion: np.ndarray
+    shear_cohesion: np.ndarray
+    fragile: np.ndarray
+    disables_friction: np.ndarray
+    form: str = "total"
+    set_on: str = "new_contacts"
+
+    @property
+    def incremental(self) -> bool:
+        return self.form == "incremental"
+
+
+def cohesive_materials(materials: list) -> CohesiveMaterials | None:
+    """The table of case materials (``demval.case.Material`` objects, in material-index order),
+    or None when no material has a rolling or cohesion block (then no moment code runs)."""
+    if not any(m.rolling is not None or m.cohesion is not None for m in materials):
+        return None
+    rolls = [m.rolling for m in materials]
+    cohs = [m.cohesion for m in materials]
+    forms = {r.form for r in rolls if r is not None}
+    set_on = {c.set_on for c in cohs if c is not None}
+    if len(forms) > 1 or len(set_on) > 1:  # the case validation refuses this first
+        raise ValueError("all rolling blocks must share one form and all cohesion blocks one set_on")
+    arr = lambda values: np.array(values, float)  # noqa: E731
+    return CohesiveMaterials(
+        alpha_kr=arr([r.alpha_kr if r else 0.0 for r in rolls]),
+        alpha_ktw=arr([r.alpha_ktw if r else 0.0 for r in rolls]),
+        eta_roll=arr([r.eta_roll if r and r.eta_roll is not None else -1.0 for r in rolls]),
+        eta_twist=arr([r.eta_twist if r and r.eta_twist is not None else -1.0 for r in rolls]),
+        rolling=np.array([r is not None for r in rolls]),
+        cohesive=np.array([c is not None for c in cohs]),
+        normal_cohesion=arr([c.normal if c else 0.0 for c in cohs]),
+        shear_cohesion=arr([c.shear if c else 0.0 for c in cohs]),
+        fragile=np.array([c.fragile if c else True for c in cohs]),
+        disables_friction=np.array([c.disables_friction if c else False for c in cohs]),
+        form=forms.pop() if forms else "total",
+        set_on=set_on.pop() if set_on else "new_contacts",
+    )
+
+
+def harmonic_or_zero(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """2ab/(a+b) where both are nonzero, else 0 (YADE's rule for alpha_kr, alpha_ktw)."""
+    both = (a != 0.0) & (b != 0.0)
+    return np.where(both, harmonic_mean2(np.where(both, a, 1.0), np.where(both, b, 1.0)), 0.0)
+
+
+def rotational_physics(cm: CohesiveMaterials, mat1, mat2, radius1, radius2, ks):
+    """kr, ktw, max_roll, max_twist, moment_law of new contacts; all (A,) arrays."""
+    kr = radius1 * radius2 * ks * harmonic_or_zero(cm.alpha_kr[mat1], cm.alpha_kr[mat2])
+    ktw = radius1 * radius2 * ks * harmonic_or_zero(cm.alpha_ktw[mat1], cm.alpha_ktw[mat2])
+    max_roll = np.minimum(cm.eta_roll[mat1] * radius1, cm.eta_roll[mat2] * radius2)
+    max_twist = np.minimum(cm.eta_twist[mat1] * radius1, cm.eta_twist[mat2] * radius2)
+    moment_law = (cm.rolling[mat1] & cm.rolling[mat2]).astype(float)
+    return kr, ktw, max_roll, max_twist, moment_law
+
+
+def adhesions(cm: CohesiveMaterials, mat1, mat2, radius1, radius2):
+    """normal_adhesion, shear_adhesion [N] = min(cohesion) min(R1, R2)^2; (A,) arrays."""
+    r2 = np.minimum(radius1, radius2) ** 2
+    return (np.minimum(cm.normal_cohesion[mat1], cm.normal_cohesion[mat2]) * r2,
+            np.minimum(cm.shear_cohesion[mat1], cm.shear_cohesion[mat2]) * r2)
+
+
+class CohesiveFrictionalPhysics:
+    """YADE's Ip2 step for the moment law: frozen stiffnesses of new contacts, and cohesion.
+
+    ``reinitialised`` (rows of the table) lists the contacts whose reference orientations were
+    reset in this step; the law takes their rotation as exactly zero, as YADE does.
+    """
+
+    def __init__(self, materials: CohesiveMaterials):
+        self.cm = materials
+        self.first_step = None  # scene.step of the first step this functor ran in
+        self.reinitialised = np.zeros(0, np.int64)
+
+    def __call__(self, scene, table, geom) -> None:
+        cm, hist, mats = self.cm, table.history, scene.bodies.material
+        new = geom.idx[geom.is_new]
+        self.reinitialised = new
+        if len(new):
+            m1, m2 = mats[geom.id1[geom.is_new]], mats[geom.id2[geom.is_new]]
+            r1, r2 = geom.radius1[geom.is_new], geom.radius2[geom.is_new]
+            kn, ks, tan_phi = frictional_contact_physics(scene.materials, m1, m2, r1, r2)
+            hist["kn"][new], hist["ks"][new], hist["tan_phi"][new] = kn, ks, tan_phi
+            hist["shear_force"][new] = 0.0
+            (hist["kr"][new], hist["ktw"][new], hist["max_roll"][new], hist["max_twist"][new],
+             hist["moment_law"][new]) = rotational_physics(cm, m1, m2, r1, r2, ks)
+            for key in ("moment_bending", "moment_twist", "unp", "rolling_energy", "normal_adhesion", "shear_adhesion", "cohesive"):
+                hist[key][new] = 0.0
+            hist["fragile"][new] = 1.0
+            hist["disables_friction"][new] = 0.0
+            hist["ori1_0"][new] = scene.bodies.ori[geom.id1[geom.is_new]]
+            hist["ori2_0"][new] = scene.bodies.ori[geom.id2[geom.is_new]]
+            table.real[new] = True
+        if cm.cohesive.any():
+            if cm.set_on == "new_contacts":
+                self._set_cohesion(scene, table, geom, geom.is_new)
+            else:  # "initial": every contact of the first step of the run (all tables), new or not
+                if self.first_step is None:
+                    self.first_step = scene.step
+                if scene.step == self.first_step:
+                    self._set_cohesion(scene, table, geom, np.ones(len(geom.idx), bool))
+
+    def _set_cohesion(self, scene, table, geom, sel) -> None:
+        """Make the selected active contacts between cohesive materials cohesive (YADE Ip2)."""
+        cm, hist, b = self.cm, table.history, scene.bodies
+        m1, m2 = b.material[geom.id1], b.material[geom.id2]
+        sel = sel & cm.cohesive[m1] & cm.cohesive[m2]
+        if not sel.any():
+            return
+        rows = geom.idx[sel]
+        m1, m2 = m1[sel], m2[sel]
+        hist["cohesive"][rows] = 1.0
+        hist["normal_adhesion"][rows], hist["shear_adhesion"][rows] = adhesions(
+            cm, m1, m2, geom.radius1[sel], geom.radius2[sel])
+        hist["fragile"][rows] = (cm.fragile[m1] | cm.fragile[m2]).astype(float)
+        hist["disables_friction"][rows] = (cm.disables_friction[m1] | cm.disables_friction[m2]).astype(float)
+        hist["ori1_0"][rows] = b.ori[geom.id1[sel]]
+        hist["ori2_0"][rows] = b.ori[geom.id2[sel]]
+        self.reinitialised = np.union1d(self.reinitialised, rows)
