@@ -136,6 +136,10 @@ def wall_boxes(size, thickness: float, planar: bool) -> tuple[np.ndarray, np.nda
 
 def initial_state(case) -> dict:
     """Walls (ids 0-5) and a random cloud of spheres, as the body arrays of :mod:`demval.resolve`."""
+    if case.kind == "shear":
+        from demval.shearbox import shear_initial_state
+
+        return shear_initial_state(case)
     sample = sample_of(case)
     planar = case.kind == "biaxial"
     rng = np.random.default_rng(case.seed)
@@ -205,6 +209,10 @@ def stage_dict(stage, planar: bool) -> dict:
 
 
 def lab_dict(case, stages) -> dict:
+    if case.kind == "shear":
+        from demval.shearbox import shear_lab_dict
+
+        return shear_lab_dict(case, stages)
     planar = case.kind == "biaxial"
     sample = sample_of(case)
     return {
@@ -299,4 +307,4 @@ def resolve_loading(case, packing_path) -> ResolvedRun:
 
 
 def is_lab(case) -> bool:
-    return case.kind in ("triaxial", "biaxial")
+    return case.kind in ("triaxial", "biaxial", "shear")

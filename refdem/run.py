@@ -15,7 +15,7 @@ from refdem import __version__
 from refdem.engines import Simulation, build_pipeline, contact_arrays
 from refdem.interactions import ContactTable
 from refdem.lab.protocol import LabRun, LabStabilityMonitor, lab_engine, parse_lab
-from refdem.monitors import Instability, StabilityMonitor
+from refdem.monitors import Instability, SentinelEngine, StabilityMonitor
 from refdem.recorders import Recorder, elastic_energies, kinetic_energy
 
 
@@ -114,6 +114,8 @@ def run_resolved(resolved: ResolvedRun, out_path, *, progress: bool = True) -> P
                 monitor.check(scene, *energies)
             elif scene.step % monitor.check_every == 0 or scene.step == 1:
                 monitor.check(scene, kinetic_energy(scene.bodies), sum(elastic_energies(scene)[:2]))
+            else:
+                monitor.sentinel(scene)
             if _time.perf_counter() > deadline:
                 status, message = "timeout", f"wall-clock limit {case.run.timeout_s:g} s reached at step {scene.step}"
                 recorder(scene)
@@ -135,6 +137,10 @@ def run_lab(resolved: ResolvedRun, out_path, *, progress: bool = True) -> Path:
     carry the lab series (:data:`refdem.lab.LAB_SERIES`) after the dynamics series. The run length
     comes from the stages; ``resolved.steps`` / ``resolved.duration``, when set, cap it.
     """
+    if resolved.extra["lab"].get("kind") == "shear":  # the shear box: plate engines after Newton
+        from refdem.lab.shear import run_shear
+
+        return run_shear(resolved, out_path, progress=progress)
     case = resolved.case
     source = str(getattr(case, "source", None) or f"case {case.name}")
     spec = parse_lab(resolved.extra["lab"], source)
@@ -146,6 +152,7 @@ def run_lab(resolved: ResolvedRun, out_path, *, progress: bool = True) -> Path:
         record_bodies = len(scene.bodies) <= 100
     recorder = Recorder(bool(record_bodies), extra=lab.record_values)
     monitor = LabStabilityMonitor(case.monitors.check_every, case.monitors.max_overlap_fraction, case.monitors.energy_growth_factor)
+    sim.engines.insert(0, SentinelEngine(monitor))  # the per-step checks between the stage loop's full ones
     start = _time.perf_counter()
     bar = tqdm(total=resolved.steps, disable=not progress, desc=f"refdem {case.name}", unit="step", leave=False, mininterval=0.5)
     try:

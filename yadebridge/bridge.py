@@ -10,7 +10,13 @@ results series              from YADE
 time, step, dt              recorder (step = O.iter + 1 in the last engine)
 kinetic_energy              runner, from the body states, free DOFs only (as refdem)
 elastic_energy_*            runner, ½|Fn|²/kn and ½|Fs|²/ks of the live contacts
-friction_dissipation        ``O.energy['plastDissip']`` (the same formula as refdem)
+friction_dissipation        ``O.energy['plastDissip']`` (the same formula as refdem); with the
+                            cohesion-moment law ``O.energy['shearDissip']``
+rolling_dissipation         moment law only: ``bendingDissip + twistDissip`` (incremental form);
+                            NaN in the total form, whose cap YADE books every step although it
+                            is reversible (refdem books 0 and counts the capped potential as
+                            elastic energy)
+elastic_energy_rolling      moment law only: runner, from the moments / rotations of the contacts
 damping_dissipation         ``O.energy['nonviscDamp']`` (YADE's estimate λ dt Σ|v||f+mg|, *not*
                             refdem's exact discrete work: equal to O(dt))
 gravity_work                ``-O.energy['gravWork']`` (velocities one half-step earlier than refdem)
@@ -35,12 +41,38 @@ def _dofs(mask) -> str:
     return "".join(letter for letter, b in zip(DOF_LETTERS, mask) if b)
 
 
+def _moment_blocks(mats, k: int) -> dict:
+    """The job's ``rolling`` / ``cohesion`` blocks of material ``k`` (none for a plain FrictMat)."""
+    cm = getattr(mats, "moments", None)
+    if cm is None:
+        return {}
+    out = {}
+    if cm.rolling[k]:
+        eta = lambda v: None if v < 0 else float(v)  # noqa: E731
+        out["rolling"] = dict(alpha_kr=float(cm.alpha_kr[k]), alpha_ktw=float(cm.alpha_ktw[k]),
+                              eta_roll=eta(cm.eta_roll[k]), eta_twist=eta(cm.eta_twist[k]), form=cm.form)
+    if cm.cohesive[k]:
+        if cm.disables_friction[k]:
+            raise ValueError(f"material {mats.names[k]!r}: cohesion.disables_friction is not supported by the YADE "
+                             "runner (CohFrictPhys.cohesionDisablesFriction has no material or Ip2 setting); "
+                             "run it on refdem only")
+        out["cohesion"] = dict(normal=float(cm.normal_cohesion[k]), shear=float(cm.shear_cohesion[k]),
+                               fragile=bool(cm.fragile[k]), set_on=cm.set_on)
+    return out
+
+
+#: restart-contact fields of the moment law passed to the job (the stiffnesses are recomputed)
+_MOMENT_JOB_FIELDS = ("ori1_0", "ori2_0", "moment_bending", "moment_twist", "cohesive", "normal_adhesion",
+                      "shear_adhesion", "fragile", "unp")
+
+
 def job_from_resolved(resolved, output_dir) -> dict:
     """The JSON job (format ``demval-yade-job/1``) of a resolved run."""
     case, st, mats = resolved.case, resolved.state, resolved.materials
     materials = [
         dict(name=name, young=float(mats.young[k]), stiffness_ratio=float(mats.stiffness_ratio[k]),
-             friction_deg=float(np.degrees(mats.friction_angle[k])), density=float(mats.density[k]))
+             friction_deg=float(np.degrees(mats.friction_angle[k])), density=float(mats.density[k]),
+             **_moment_blocks(mats, k))
         for k, name in enumerate(mats.names)
     ]
     bodies = []
@@ -66,6 +98,7 @@ def job_from_resolved(resolved, output_dir) -> dict:
                 id1=int(c["id1"][k]), id2=int(c["id2"][k]), normal=np.asarray(c["normal"][k]).tolist(),
                 shear_force=np.asarray(c["shear_force"][k]).tolist(), kn=float(c["kn"][k]),
                 ks=float(c["ks"][k]), tan_phi=float(c["tan_phi"][k]),
+                **{key: np.asarray(c[key][k], float).tolist() for key in _MOMENT_JOB_FIELDS if key in c},
             ))
     num, run, mon = case.numerics, case.run, case.monitors
     record_bodies = run.record_bodies
@@ -104,7 +137,7 @@ def job_from_resolved(resolved, output_dir) -> dict:
     }
 
 
-def _series(records: dict) -> dict[str, np.ndarray]:
+def _series(records: dict, form: str | None = None) -> dict[str, np.ndarray]:
     n = len(records.get("step", ()))
     get = lambda key: np.asarray(records.get(key, np.zeros(n)), float)  # noqa: E731
     out = {
@@ -114,12 +147,15 @@ def _series(records: dict) -> dict[str, np.ndarray]:
         "kinetic_energy": get("kinetic_energy"),
         "elastic_energy_normal": get("elastic_energy_normal"),
         "elastic_energy_shear": get("elastic_energy_shear"),
-        "friction_dissipation": get("yade_energy_plastDissip"),
+        "friction_dissipation": get("yade_energy_plastDissip") + get("yade_energy_shearDissip"),
         "damping_dissipation": get("yade_energy_nonviscDamp"),
         "gravity_work": -get("yade_energy_gravWork"),
         "boundary_work": np.full(n, np.nan),
         "n_contacts": np.asarray(records.get("n_contacts", np.zeros(n)), np.int64),
     }
+    if "elastic_energy_rolling" in records:  # the moment law ran
+        out["rolling_dissipation"] = (get("yade_energy_bendingDissip") + get("yade_energy_twistDissip")
+                                      if form == "incremental" else np.full(n, np.nan))
     # everything else the runner records (laboratory series, YADE's energy keys) passes through
     body_keys = {"pos", "vel", "angvel", "force", "torque", "orientation"}
     out.update({k: np.asarray(v) for k, v in records.items() if k not in out and k not in body_keys and np.ndim(v) == 1})
@@ -148,6 +184,9 @@ def final_from_yade(final_state: dict, resolved) -> dict:
         c[key] = np.array([ct[src] for ct in contacts], float).reshape(-1, 3)
     for key, src in (("kn", "kn"), ("ks", "ks"), ("tan_phi", "tan_phi"), ("un", "penetration_depth")):
         c[key] = np.array([ct[src] for ct in contacts], float)
+    if contacts and "ori1_0" in contacts[0]:  # the moment law ran: its history, for restarts
+        for key, shape in MOMENT_FIELDS.items():
+            c[key] = np.array([ct[key] for ct in contacts], float).reshape((-1, *shape))
     return dict(
         bodies=dict(
             pos=np.array([b["pos"] for b in bodies], float), radius=radius, half_size=half,
@@ -172,7 +211,8 @@ def run_resolved(resolved, out_path, *, progress: bool = True, threads: int = 1)
     start = _time.perf_counter()
     run = run_yade_job(job_path, workdir, timeout_s=resolved.case.run.timeout_s, threads=threads, progress=progress)
     wall = run.summary.get("wall_time_s", run.wall_time_s) if run.summary else run.wall_time_s
-    series = _series(run.records)
+    moments = getattr(resolved.materials, "moments", None)
+    series = _series(run.records, None if moments is None else moments.form)
     bodies = None
     if "pos" in run.records:
         bodies = {k: run.records[k] for k in ("pos", "vel", "angvel", "force", "torque", "orientation") if k in run.records}
@@ -192,5 +232,6 @@ def run_resolved(resolved, out_path, *, progress: bool = True, threads: int = 1)
         message=run.message or "",
         threads=threads,
         log=str(run.log_path) if run.log_path else "",
+        **({"kind": "shear"} if resolved.extra.get("lab", {}).get("kind") == "shear" else {}),
     )
     return write_results(out_path, attrs, series, bodies, final)

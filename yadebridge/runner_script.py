@@ -96,7 +96,8 @@ Monitors (every ``check_every`` steps and at every record; see :class:`Monitor`)
     ``max_overlap_fraction`` (for a box contact both radii are the sphere's); kinetic energy above
     ``energy_growth_factor`` x E_ref with E_ref = initial (kinetic + elastic) + |gravWork| + work of
     blocked moving bodies + 1e-300; the initial elastic energy is taken after the first step,
-    when initially overlapping bodies have become contacts. A firing monitor ends the run with
+    when initially overlapping bodies have become contacts; a sphere leaving the walls
+    (:class:`EscapeDomain`, the rule of ``refdem.monitors``). A firing monitor ends the run with
     status "unstable", writes the records so far, the final state and the summary, and exits
     with code 0.
 
@@ -147,6 +148,22 @@ Laboratory runs (job key ``lab``: the lab contract of issue 4, checked by :func:
     the z walls' inner faces should be 1 m apart so that stresses are per unit length [N/m]
     (d enters every area and V). ``lab.disc_mass`` (biaxial) gives every sphere the mass of a
     unit-thickness disc (:func:`apply_disc_masses`).
+
+Simple-shear box (job ``lab.kind = "shear"``, :func:`_validate_shear_lab`, :class:`ShearDriver`)
+    Six plates in LAB_WALLS order (SimpleShear geometry), no TSC. The real KinemCTDEngine
+    (stage control "compression": compSpeed, targetSigma = normal_stress / 1000 kPa),
+    KinemCNLEngine ("cnl": shearSpeed, max_vel, wallDamping) and KinemCNDEngine ("cnd") drive the
+    plates, one engine per stage, placed after Newton as the SimpleShear preprocessor places them
+    (before the recorder); only the current stage's engine is alive (``dead`` for the others), so
+    a CNL stage measures its f0 / y0 at its own first step. Their side effects are contained, so
+    YADE's engines are used rather than an equivalent: ``Key`` puts the .xml snapshots KinemCTD
+    saves when it reaches its goal into ``output_dir/kinem_snapshots`` (deleted at the end of the
+    run), and ``gammalim`` = +inf keeps CNL/CND from stopping (and CNL from pausing 5000 steps
+    later) before the stage's own stop rule. Stop rules after every step: steps, shear_strain
+    (u/h0 from the top plate's x), unbalanced with stress_tolerance (|F_top,y/S - goal| <= tol goal,
+    then ``utils.unbalancedForce()``), max_steps. Records: :data:`SHEAR_SERIES_KEYS`
+    (:func:`shear_series`) and ``yade_unbalanced_force``; the summary's ``lab.stages[*].tsc``
+    holds the Kinem engine's attributes read back from YADE.
 
 Outputs in ``output_dir`` (all written to a temporary name and moved into place with
 ``os.replace``, so readers never see half a file)
@@ -294,6 +311,14 @@ _MATERIAL_KEYS = ("name", "young", "stiffness_ratio", "friction_deg", "density")
 _BODY_COMMON = ("shape", "center", "orientation", "velocity", "angular_velocity", "material",
                 "blocked_dofs")
 _CONTACT_KEYS = ("id1", "id2", "normal", "shear_force", "kn", "ks", "tan_phi")
+#: optional keys of a material: contact moments and cohesion (CohFrictMat, yade-facts §2.2)
+_ROLLING_KEYS = ("alpha_kr", "alpha_ktw", "eta_roll", "eta_twist", "form")
+_COHESION_KEYS = ("normal", "shear", "fragile", "set_on")
+ROLLING_FORMS = ("total", "incremental")
+COHESION_SET_ON = ("new_contacts", "initial")
+#: optional keys of a restart contact of the moment law (refdem.physics_cohesive.MOMENT_FIELDS)
+_MOMENT_CONTACT_KEYS = ("ori1_0", "ori2_0", "moment_bending", "moment_twist", "cohesive",
+                        "normal_adhesion", "shear_adhesion", "fragile", "unp")
 _NUMERICS_REQUIRED = ("dt", "timestepper", "damping", "damp_gravity", "gravity", "verlet_dist")
 _RUN_REQUIRED = ("record_every", "record_bodies", "flush_every_s", "monitors")
 _MONITOR_KEYS = ("check_every", "max_overlap_fraction", "energy_growth_factor")
@@ -333,8 +358,10 @@ def validate_job(job, source="<job>"):
     out["materials"] = []
     for k, m in enumerate(mats):
         f = "materials[%d]" % k
-        c.keys(m, f, _MATERIAL_KEYS)
+        c.keys(m, f, _MATERIAL_KEYS, ("rolling", "cohesion"))
         out["materials"].append({
+            "rolling": _validate_rolling(c, m.get("rolling"), f + ".rolling"),
+            "cohesion": _validate_cohesion(c, m.get("cohesion"), f + ".cohesion"),
             "name": c.string(m["name"], f + ".name"),
             "young": c.number(m["young"], f + ".young", lo=0.0, lo_open=True),
             # poisson = 0 gives ks = 0/0 = NaN in Ip2_FrictMat_FrictMat_FrictPhys (yade-facts §2.1)
@@ -344,6 +371,12 @@ def validate_job(job, source="<job>"):
                                      hi_open=True),
             "density": c.number(m["density"], f + ".density", lo=0.0, lo_open=True),
         })
+
+    for key, sub in (("form", "rolling"), ("set_on", "cohesion")):
+        values = set(m[sub][key] for m in out["materials"] if m[sub] is not None)
+        if len(values) > 1:
+            c.fail("materials[*].%s.%s" % (sub, key), "must be the same for all materials",
+                   sorted(values))
 
     bodies = job["bodies"]
     if not (isinstance(bodies, list) and bodies):
@@ -398,9 +431,36 @@ def _validate_body(c, b, k, n_materials):
     return out
 
 
+def _validate_rolling(c, r, f):
+    """None, or the checked rolling block (eta_* None = elastic)."""
+    if r is None:
+        return None
+    c.keys(r, f, ("alpha_kr", "alpha_ktw", "form"), ("eta_roll", "eta_twist"))
+    out = {"alpha_kr": c.number(r["alpha_kr"], f + ".alpha_kr", lo=0.0, lo_open=True),
+           "alpha_ktw": c.number(r["alpha_ktw"], f + ".alpha_ktw", lo=0.0, lo_open=True)}
+    for key in ("eta_roll", "eta_twist"):
+        out[key] = None if r.get(key) is None else c.number(r[key], f + "." + key, lo=0.0)
+    if r["form"] not in ROLLING_FORMS:
+        c.fail(f + ".form", "must be one of %s" % ", ".join(ROLLING_FORMS), r["form"])
+    out["form"] = r["form"]
+    return out
+
+
+def _validate_cohesion(c, co, f):
+    """None, or the checked cohesion block."""
+    if co is None:
+        return None
+    c.keys(co, f, _COHESION_KEYS)
+    if co["set_on"] not in COHESION_SET_ON:
+        c.fail(f + ".set_on", "must be one of %s" % ", ".join(COHESION_SET_ON), co["set_on"])
+    return {"normal": c.number(co["normal"], f + ".normal", lo=0.0),
+            "shear": c.number(co["shear"], f + ".shear", lo=0.0),
+            "fragile": c.boolean(co["fragile"], f + ".fragile"), "set_on": co["set_on"]}
+
+
 def _validate_contact(c, ct, k, n_bodies):
     f = "contacts[%d]" % k
-    c.keys(ct, f, _CONTACT_KEYS)
+    c.keys(ct, f, _CONTACT_KEYS, _MOMENT_CONTACT_KEYS)
     out = {"id1": c.integer(ct["id1"], f + ".id1"), "id2": c.integer(ct["id2"], f + ".id2")}
     for key in ("id1", "id2"):
         if out[key] >= n_bodies:
@@ -414,6 +474,10 @@ def _validate_contact(c, ct, k, n_bodies):
     out["kn"] = c.number(ct["kn"], f + ".kn", lo=0.0, lo_open=True)
     out["ks"] = c.number(ct["ks"], f + ".ks", lo=0.0, lo_open=True)
     out["tan_phi"] = c.number(ct["tan_phi"], f + ".tan_phi", lo=0.0)
+    for key in _MOMENT_CONTACT_KEYS:
+        if key in ct:
+            n = {"ori1_0": 4, "ori2_0": 4, "moment_bending": 3, "moment_twist": 3}.get(key)
+            out[key] = c.vector(ct[key], f + "." + key, n=n) if n else c.number(ct[key], f + "." + key)
     return out
 
 
@@ -434,7 +498,8 @@ def _validate_numerics(c, n):
     if out["timestepper"] == "global_stiffness":
         if n.get("gsts_safety") is None:
             c.fail("numerics.gsts_safety", "is required with timestepper 'global_stiffness'", None)
-        out["gsts_safety"] = c.number(n["gsts_safety"], "numerics.gsts_safety", 0.0, 1.0,
+        # up to 10 as the case's dt_factor: stability sweeps go past the critical value on purpose
+        out["gsts_safety"] = c.number(n["gsts_safety"], "numerics.gsts_safety", 0.0, 10.0,
                                       lo_open=True)
     return out
 
@@ -482,7 +547,7 @@ LAB_METHODS = ("walls", "growth")
 #: per-axis controls; "idle" only for the z axis of a biaxial test
 AXIS_CONTROLS = ("stress", "strain_rate", "idle")
 #: why a stage ended, in the order the rules are tried
-STOP_REASONS = ("steps", "axial_strain", "unbalanced", "max_steps")
+STOP_REASONS = ("steps", "axial_strain", "shear_strain", "unbalanced", "max_steps")
 #: TSC defaults of the growth multipliers (pkg/dem/TriaxialStressController.hpp)
 TSC_MAX_MULTIPLIER = 1.001
 TSC_FINAL_MAX_MULTIPLIER = 1.00001
@@ -510,6 +575,8 @@ def _validate_lab(c, lab, bodies):
     every stage complete (optional keys filled: multipliers with TSC's defaults, absent
     ``friction_deg`` and stop rules as None) and ``disc_mass`` (bool, default False).
     """
+    if isinstance(lab, dict) and lab.get("kind") == "shear":
+        return _validate_shear_lab(c, lab, bodies)
     c.keys(lab, "lab", _LAB_KEYS, ("disc_mass",))
     kind = lab["kind"]
     if kind not in LAB_KINDS:
@@ -685,6 +752,45 @@ def elastic_energies(kn, ks, fn, fs):
     return e_n, e_s
 
 
+def capped_potential(angle, stiffness, limit, capped):
+    """Potential of a total-form moment min(k |angle|, limit): 1/2 k angle^2 below the cap,
+    limit |angle| - limit^2/(2k) above it (the form is reversible, refdem.laws.cohesion_moment)."""
+    angle = np.abs(angle)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        above = limit * angle - 0.5 * limit ** 2 / stiffness
+    return np.where(capped & (stiffness * angle > limit), above, 0.5 * stiffness * angle ** 2)
+
+
+def rolling_elastic_energy(form, m):
+    """Elastic energy of the contact moments [J] from :func:`moment_arrays` ``m``: incremental
+    form 1/2 |Mb|^2/kr + 1/2 |Mt|^2/ktw, total form the capped potential of the rotation; only
+    contacts with the moment law count."""
+    return float(np.sum(contact_rolling_energies(form, m)))
+
+
+def contact_rolling_energies(form, m):
+    """Per-contact elastic energy of the moments (C,) [J] (see :func:`rolling_elastic_energy`;
+    0 where the moment law is off), refdem's history field ``rolling_energy``."""
+    on = m["moment_law"]
+    out = np.zeros(len(on))
+    if not on.any():
+        return out
+    kr, ktw = m["kr"][on], m["ktw"][on]
+    if form == "incremental":
+        mb, mt = m["moment_bending"][on], m["moment_twist"][on]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            e = 0.5 * (np.where(kr > 0, np.einsum("ij,ij->i", mb, mb) / kr, 0.0)
+                       + np.where(ktw > 0, np.einsum("ij,ij->i", mt, mt) / ktw, 0.0))
+    else:
+        fn = np.sqrt(np.einsum("ij,ij->i", m["fn"][on], m["fn"][on]))
+        roll, tw = m["max_roll"][on], m["max_twist"][on]
+        bend = np.sqrt(np.einsum("ij,ij->i", m["bending"][on], m["bending"][on]))
+        e = (capped_potential(bend, kr, roll * fn, roll >= 0)
+             + capped_potential(m["twist"][on], ktw, tw * fn, tw >= 0))
+    out[on] = e
+    return out
+
+
 def first_nonfinite(arrays):
     """First (body id, quantity name) whose value is not finite, or None.
 
@@ -708,6 +814,63 @@ def worst_overlap(un, r1, r2):
     frac = un / np.minimum(r1, r2)
     k = int(np.argmax(frac))
     return k, float(frac[k])
+
+
+#: escape monitor, as refdem.monitors: contained scenes: a sphere centre this many largest diameters outside the walls' box escapes
+CONTAINED_MARGIN_DIAMETERS = 1.0
+
+
+def box_bounds(pos, half_size, ori):
+    """(lo, hi) (3,) axis-aligned bounds of boxes: pos, half_size (B, 3), ori (B, 4) w, x, y, z.
+
+    The half extent along global axis i is sum_j |R_ij| h_j (column j of R = R e_j).
+    """
+    ext = np.zeros_like(pos)
+    for j in range(3):
+        e = np.zeros_like(pos)
+        e[:, j] = half_size[:, j]
+        ext += np.abs(quat_rotate(ori, e))
+    return (pos - ext).min(axis=0), (pos + ext).max(axis=0)
+
+
+class EscapeDomain:
+    """Where the spheres must stay (the rule of refdem.monitors.EscapeDomain, from the job's bodies).
+
+    Only contained scenes (two boxes or more whose bounding box holds every initial sphere centre)
+    are checked: a sphere escapes more than CONTAINED_MARGIN_DIAMETERS largest diameters outside
+    the *current* box bounds. In open scenes bodies may fly anywhere.
+    """
+
+    def __init__(self, bodies):
+        self.is_sphere = np.array([b["shape"] == "sphere" for b in bodies], dtype=bool)
+        pos = np.array([b["center"] for b in bodies], dtype=float).reshape(-1, 3)
+        ori = np.array([b["orientation"] for b in bodies], dtype=float).reshape(-1, 4)
+        r = np.array([b.get("radius", 0.0) if s else 0.0 for b, s in zip(bodies, self.is_sphere)])
+        self.half_size = np.array([b["half_size"] if not s else (0.0, 0.0, 0.0)
+                                   for b, s in zip(bodies, self.is_sphere)], dtype=float).reshape(-1, 3)
+        s, boxes = self.is_sphere, ~self.is_sphere
+        self.box_ids = np.flatnonzero(boxes)
+        self.margin = CONTAINED_MARGIN_DIAMETERS * 2.0 * float(r[s].max()) if s.any() else 0.0
+        self.contained = False
+        if len(self.box_ids) >= 2 and s.any():
+            blo, bhi = box_bounds(pos[boxes], self.half_size[boxes], ori[boxes])
+            self.contained = bool(np.all((pos[s] >= blo) & (pos[s] <= bhi)))
+
+    def check(self, step, pos, ori):
+        """None, or the message naming the sphere farthest outside and by how much."""
+        if not self.contained:
+            return None
+        b = self.box_ids
+        lo, hi = box_bounds(pos[b], self.half_size[b], ori[b])
+        lo, hi = lo - self.margin, hi + self.margin
+        out = np.maximum(lo - pos, 0.0) + np.maximum(pos - hi, 0.0)
+        dist = np.where(self.is_sphere, np.sqrt((out * out).sum(axis=1)), 0.0)
+        i = int(np.argmax(dist))
+        if not dist[i] > 0.0:
+            return None
+        return ("step %d: sphere %d left the walls: its centre %s is %.4g m outside the walls' "
+                "bounding box grown by %.4g m (lo %s, hi %s)"
+                % (step, i, list(pos[i]), dist[i], self.margin, list(lo), list(hi)))
 
 
 # --------------------------------------------------------------------------------------------
@@ -990,6 +1153,272 @@ class LabProtocol:
 
 
 # --------------------------------------------------------------------------------------------
+# Simple-shear box (lab kind "shear"; see the module docstring, "Simple-shear box")
+# --------------------------------------------------------------------------------------------
+#: stage controls of the shear box and the YADE engine each one drives
+SHEAR_CONTROLS = {"compression": "KinemCTDEngine", "cnl": "KinemCNLEngine",
+                  "cnd": "KinemCNDEngine"}
+#: why a shear stage ended, in the order the rules are tried
+SHEAR_STOP_REASONS = ("steps", "shear_strain", "unbalanced", "max_steps")
+#: series a shear run records besides SERIES_KEYS, each (R,), compression positive
+SHEAR_SERIES_KEYS = ("stage", "shear_disp", "shear_strain", "normal_stress", "shear_stress",
+                     "shear_stress_top", "shear_stress_bottom", "stress_ratio", "height",
+                     "porosity", "coordination", "unbalanced", "lw_xx", "lw_yy", "lw_zz",
+                     "lw_xy", "lw_xz", "lw_yz")
+#: sub-directory of output_dir that receives the Kinem engines' .xml snapshots (deleted at the end)
+KINEM_SNAPSHOT_DIR = "kinem_snapshots"
+_SHEAR_NEEDS = {"compression": ("normal_stress", "speed"), "cnl": ("shear_speed",),
+                "cnd": ("shear_speed",)}
+_SHEAR_STAGE_REQUIRED = ("name", "control", "record_every", "stop")
+_SHEAR_STAGE_OPTIONAL = ("normal_stress", "speed", "shear_speed", "max_vel", "wall_damping",
+                         "friction_deg")
+_SHEAR_STOP_OPTIONAL = ("steps", "shear_strain", "unbalanced", "stress_tolerance")
+
+
+def _validate_shear_lab(c, lab, bodies):
+    """Check a lab protocol of kind "shear" (six plates in LAB_WALLS order, the stages).
+
+    Returns the lab dict with ``wall_ids``, every stage complete (absent keys None, ``max_vel``
+    1.0 and ``wall_damping`` 0.2 by default as in KinemSimpleShearBox) and ``disc_mass`` False.
+    """
+    c.keys(lab, "lab", ("kind", "walls", "thickness", "stages"))
+    out = {"kind": "shear", "disc_mass": False,
+           "thickness": c.number(lab["thickness"], "lab.thickness", lo=0.0, lo_open=True)}
+    out["walls"], out["wall_ids"] = _validate_lab_walls(c, lab["walls"], bodies, out["thickness"])
+    if not any(b["shape"] == "sphere" for b in bodies):
+        c.fail("bodies", "must contain at least one sphere in a laboratory job", len(bodies))
+    stages = lab["stages"]
+    if not (isinstance(stages, list) and stages):
+        c.fail("lab.stages", "must be a non-empty list", stages)
+    out["stages"] = [_validate_shear_stage(c, st, "lab.stages[%d]" % k)
+                     for k, st in enumerate(stages)]
+    return out
+
+
+def _validate_shear_stage(c, st, f):
+    c.keys(st, f, _SHEAR_STAGE_REQUIRED, _SHEAR_STAGE_OPTIONAL)
+    out = {"name": c.string(st["name"], f + ".name")}
+    control = st["control"]
+    if control not in SHEAR_CONTROLS:
+        c.fail(f + ".control", "must be one of %s" % ", ".join(SHEAR_CONTROLS), control)
+    out["control"] = control
+    for key in ("normal_stress", "speed", "shear_speed"):
+        value = st.get(key)
+        if key in _SHEAR_NEEDS[control]:
+            if value is None:
+                c.fail(f + "." + key, "is required by a %r stage (> 0)" % control, value)
+            out[key] = c.number(value, f + "." + key, lo=0.0, lo_open=True)
+        elif value is not None:
+            c.fail(f + "." + key, "is not used by a %r stage" % control, value)
+        else:
+            out[key] = None
+    mv, wd = st.get("max_vel"), st.get("wall_damping")
+    out["max_vel"] = 1.0 if mv is None else c.number(mv, f + ".max_vel", lo=0.0, lo_open=True)
+    out["wall_damping"] = 0.2 if wd is None else c.number(wd, f + ".wall_damping", 0.0, 1.0,
+                                                          hi_open=True)
+    phi = st.get("friction_deg")
+    out["friction_deg"] = None if phi is None else c.number(phi, f + ".friction_deg", 0.0, 90.0,
+                                                            hi_open=True)
+    out["record_every"] = c.integer(st["record_every"], f + ".record_every", lo=1)
+    stop = st["stop"]
+    c.keys(stop, f + ".stop", ("max_steps",), _SHEAR_STOP_OPTIONAL)
+    get = lambda k: stop.get(k)     # noqa: E731  (absent == null)
+    s = {"max_steps": c.integer(stop["max_steps"], f + ".stop.max_steps", lo=1),
+         "steps": None if get("steps") is None else c.integer(get("steps"), f + ".stop.steps", lo=1),
+         "shear_strain": None if get("shear_strain") is None else
+         c.number(get("shear_strain"), f + ".stop.shear_strain", 0.0, 1.0, lo_open=True),
+         "unbalanced": None if get("unbalanced") is None else
+         c.number(get("unbalanced"), f + ".stop.unbalanced", lo=0.0, lo_open=True),
+         "stress_tolerance": None if get("stress_tolerance") is None else
+         c.number(get("stress_tolerance"), f + ".stop.stress_tolerance", lo=0.0, lo_open=True)}
+    if (s["unbalanced"] is None) != (s["stress_tolerance"] is None):
+        c.fail(f + ".stop", "needs unbalanced and stress_tolerance together (or neither)",
+               {"unbalanced": get("unbalanced"), "stress_tolerance": get("stress_tolerance")})
+    if control == "compression" and s["shear_strain"] is not None:
+        c.fail(f + ".stop.shear_strain", "is not a rule of a compression stage", s["shear_strain"])
+    if control != "compression" and s["unbalanced"] is not None:
+        c.fail(f + ".stop.unbalanced", "is a rule of compression stages only", s["unbalanced"])
+    out["stop"] = s
+    return out
+
+
+def shear_contact_area(pos, half_size):
+    """KinemSimpleShearBox Scontact: (x_right - e_x - x_left - e_x)(z_front - e_z - z_back - e_z).
+
+    pos, half_size : (6, 3) centres and half sizes of the plates in LAB_WALLS order [m] -> m².
+    """
+    x_left, x_right = pos[0, 0] + half_size[0, 0], pos[1, 0] - half_size[1, 0]
+    z_back, z_front = pos[4, 2] + half_size[4, 2], pos[5, 2] - half_size[5, 2]
+    return float((x_right - x_left) * (z_front - z_back))
+
+
+def shear_series(stage, wall_ids, thickness, half_size, x_top0, height0, pos, force, radii,
+                 is_sphere, mass, dynamic, gravity, contacts):
+    """One row of SHEAR_SERIES_KEYS from a state, compression positive.
+
+    half_size : (6, 3) plate half sizes; x_top0, height0 : top-plate x and inner height at the
+    run start; the rest as :func:`lab_series`. normal_stress = F_top,y / S; shear_stress = mean of
+    -F_top,x / S and F_bottom,x / S (F = contact force on the plate, positive when resisting the
+    +x shear); stress_ratio = shear_stress / normal_stress; V = S x height.
+    """
+    ids = np.asarray(wall_ids)
+    p, f = pos[ids], force[ids]
+    area = shear_contact_area(p, np.asarray(half_size, float))
+    height = float(p[3, 1] - p[2, 1] - thickness)
+    normal = float(f[3, 1]) / area
+    tau_top, tau_bottom = -float(f[3, 0]) / area, float(f[2, 0]) / area
+    tau = 0.5 * (tau_top + tau_bottom)
+    volume = area * height
+    f2 = contacts["fn"] + contacts["fs"]
+    lw = love_weber_stress(pos, is_sphere, contacts["id1"], contacts["id2"], f2,
+                           contacts["point"], volume)
+    disp = float(p[3, 0]) - x_top0
+    return {
+        "stage": stage, "shear_disp": disp, "shear_strain": disp / height0,
+        "normal_stress": normal, "shear_stress": tau, "shear_stress_top": tau_top,
+        "shear_stress_bottom": tau_bottom,
+        "stress_ratio": tau / normal if normal != 0.0 else math.nan, "height": height,
+        "porosity": float(1.0 - np.sum(4.0 / 3.0 * np.pi * radii ** 3) / volume),
+        "coordination": coordination_number(contacts["id1"], contacts["id2"], contacts["fn"],
+                                            is_sphere),
+        "unbalanced": unbalanced_force(force, mass, gravity, dynamic, f2),
+        "lw_xx": lw[0, 0], "lw_yy": lw[1, 1], "lw_zz": lw[2, 2], "lw_xy": lw[0, 1],
+        "lw_xz": lw[0, 2], "lw_yz": lw[1, 2],
+    }
+
+
+class ShearProtocol(LabProtocol):
+    """The stages of a shear box: LabProtocol's bookkeeping with the shear stop rules."""
+
+    def stop_reason(self, step, shear_strain=None, normal_stress=None, unbalanced=None):
+        """First of SHEAR_STOP_REASONS that holds after ``step``; ``unbalanced`` is a callable
+        (YADE's unbalancedForce), evaluated only when the normal stress is within tolerance."""
+        stop, n = self.stage["stop"], step - self.start
+        if stop["steps"] is not None and n >= stop["steps"]:
+            return "steps"
+        if stop["shear_strain"] is not None and shear_strain >= stop["shear_strain"]:
+            return "shear_strain"
+        if stop["unbalanced"] is not None:
+            goal = self.stage["normal_stress"]
+            if (abs(normal_stress - goal) <= stop["stress_tolerance"] * goal
+                    and unbalanced() <= stop["unbalanced"]):
+                return "unbalanced"
+        if n >= stop["max_steps"]:
+            return "max_steps"
+        return None
+
+
+def make_kinem_engines(yw, lab, snapshot_prefix):
+    """One Kinem engine per stage (all dead but the first; :meth:`ShearDriver.apply_stage`).
+
+    The real KinemCTDEngine / KinemCNLEngine / KinemCNDEngine act as in YADE; their side
+    effects are contained: ``Key`` = ``snapshot_prefix`` puts the .xml snapshots they save into
+    a scratch directory of the job, and ``gammalim`` = +inf keeps CNL/CND from ever stopping
+    (and CNL from pausing 5000 steps later) before the stage's own stop rule.
+    """
+    os.makedirs(os.path.dirname(snapshot_prefix), exist_ok=True)
+    ids = lab["wall_ids"]
+    common = {"id_boxleft": ids[0], "id_boxright": ids[1], "id_boxbas": ids[2],
+              "id_topbox": ids[3], "id_boxback": ids[4], "id_boxfront": ids[5],
+              "Key": snapshot_prefix}
+    engines = []
+    for k, st in enumerate(lab["stages"]):
+        if st["control"] == "compression":     # targetSigma in kPa (yade-facts §7.4)
+            e = yw.KinemCTDEngine(compSpeed=st["speed"], targetSigma=st["normal_stress"] / 1000.0,
+                                  **common)
+        elif st["control"] == "cnl":
+            e = yw.KinemCNLEngine(shearSpeed=st["shear_speed"], gammalim=float("inf"),
+                                  max_vel=st["max_vel"], wallDamping=st["wall_damping"], **common)
+        else:
+            e = yw.KinemCNDEngine(shearSpeed=st["shear_speed"], gammalim=float("inf"), **common)
+        e.dead = k != 0
+        engines.append(e)
+    return engines
+
+
+class ShearDriver:
+    """The shear-box protocol inside YADE (the interface of :class:`LabDriver`): which Kinem
+    engine is alive, friction changes, stop rules after every step, the shear series."""
+
+    series_keys = SHEAR_SERIES_KEYS + LAB_DIAGNOSTIC_KEYS
+    grows = False
+
+    def __init__(self, yw, utils, job):
+        self.O = yw.Omega()
+        self.utils = utils
+        self.lab = job["lab"]
+        self.protocol = ShearProtocol(self.lab)
+        self.kinem = [e for e in self.O.engines if isinstance(e, yw.KinemSimpleShearBox)]
+        bodies = job["bodies"]
+        self.wall_ids = list(self.lab["wall_ids"])
+        self.thickness = self.lab["thickness"]
+        self.half_size = np.array([bodies[i]["half_size"] for i in self.wall_ids], dtype=float)
+        self.is_sphere = np.array([b["shape"] == "sphere" for b in bodies], dtype=bool)
+        self.sphere_ids = np.flatnonzero(self.is_sphere)
+        self.dynamic = np.array([sorted(b["blocked_dofs"]) != sorted(DOF_LETTERS)
+                                 for b in bodies], dtype=bool)
+        self.gravity = np.array(job["numerics"]["gravity"], dtype=float)
+        top, bottom = bodies[self.wall_ids[3]]["center"], bodies[self.wall_ids[2]]["center"]
+        self.x_top0 = float(top[0])
+        self.height0 = float(top[1] - bottom[1] - self.thickness)
+        self.w_input = 0.0
+
+    def apply_stage(self):
+        """Only the current stage's engine alive (from the next step on), its friction change."""
+        for k, e in enumerate(self.kinem):
+            e.dead = k != self.protocol.index
+        stage = self.protocol.stage
+        if stage["friction_deg"] is not None:
+            self.utils.setContactFriction(math.radians(stage["friction_deg"]))
+
+    def tsc_settings(self):
+        """The current Kinem engine's attributes, read back from YADE (``dict()``)."""
+        d = self.kinem[self.protocol.index].dict()
+        keys = ("compSpeed", "targetSigma", "shearSpeed", "gamma", "max_vel",
+                "wallDamping", "f0", "y0", "alpha")
+        out = {k: float(d[k]) for k in keys if k in d}
+        out["engine"] = SHEAR_CONTROLS[self.protocol.stage["control"]]
+        return out
+
+    def stop_reason(self, step, iteration):
+        p = self.protocol
+        stop = p.stage["stop"]
+        strain = normal = None
+        if stop["shear_strain"] is not None:
+            strain = (self.O.bodies[self.wall_ids[3]].state.pos[0] - self.x_top0) / self.height0
+        if stop["unbalanced"] is not None:
+            pos = np.array([self.O.bodies[i].state.pos for i in self.wall_ids], dtype=float)
+            normal = self.O.forces.f(self.wall_ids[3])[1] / shear_contact_area(pos, self.half_size)
+        return p.stop_reason(step, strain, normal, lambda: float(self.utils.unbalancedForce()))
+
+    def energy_input_bound(self, e_el, energies):
+        """Work the plates may have fed in, for the energy monitor [J]: YADE does not track it;
+        the running maximum of (elastic energy + plastDissip + nonviscDamp) stands for it."""
+        stored = e_el + energies.get("plastDissip", 0.0) + energies.get("nonviscDamp", 0.0)
+        self.w_input = max(self.w_input, stored)
+        return self.w_input
+
+    def series(self, bodies, contacts, mass, initial=False):
+        """SHEAR_SERIES_KEYS and LAB_DIAGNOSTIC_KEYS of a record (step 0: no forces yet)."""
+        if initial:
+            contacts = dict(contacts, fn=np.zeros_like(contacts["fn"]),
+                            fs=np.zeros_like(contacts["fs"]))
+        radii = np.array([self.O.bodies[int(k)].shape.radius for k in self.sphere_ids])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            row = shear_series(self.protocol.index, self.wall_ids, self.thickness, self.half_size,
+                               self.x_top0, self.height0, bodies["pos"], bodies["force"], radii,
+                               self.is_sphere, mass, self.dynamic, self.gravity, contacts)
+        row["yade_unbalanced_force"] = (math.nan if initial or len(contacts["id1"]) == 0
+                                        else float(self.utils.unbalancedForce()))
+        return row
+
+    def cleanup(self, output_dir):
+        """Delete the Kinem engines' snapshots (scratch directory of the job)."""
+        import shutil
+        shutil.rmtree(os.path.join(output_dir, KINEM_SNAPSHOT_DIR), ignore_errors=True)
+
+
+# --------------------------------------------------------------------------------------------
 # Atomic output
 # --------------------------------------------------------------------------------------------
 def _atomic_write(path, write):
@@ -1105,6 +1534,7 @@ class Monitor:
         self.w_blocked = 0.0
         self.w_extra = 0.0      # energy fed in otherwise (particle growth), set by the run
         self.last_step = 0
+        self.domain = None      # EscapeDomain, set by the run from the job's bodies
 
     def start(self, e_kin, e_el):
         """Initial energies (record 0). Contacts of bodies that overlap initially only exist
@@ -1127,6 +1557,10 @@ class Monitor:
                     "(un = %.6g m) > max_overlap_fraction %g"
                     % (step, contacts["id1"][k], contacts["id2"][k], frac, contacts["un"][k],
                        self.max_overlap))
+        if self.domain is not None:
+            msg = self.domain.check(step, bodies["pos"], bodies["orientation"])
+            if msg is not None:
+                return msg
         power = (np.abs(bodies["force"] * bodies["vel"]) * self.blocked_lin).sum() \
             + (np.abs(bodies["torque"] * bodies["angvel"]) * self.blocked_rot).sum()
         self.w_blocked += float(power) * dt * (step - self.last_step)
@@ -1169,13 +1603,47 @@ def close_remote_servers():
 # --------------------------------------------------------------------------------------------
 # Scene building inside YADE (one function per concern)
 # --------------------------------------------------------------------------------------------
+def uses_moment_law(job):
+    """True when some material has a rolling or cohesion block: then every material is a
+    CohFrictMat and the CohesionMoment law acts on every contact (yade-facts §2.2, §3.2)."""
+    return any(m.get("rolling") is not None or m.get("cohesion") is not None
+               for m in job["materials"])
+
+
+def moment_settings(job):
+    """(form, set_on, any cohesive material) of a moment-law job."""
+    forms = [m["rolling"]["form"] for m in job["materials"] if m.get("rolling") is not None]
+    cohs = [m["cohesion"]["set_on"] for m in job["materials"] if m.get("cohesion") is not None]
+    return (forms[0] if forms else "total", cohs[0] if cohs else "new_contacts", bool(cohs))
+
+
+def cohfrict_attributes(m):
+    """CohFrictMat attributes of a job material: no rolling block -> no moments (alphas 0), no
+    cohesion block -> not cohesive; eta None -> -1 (elastic)."""
+    r, co = m.get("rolling"), m.get("cohesion")
+    eta = lambda v: -1.0 if v is None else v                              # noqa: E731
+    return dict(momentRotationLaw=r is not None,
+                alphaKr=r["alpha_kr"] if r else 0.0, alphaKtw=r["alpha_ktw"] if r else 0.0,
+                etaRoll=eta(r["eta_roll"]) if r else -1.0,
+                etaTwist=eta(r["eta_twist"]) if r else -1.0,
+                isCohesive=co is not None, normalCohesion=co["normal"] if co else 0.0,
+                shearCohesion=co["shear"] if co else 0.0,
+                fragile=co["fragile"] if co else True)
+
+
 def make_materials(yw, materials):
-    """Append one FrictMat per job material to O.materials; return their ids (yade-facts §2.1)."""
+    """Append one FrictMat per job material to O.materials; return their ids (yade-facts §2.1).
+    With a rolling or cohesion block on any material every material is a CohFrictMat (§2.2)."""
     O = yw.Omega()
     ids = []
+    cohfrict = uses_moment_law({"materials": materials})
     for m in materials:
-        mat = yw.FrictMat(young=m["young"], poisson=m["stiffness_ratio"],
-                          frictionAngle=math.radians(m["friction_deg"]), density=m["density"])
+        common = dict(young=m["young"], poisson=m["stiffness_ratio"],
+                      frictionAngle=math.radians(m["friction_deg"]), density=m["density"])
+        if cohfrict:
+            mat = yw.CohFrictMat(**common, **cohfrict_attributes(m))
+        else:
+            mat = yw.FrictMat(**common)
         ids.append(O.materials.append(mat))
     return ids
 
@@ -1232,7 +1700,20 @@ def make_collider(yw, numerics):
 
 
 def make_interaction_loop(yw, job):
-    """Geometry, contact physics and contact law functors (yade-facts §1, §2.1, §3.1)."""
+    """Geometry, contact physics and contact law functors (yade-facts §1, §2.1, §3.1); the
+    ScGeom6D / CohFrictPhys / CohesionMoment set with ``always_use_moment_law`` when the job has
+    rolling or cohesion (§1.6, §2.2, §3.2). The total form's per-step cap warnings are silenced."""
+    if uses_moment_law(job):
+        form, set_on, cohesive = moment_settings(job)
+        from yade import log
+        log.setLevel("Law2_ScGeom6D_CohFrictPhys_CohesionMoment", log.ERROR)
+        return yw.InteractionLoop(
+            [yw.Ig2_Sphere_Sphere_ScGeom6D(), yw.Ig2_Box_Sphere_ScGeom6D()],
+            [yw.Ip2_CohFrictMat_CohFrictMat_CohFrictPhys(
+                setCohesionOnNewContacts=cohesive and set_on == "new_contacts",
+                setCohesionNow=cohesive and set_on == "initial")],
+            [yw.Law2_ScGeom6D_CohFrictPhys_CohesionMoment(
+                always_use_moment_law=True, useIncrementalForm=form == "incremental")])
     return yw.InteractionLoop(
         [yw.Ig2_Sphere_Sphere_ScGeom(), yw.Ig2_Box_Sphere_ScGeom()],
         [yw.Ip2_FrictMat_FrictMat_FrictPhys()],
@@ -1260,9 +1741,13 @@ def make_engines(yw, job):
     ts = make_timestepper(yw, job["numerics"])
     if ts is not None:
         engines.append(ts)
-    if job.get("lab") is not None:     # after the interactions and the time step, before Newton
+    shear = job.get("lab") is not None and job["lab"]["kind"] == "shear"
+    if job.get("lab") is not None and not shear:   # after the interactions and the time step, before Newton
         engines.append(make_triaxial_controller(yw, job["lab"]))
     engines.append(make_integrator(yw, job["numerics"]))
+    if shear:                          # the Kinem engines after Newton, as SimpleShear places them
+        engines.extend(make_kinem_engines(yw, job["lab"], os.path.join(
+            job["output_dir"], KINEM_SNAPSHOT_DIR, "")))
     engines.append(yw.PyRunner(iterPeriod=1, initRun=True, command=STEP_COMMAND))
     return engines
 
@@ -1391,14 +1876,31 @@ class LabDriver:
 def make_restart_contacts(yw, utils, Vector3, contacts):
     """Create the job's contacts and overwrite their stiffnesses, friction, shear force, normal."""
     O = yw.Omega()
+    from yade.minieigenHP import Quaternion
     for ct in contacts:
+        states = (O.bodies[ct["id1"]].state, O.bodies[ct["id2"]].state)
+        keep = [st.ori for st in states]
+        if "ori1_0" in ct:   # ScGeom6D's reference orientations are read-only: they are taken
+            for st, q in zip(states, (ct["ori1_0"], ct["ori2_0"])):   # from the bodies at
+                st.ori = Quaternion(*q)                             # creation, so create it there
         utils.createInteraction(ct["id1"], ct["id2"])
+        for st, q in zip(states, keep):
+            st.ori = q
         i = O.interactions[ct["id1"], ct["id2"]]
         i.phys.kn = ct["kn"]
         i.phys.ks = ct["ks"]
         i.phys.tangensOfFrictionAngle = ct["tan_phi"]
         i.phys.shearForce = Vector3(*ct["shear_force"])
         i.geom.normal = Vector3(*ct["normal"])
+        if "moment_bending" in ct:
+            i.phys.moment_bending = Vector3(*ct["moment_bending"])
+            i.phys.moment_twist = Vector3(*ct["moment_twist"])
+        if "cohesive" in ct:
+            i.phys.cohesionBroken = not ct["cohesive"]
+            i.phys.normalAdhesion = ct["normal_adhesion"]
+            i.phys.shearAdhesion = ct["shear_adhesion"]
+            i.phys.fragile = bool(ct["fragile"])
+            i.phys.unp = ct["unp"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -1457,6 +1959,52 @@ def contact_arrays(O):
     }
 
 
+def moment_arrays(O):
+    """Moment-law state of the real interactions (CohFrictPhys, ScGeom6D): kr, ktw, max_roll,
+    max_twist, twist (C,), moment_law (C,) bool, moment_bending, moment_twist, bending, fn (C, 3)."""
+    rows = [(i.geom, i.phys) for i in O.interactions if i.isReal]
+    sca = lambda values: np.array(values, dtype=float).reshape(len(rows))   # noqa: E731
+    return {
+        "kr": sca([p.kr for g, p in rows]), "ktw": sca([p.ktw for g, p in rows]),
+        "max_roll": sca([p.maxRollPl for g, p in rows]),
+        "max_twist": sca([p.maxTwistPl for g, p in rows]),
+        "twist": sca([g.twist for g, p in rows]),
+        "moment_law": np.array([bool(p.momentRotationLaw) for g, p in rows], dtype=bool),
+        "moment_bending": vec3_array([p.moment_bending for g, p in rows]),
+        "moment_twist": vec3_array([p.moment_twist for g, p in rows]),
+        "bending": vec3_array([g.bending for g, p in rows]),
+        "fn": vec3_array([p.normalForce for g, p in rows]),
+    }
+
+
+def moment_restart_arrays(O, form):
+    """The moment-law history of the real interactions in the layout of refdem's contact fields
+    (refdem.physics_cohesive.MOMENT_FIELDS), so that a restart on either engine carries it:
+    ori1_0, ori2_0 (C, 4) w, x, y, z (ScGeom6D initialOrientation1/2); moment_bending,
+    moment_twist (C, 3); kr, ktw, max_roll, max_twist, unp, normal_adhesion, shear_adhesion,
+    rolling_energy (C,); moment_law, cohesive (= not cohesionBroken), fragile, disables_friction
+    (C,) as 0.0 / 1.0."""
+    m = moment_arrays(O)
+    rows = [(i.geom, i.phys) for i in O.interactions if i.isReal]
+    quat = lambda qs: np.array([(q[3], q[0], q[1], q[2]) for q in qs], dtype=float).reshape(len(rows), 4)  # noqa: E731
+    flag = lambda values: np.array([1.0 if v else 0.0 for v in values], dtype=float)  # noqa: E731
+    sca = lambda values: np.array(values, dtype=float).reshape(len(rows))   # noqa: E731
+    return {
+        "ori1_0": quat([g.initialOrientation1 for g, p in rows]),
+        "ori2_0": quat([g.initialOrientation2 for g, p in rows]),
+        "moment_bending": m["moment_bending"], "moment_twist": m["moment_twist"],
+        "kr": m["kr"], "ktw": m["ktw"], "max_roll": m["max_roll"], "max_twist": m["max_twist"],
+        "moment_law": m["moment_law"].astype(float),
+        "cohesive": flag([not p.cohesionBroken for g, p in rows]),
+        "normal_adhesion": sca([p.normalAdhesion for g, p in rows]),
+        "shear_adhesion": sca([p.shearAdhesion for g, p in rows]),
+        "fragile": flag([p.fragile for g, p in rows]),
+        "unp": sca([p.unp for g, p in rows]),
+        "disables_friction": flag([p.cohesionDisablesFriction for g, p in rows]),
+        "rolling_energy": contact_rolling_energies(form, m),
+    }
+
+
 # --------------------------------------------------------------------------------------------
 # The run
 # --------------------------------------------------------------------------------------------
@@ -1472,8 +2020,12 @@ class Run:
         self.t_start = time.monotonic()
         self.status, self.message = "ok", ""
         self.error = None
-        self.lab = LabDriver(yw, utils, job) if job.get("lab") is not None else None
-        extra = LAB_SERIES_KEYS + LAB_DIAGNOSTIC_KEYS if self.lab is not None else ()
+        driver = ShearDriver if job.get("lab") is not None and job["lab"]["kind"] == "shear" else LabDriver
+        self.lab = driver(yw, utils, job) if job.get("lab") is not None else None
+        extra = getattr(self.lab, "series_keys", LAB_SERIES_KEYS + LAB_DIAGNOSTIC_KEYS) if self.lab is not None else ()
+        self.moment_form = moment_settings(job)[0] if uses_moment_law(job) else None
+        if self.moment_form is not None:
+            extra = ("elastic_energy_rolling",) + tuple(extra)
         self.recorder = Recorder(self.run_cfg["record_bodies"], extra_keys=extra)
         n = len(job["bodies"])
         self.mass, self.inertia = mass_inertia(self.O)
@@ -1481,6 +2033,7 @@ class Run:
         lin = np.array([[a in d for a in "xyz"] for d in blocked], dtype=bool).reshape(n, 3)
         rot = np.array([[a in d for a in "XYZ"] for d in blocked], dtype=bool).reshape(n, 3)
         self.monitor = Monitor(self.run_cfg["monitors"], lin, rot)
+        self.monitor.domain = EscapeDomain(job["bodies"])
         self.last_flush = self.last_progress = time.monotonic()
         self.finished = False
 
@@ -1519,6 +2072,9 @@ class Run:
         series = {"time": t, "step": step, "dt": dt, "kinetic_energy": e_tr + e_rot,
                   "elastic_energy_normal": e_n, "elastic_energy_shear": e_s,
                   "n_contacts": len(contacts["kn"])}
+        if self.moment_form is not None:
+            series["elastic_energy_rolling"] = (0.0 if initial else rolling_elastic_energy(
+                self.moment_form, moment_arrays(self.O)))
         if self.lab is not None:
             series.update(self.lab.series(bodies, contacts, self.mass, initial=initial))
         energies = dict(self.O.energy.items()) if self.O.trackEnergy else {}
@@ -1623,6 +2179,10 @@ class Run:
             "penetration_depth": _json_float(c["un"][k]),
             "contact_point": _json_list(c["point"][k]),
         } for k in range(len(c["kn"]))]
+        if self.moment_form is not None:   # the moment-law history, for restarts (either engine)
+            m = moment_restart_arrays(O, self.moment_form)
+            for k, ct in enumerate(out_contacts):
+                ct.update({key: (_json_list(v[k]) if v.ndim > 1 else _json_float(v[k])) for key, v in m.items()})
         # friction angles as they are now (a laboratory stage may have changed them)
         materials = [{"name": m["name"], "friction_rad": _json_float(O.materials[k].frictionAngle)}
                      for k, m in enumerate(self.job["materials"])]
@@ -1729,6 +2289,8 @@ def main(argv):
         run.flush()
         run.write_final_state()
         run.write_summary(threads, remote_ports)
+        if hasattr(run.lab, "cleanup"):
+            run.lab.cleanup(job["output_dir"])
         run.progress(int(O.iter), O.time, force=True)
         return 0
     except BaseException:

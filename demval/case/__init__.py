@@ -16,6 +16,7 @@ Bad input raises one :class:`CaseError` naming the file, the key path and what i
 from .errors import CaseError
 from .kinds import Kind, get_kind, kind_names, register_kind
 from .laboratory import AxisControl, Sample, Stage, StopRule
+from .shear import ShearSample, ShearStage, ShearStop
 from .loader import find_case, list_bundled_cases, load_case
 from .model import Body, Case, Material, Monitors, Numerics, RunSettings
 from .overlap import closest_point_on_box
@@ -25,5 +26,5 @@ __all__ = [
     "load_case", "Case", "Material", "Body", "Numerics", "RunSettings", "Monitors", "CaseError",
     "find_case", "list_bundled_cases", "closest_point_on_box", "quaternion_to_matrix",
     "Kind", "register_kind", "get_kind", "kind_names",
-    "Sample", "AxisControl", "Stage", "StopRule",
+    "Sample", "AxisControl", "Stage", "StopRule", "ShearSample", "ShearStage", "ShearStop",
 ]

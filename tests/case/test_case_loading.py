@@ -69,7 +69,7 @@ def test_load_file(case_file):
 def test_file_errors_name_the_file(case_file, tmp_path):
     (tmp_path / "cases" / "x.toml").write_text(TEXT.replace("young =", "youngs ="))
     assert load_error(case_file) == ("cases/x.toml: unknown key materials.glass.youngs "
-                                     "(allowed: young, stiffness_ratio, friction_deg, density)")
+                                     "(allowed: young, stiffness_ratio, friction_deg, density, rolling, cohesion)")
 
 
 def test_invalid_toml(case_file, tmp_path):
@@ -187,7 +187,7 @@ def test_override_of_unknown_or_bad_path(case_file, override, message):
     ("bodies[0].radius=-0.01", "bodies[0].radius = -0.01 is out of range (allowed radius > 0)"),
     ("run.steps=1.5", "run.steps = 1.5 has the wrong type: expected an integer"),
     ("numerics.gravity=[0,0,nan]", "numerics.gravity = [0, 0, nan] is not finite"),
-    ("kind=triax", 'kind = "triax" is not a known kind (allowed: "dynamics", "triaxial", "biaxial")'),
+    ("kind=triax", 'kind = "triax" is not a known kind (allowed: "dynamics", "triaxial", "biaxial", "shear")'),
     ("bodies[0].center=[0,0,0.005]", "bodies[0] (sphere) penetrates bodies[1] (box) by 0.005 m"),
 ])
 def test_override_out_of_range_names_the_override(case_file, override, message):

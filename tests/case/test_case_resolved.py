@@ -171,7 +171,7 @@ def test_kind_sections_are_unknown_keys_for_other_kinds(raw, test_kind, expect_e
 
 def test_unknown_kind_lists_registered_kinds(raw, test_kind, expect_error):
     raw["kind"] = "nope"
-    expect_error(raw, 'kind = "nope" is not a known kind (allowed: "dynamics", "triaxial", "biaxial", "testkind")')
+    expect_error(raw, 'kind = "nope" is not a known kind (allowed: "dynamics", "triaxial", "biaxial", "shear", "testkind")')
 
 
 def test_register_kind_refuses_clashes():

@@ -21,7 +21,7 @@ def test_base_case_is_valid(raw):
 
 @pytest.mark.parametrize("path, allowed", [
     ("colour", "name, description, kind, seed, materials, bodies, numerics, run, monitors"),
-    ("materials.glass.youngs", "young, stiffness_ratio, friction_deg, density"),
+    ("materials.glass.youngs", "young, stiffness_ratio, friction_deg, density, rolling, cohesion"),
     ("bodies[1].mass", "shape, center, radius, half_size, orientation, velocity, "
                        "angular_velocity, material, fixed, blocked_dofs"),
     ("numerics.dampnig", "dt, dt_factor, timestepper, damping, damp_gravity, gravity, skin"),
@@ -33,9 +33,11 @@ def test_unknown_key(raw, expect_error, set_path, path, allowed):
     expect_error(set_path(raw, path, 1.0), f"cases/x.toml: unknown key {path} (allowed: {allowed})")
 
 
-def test_future_material_subtables_are_unknown_keys(raw, expect_error):
-    raw["materials"]["glass"]["rolling"] = {"alpha_kr": 2.0}
-    expect_error(raw, "unknown key materials.glass.rolling (allowed: young,")
+def test_material_rolling_block_keys_are_checked(raw, expect_error):
+    raw["materials"]["glass"]["rolling"] = {"alpha_kr": 2.0, "eta_rol": 0.1}
+    expect_error(raw, "unknown key materials.glass.rolling.eta_rol (allowed: alpha_kr, alpha_ktw, eta_roll,")
+    raw["materials"]["glass"]["rolling"] = {"alpha_kr": -2.0}
+    expect_error(raw, "materials.glass.rolling.alpha_kr = -2.0 is out of range")
 
 
 # --- wrong types ------------------------------------------------------------------------------
@@ -163,7 +165,7 @@ def test_record_bodies_values(raw, value):
 
 @pytest.mark.parametrize("path, expected", [
     ("name", "missing required key name (allowed name matching ^[a-z0-9]"),
-    ("kind", 'missing required key kind (allowed: "dynamics", "triaxial", "biaxial")'),
+    ("kind", 'missing required key kind (allowed: "dynamics", "triaxial", "biaxial", "shear")'),
     ("materials", "missing required table [materials.NAME]"),
     ("bodies", "missing required table [[bodies]]"),
     ("numerics", "missing required table [numerics]"),
@@ -408,7 +410,7 @@ def test_good_name(raw, name):
 
 def test_unknown_kind(raw, expect_error):
     raw["kind"] = "triax"
-    expect_error(raw, 'cases/x.toml: kind = "triax" is not a known kind (allowed: "dynamics", "triaxial", "biaxial")')
+    expect_error(raw, 'cases/x.toml: kind = "triax" is not a known kind (allowed: "dynamics", "triaxial", "biaxial", "shear")')
 
 
 def test_not_a_table(expect_error):

@@ -47,7 +47,7 @@ def test_valid_lab_job_is_completed():
 L = ("lab",)
 S0 = ("lab", "stages", 0)
 BAD = [
-    (L + ("kind",), "shear", "lab.kind"),
+    (L + ("kind",), "split-box", "lab.kind"),
     (L + ("colour",), 1, "lab has unknown key(s) colour"),
     (L + ("thickness",), 0.02, "lab.thickness must equal 2 x half_size of the left wall"),
     (L + ("thickness",), -0.01, "lab.thickness"),

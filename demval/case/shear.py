@@ -1,0 +1,327 @@
+"""The laboratory kind ``shear``: Duriez' simple-shear box (YADE ``SimpleShear``, seed Fig. 14).
+
+A random cloud of spheres (``[sample]``) in a box of six plates, body ids in the laboratory order
+left (x-), right (x+), bottom (y-), top (y+), back (z-), front (z+); shear along +x, normal along
+y. The bottom and top plates have their own material (``plate_material``, frictional), the
+lateral (left/right) and front/back plates ``wall_material``. The ``[[stages]]`` drive the top
+plate as YADE's KinemSimpleShearBox engines (yade-facts §7.4):
+
+* ``control = "compression"``: KinemCTDEngine, the top plate moves down at ``speed`` until the
+  normal stress F_top,y / S reaches ``normal_stress`` (S = inner length x inner width), then stops
+  (and moves again whenever the stress falls below it);
+* ``control = "cnl"``: KinemCNLEngine, shear at ``shear_speed`` under the constant normal load
+  measured at the first step of the stage (servo ``wall_damping``, ``max_vel``);
+* ``control = "cnd"``: KinemCNDEngine, shear at ``shear_speed`` at constant height.
+
+The lateral plates follow the top plate's shear and tilt so that they stay straight lines
+between the bottom and the top plate. ``sample.box = [length, height, width]`` is the inner box
+of the cloud before the compression; the compression shortens the height. Compression positive
+throughout; ``shear_strain`` = u / h0 with u the top plate's x displacement and h0 the height at
+the start of the run. ``run.steps`` / ``run.duration`` are refused (the stages set the length).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from .errors import Invalid
+from .kinds import Kind, register_kind
+from .laboratory import SAMPLE as _LAB_SAMPLE
+from .laboratory import _build_sample, check_stage_order
+from .model import RUN
+from .schema import (BOOL, FLOAT, INT, STRING, Choice, Interval, Key, Pattern, Refused, Table,
+                     TableList, Vector, index, join, show)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .model import Case
+
+__all__ = ["ShearSample", "ShearStop", "ShearStage", "SHEAR_SAMPLE", "SHEAR_STAGES",
+           "SHEAR_CONTROLS", "SHEAR"]
+
+#: the stage controls: normal compression, shear under constant normal load / constant height
+SHEAR_CONTROLS = ("compression", "cnl", "cnd")
+
+_POSITIVE = Interval(0, lo_open=True)
+_FRACTION = Interval(0, 1, hi_open=True)
+
+
+@dataclass(frozen=True)
+class ShearSample:
+    """The generated shear-box sample (exactly one of ``radius`` and ``sieve`` is set).
+
+    Attributes
+    ----------
+    count : int
+    radius, radius_spread : float or None
+        Mean radius [m] and relative half-width of the uniform distribution.
+    sieve : tuple of (radius [m], volume fraction) or None
+    box : (3,) floats
+        Initial inner box (length along x, height along y, width along z) [m].
+    material, plate_material, wall_material : str
+        Materials of the spheres, of the bottom and top plates, of the four other plates.
+    wall_thickness : float
+        Thickness of every plate [m] (SimpleShear ``thickness``).
+    """
+
+    count: int
+    radius: float | None
+    radius_spread: float | None
+    sieve: tuple[tuple[float, float], ...] | None
+    box: tuple[float, float, float]
+    material: str
+    plate_material: str
+    wall_material: str
+    wall_thickness: float
+
+    @property
+    def radius_range(self) -> tuple[float, float]:
+        """Smallest and largest possible radius [m]."""
+        if self.sieve is not None:
+            radii = [r for r, _ in self.sieve]
+            return min(radii), max(radii)
+        return self.radius * (1.0 - self.radius_spread), self.radius * (1.0 + self.radius_spread)
+
+
+@dataclass(frozen=True)
+class ShearStop:
+    """When a stage ends: the first rule that holds, ``max_steps`` in any case.
+
+    ``steps``: that many steps in the stage; ``shear_strain``: u / h0 >= value (shear stages);
+    ``unbalanced`` with ``stress_tolerance`` (compression stages): unbalanced force <= value and
+    |sigma_n - normal_stress| <= tolerance x normal_stress, checked after every step.
+    """
+
+    max_steps: int
+    steps: int | None
+    shear_strain: float | None
+    unbalanced: float | None
+    stress_tolerance: float | None
+
+
+@dataclass(frozen=True)
+class ShearStage:
+    """One stage of the shear box (see the module docstring for the controls)."""
+
+    name: str
+    prepare: bool
+    control: str
+    normal_stress: float | None
+    speed: float | None
+    shear_speed: float | None
+    max_vel: float
+    wall_damping: float
+    friction_deg: float | None
+    record_every: int
+    stop: ShearStop
+
+
+def _build_shear_sample(v: dict, path: str) -> ShearSample:
+    """The size-distribution rules of the laboratory sample, plus the plate materials."""
+    lab = {k: v[k] for k in ("count", "radius", "radius_spread", "sieve", "box", "material",
+                             "wall_thickness")}
+    checked = _build_sample({**lab, "wall_material": None, "disc_mass": False}, path)
+    return ShearSample(
+        count=checked.count, radius=checked.radius, radius_spread=checked.radius_spread,
+        sieve=checked.sieve, box=tuple(checked.box), material=checked.material,
+        plate_material=v["plate_material"] or v["material"],
+        wall_material=v["wall_material"] or v["material"], wall_thickness=checked.wall_thickness)
+
+
+def _lab_key(name: str) -> Key:
+    return next(e for e in _LAB_SAMPLE.entries if e.name == name)
+
+
+SHEAR_SAMPLE = Table(
+    "sample",
+    title="[sample]",
+    doc="The generated shear-box sample: a random cloud of `count` non-overlapping spheres in "
+        "the initial box, with seed `seed`. Give exactly one of `radius` (with `radius_spread`) "
+        "and `sieve`.",
+    exactly_one=(("radius", "sieve"),),
+    entries=(
+        _lab_key("count"), _lab_key("radius"), _lab_key("radius_spread"), _lab_key("sieve"),
+        Key("box", Vector(3), unit="m",
+            doc="Initial inner box [length (x), height (y), width (z)] of the cloud; the "
+                "compression stage shortens the height. Every side must exceed the largest "
+                "diameter."),
+        Key("material", STRING, doc="Name of a `[materials.NAME]` table: the spheres."),
+        Key("plate_material", STRING, default=None,
+            doc="Name of a `[materials.NAME]` table: the bottom and top plates (SimpleShear "
+                "gives them the spheres' friction; default: `material`)."),
+        Key("wall_material", STRING, default=None,
+            doc="Name of a `[materials.NAME]` table: the left, right, back and front plates "
+                "(SimpleShear makes them frictionless; default: `material`)."),
+        Key("wall_thickness", FLOAT, default=0.001, check=_POSITIVE, unit="m",
+            doc="Thickness of every plate (SimpleShear `thickness`)."),
+    ),
+    build=_build_shear_sample,
+)
+
+
+_STOP_RULES = ("steps", "shear_strain", "unbalanced")
+
+
+def _build_shear_stop(v: dict, path: str) -> ShearStop:
+    paired = ("unbalanced", "stress_tolerance")
+    given = [k for k in paired if v[k] is not None]
+    if len(given) == 1:
+        other = next(k for k in paired if k != given[0])
+        raise Invalid(f"{join(path, given[0])} requires {join(path, other)} (the rule is "
+                      f"unbalanced force <= unbalanced and the normal stress within "
+                      f"stress_tolerance of its goal)", join(path, given[0]), join(path, other))
+    if all(v[k] is None for k in _STOP_RULES):
+        raise Invalid(f"{path} has no stop rule (give at least one of {join(path, 'steps')}, "
+                      f"{join(path, 'shear_strain')}, {join(path, 'unbalanced')} with "
+                      f"{join(path, 'stress_tolerance')}; max_steps only bounds a stage)", path)
+    if v["steps"] is not None and v["steps"] > v["max_steps"]:
+        raise Invalid(f"{join(path, 'steps')} = {v['steps']} exceeds {join(path, 'max_steps')} = "
+                      f"{v['max_steps']} (the stage would always end at max_steps)",
+                      join(path, "steps"), join(path, "max_steps"))
+    return ShearStop(**v)
+
+
+SHEAR_STOP = Table(
+    "stop",
+    title="[stages.stop]",
+    required=False,
+    doc="When a shear-box stage ends: at the first rule that holds; `max_steps` always applies. "
+        "Give at least one of `steps`, `shear_strain` (shear stages), `unbalanced` with "
+        "`stress_tolerance` (compression stages).",
+    entries=(
+        Key("max_steps", INT, default=1_000_000, check=Interval(1, 10**9),
+            doc="Upper bound on the stage length; reaching it ends the stage (status ok, with "
+                "a note)."),
+        Key("steps", INT, default=None, check=Interval(1, 10**9),
+            doc="End after exactly this many steps in the stage (at most max_steps)."),
+        Key("shear_strain", FLOAT, default=None, check=Interval(0, 1, lo_open=True),
+            doc="Shear stages: end when u / h0 (top-plate x displacement over the height at "
+                "the start of the run) reaches this."),
+        Key("unbalanced", FLOAT, default=None, check=_POSITIVE,
+            doc="Compression stages: end when YADE's unbalanced force is at most this and the "
+                "normal stress is within stress_tolerance of its goal; requires "
+                "stress_tolerance."),
+        Key("stress_tolerance", FLOAT, default=None, check=_POSITIVE,
+            doc="Relative tolerance |sigma_n - normal_stress| <= stress_tolerance normal_stress "
+                "of the unbalanced rule; requires unbalanced."),
+    ),
+    build=lambda v, path: _build_shear_stop(v, path),
+)
+
+#: keys each control needs (the others must be absent)
+_NEEDS = {"compression": ("normal_stress", "speed"), "cnl": ("shear_speed",),
+          "cnd": ("shear_speed",)}
+_RULES = {"compression": ("steps", "unbalanced"), "cnl": ("steps", "shear_strain"),
+          "cnd": ("steps", "shear_strain")}
+
+
+def _build_shear_stage(v: dict, path: str) -> ShearStage:
+    """Each control with its own keys and stop rules."""
+    control = v["control"]
+    for key in ("normal_stress", "speed", "shear_speed"):
+        where = join(path, key)
+        if key in _NEEDS[control] and v[key] is None:
+            raise Invalid(f"missing required key {where} (a {control!r} stage needs "
+                          f"{', '.join(_NEEDS[control])})", where)
+        if key not in _NEEDS[control] and v[key] is not None:
+            raise Invalid(f"{where} is not used by a {control!r} stage (it needs "
+                          f"{', '.join(_NEEDS[control])}); remove it", where)
+    stop = v["stop"]
+    for rule in ("shear_strain", "unbalanced"):
+        if getattr(stop, rule) is not None and rule not in _RULES[control]:
+            where = join(join(path, "stop"), rule)
+            raise Invalid(f"{where} is not a stop rule of a {control!r} stage (allowed: "
+                          f"{', '.join(_RULES[control])}, max_steps)", where)
+    return ShearStage(**v)
+
+
+SHEAR_STAGE = Table(
+    "stage",
+    title="[[stages]]",
+    doc="Shear-box stages, run in order: `compression` (KinemCTDEngine: top plate down at "
+        "`speed` until `normal_stress`), `cnl` (KinemCNLEngine: shear at `shear_speed` under the "
+        "normal load of the stage's first step) or `cnd` (KinemCNDEngine: shear at constant "
+        "height). Preparation stages (`prepare = true`) come first and build the shared "
+        "packing; at least one other stage follows. Defaults are YADE's.",
+    entries=(
+        Key("name", STRING, check=Pattern(r"^[a-z0-9][a-z0-9_-]{0,31}$",
+                                          "lower-case letters, digits, '_', '-', starting with "
+                                          "a letter or digit, at most 32 characters"),
+            doc="Stage name, unique in the case."),
+        Key("prepare", BOOL, default=False,
+            doc="A preparation stage: builds the packing once, shared by the stages that "
+                "follow."),
+        Key("control", STRING, check=Choice(SHEAR_CONTROLS),
+            doc='"compression" (KinemCTDEngine), "cnl" (constant normal load, KinemCNLEngine) '
+                'or "cnd" (constant height, KinemCNDEngine).'),
+        Key("normal_stress", FLOAT, default=None, check=_POSITIVE, unit="Pa",
+            doc="Compression: the normal stress goal F_top,y / S (YADE targetSigma, in kPa "
+                "there)."),
+        Key("speed", FLOAT, default=None, check=_POSITIVE, unit="m/s",
+            doc="Compression: speed of the top plate downwards (YADE compSpeed)."),
+        Key("shear_speed", FLOAT, default=None, check=_POSITIVE, unit="m/s",
+            doc="cnl / cnd: speed of the top plate along +x (YADE shearSpeed)."),
+        Key("max_vel", FLOAT, default=1.0, check=_POSITIVE, unit="m/s",
+            doc="cnl: cap on the normal servo's plate speed (YADE max_vel)."),
+        Key("wall_damping", FLOAT, default=0.2, check=_FRACTION,
+            doc="cnl: the normal servo moves by (1 - wall_damping) of the stiffness estimate "
+                "(YADE wallDamping)."),
+        Key("friction_deg", FLOAT, default=None, check=Interval(0, 90, hi_open=True),
+            unit="deg",
+            doc="Friction angle set at the stage start on the sample material and every live "
+                "contact (YADE `setContactFriction`); absent: unchanged."),
+        Key("record_every", INT, default=100, check=Interval(1),
+            doc="Record every N steps (and the first and last step of the stage)."),
+        SHEAR_STOP,
+    ),
+    build=lambda v, path: _build_shear_stage(v, path),
+)
+
+SHEAR_STAGES = TableList("stages", SHEAR_STAGE, title="[[stages]]")
+
+
+def check_shear_materials(case: "Case") -> None:
+    """The sample's three material keys name materials."""
+    for key in ("material", "plate_material", "wall_material"):
+        name = getattr(case.sample, key)
+        if name not in case.materials:
+            where = join("sample", key)
+            raise Invalid(f"{where} = {show(name)} names no material (allowed: "
+                          f"{', '.join(case.materials)})", where)
+
+
+def check_shear_after_compression(case: "Case") -> None:
+    """A shear stage needs a compressed sample: some compression stage comes before it."""
+    for i, stage in enumerate(case.stages):
+        if stage.control == "compression":
+            return
+        where = join(index("stages", i), "control")
+        raise Invalid(f"{where} = {show(stage.control)} comes before any compression stage "
+                      '(the first stage must be control = "compression": the sample must be '
+                      "loaded before it is sheared)", where)
+
+
+def _refusals() -> tuple:
+    length = "its stages set the run length (use stages[i].stop)"
+    run_entries = tuple(Refused(e.name, e.type, default=None, unit=e.unit, doc=e.doc,
+                                kind="shear", why=length) if e.name in ("duration", "steps")
+                        else e for e in RUN.entries)
+    run = dataclasses.replace(
+        RUN, entries=run_entries, exactly_one=(), required=False,
+        doc="Optional for the laboratory kinds; `duration` and `steps` are refused (the stages "
+            "set the run length).")
+    bodies = Refused("bodies", STRING, default=(), kind="shear",
+                     why="the sample is generated from [sample] (remove the [[bodies]] tables)")
+    return (bodies, run)
+
+
+SHEAR = register_kind(Kind(
+    name="shear",
+    doc="Simple-shear box (YADE SimpleShear, KinemCTD/CNL/CND engines): a generated sample "
+        "compressed along y to a normal stress, then sheared along +x under constant normal "
+        "load or constant height; compression positive.",
+    sections=(SHEAR_SAMPLE, SHEAR_STAGES),
+    replaces=_refusals(),
+    checks=(check_shear_materials, check_stage_order, check_shear_after_compression),
+))

@@ -1,0 +1,117 @@
+"""The simple-shear box of kind ``shear``: plates, the initial cloud, the lab dict of its stages.
+
+Geometry of YADE's ``SimpleShear`` preprocessor (preprocessing/dem/SimpleShear.cpp) around the
+inner box [0, L] x [0, H] x [0, W] (length, height, width; t the plate thickness), body ids in
+the laboratory order::
+
+    id  plate   centre                    half size
+    0   left    (-t/2,    H/2, W/2)       (t/2, 5 (H/2 + t), W/2)     lateral, tilts
+    1   right   (L + t/2, H/2, W/2)       (t/2, 5 (H/2 + t), W/2)     lateral, tilts
+    2   bottom  (L/2, -t/2,    W/2)       (L/2, t/2, W/2)             plate_material
+    3   top     (L/2, H + t/2, W/2)       (L/2, t/2, W/2)             plate_material, driven
+    4   back    (L/2, H/2, -t/2)          (2.5 L/2, H/2 + t, t/2)
+    5   front   (L/2, H/2, W + t/2)       (2.5 L/2, H/2 + t, t/2)
+
+The lateral plates' centres are at mid-height, as the tilt law of the KinemSimpleShearBox engines
+assumes (yade-facts §7.4); the engines keep them there (they move by half the top plate's step).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from demval.resolve import material_table
+
+WALL_NAMES = ("left", "right", "bottom", "top", "back", "front")
+#: solid fraction of the initial cloud above which random insertion is hopeless (3D)
+MAX_CLOUD_FRACTION = 0.3
+
+
+def _get(obj, name, default=None):
+    return obj.get(name, default) if isinstance(obj, dict) else getattr(obj, name, default)
+
+
+def shear_box_plates(size, thickness: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (6,3) and half sizes (6,3) of the plates around [0,L]x[0,H]x[0,W] (module table)."""
+    length, height, width = map(float, size)
+    t = float(thickness)
+    lateral = (t / 2, 5.0 * (height / 2 + t), width / 2)
+    plate = (length / 2, t / 2, width / 2)
+    closing = (2.5 * length / 2, height / 2 + t, t / 2)
+    centres = np.array([
+        (-t / 2, height / 2, width / 2), (length + t / 2, height / 2, width / 2),
+        (length / 2, -t / 2, width / 2), (length / 2, height + t / 2, width / 2),
+        (length / 2, height / 2, -t / 2), (length / 2, height / 2, width + t / 2)])
+    halves = np.array([lateral, lateral, plate, plate, closing, closing])
+    return centres, halves
+
+
+def shear_initial_state(case) -> dict:
+    """Plates (ids 0-5) and a random cloud of spheres in the initial box (arrays of
+    :mod:`demval.resolve`)."""
+    from demval.lab import SampleError, draw_radii, random_cloud, sample_of
+
+    sample = sample_of(case)
+    rng = np.random.default_rng(case.seed)
+    box = np.array(list(map(float, _get(sample, "box"))))
+    radii = draw_radii(sample, rng)
+    fraction = float(np.sum(4.0 / 3.0 * np.pi * radii**3) / np.prod(box))
+    if fraction > MAX_CLOUD_FRACTION:
+        raise SampleError(
+            f"{case.source or case.name}: sample.box {box.tolist()} is too small for {len(radii)} "
+            f"spheres: solid fraction {fraction:.3f} > {MAX_CLOUD_FRACTION} (enlarge sample.box "
+            "(its height) or reduce sample.count / sample.radius)")
+    pos = random_cloud(radii, box, rng)
+    materials = material_table(case)
+    index = {name: i for i, name in enumerate(materials.names)}
+    sphere = index[_get(sample, "material")]
+    plate = index[_get(sample, "plate_material") or _get(sample, "material")]
+    wall = index[_get(sample, "wall_material") or _get(sample, "material")]
+    centres, halves = shear_box_plates(box, float(_get(sample, "wall_thickness", 0.001)))
+    n_w, n_s = len(centres), len(radii)
+    n = n_w + n_s
+    blocked = np.zeros((n, 6), bool)
+    blocked[:n_w] = True
+    plate_materials = [wall, wall, plate, plate, wall, wall]
+    return dict(
+        pos=np.concatenate((centres, pos)),
+        radius=np.concatenate((np.zeros(n_w), radii)),
+        half_size=np.concatenate((halves, np.zeros((n_s, 3)))),
+        ori=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+        vel=np.zeros((n, 3)),
+        angvel=np.zeros((n, 3)),
+        material=np.concatenate((plate_materials, np.full(n_s, sphere))).astype(np.int64),
+        blocked=blocked,
+    )
+
+
+def shear_stage_dict(stage) -> dict:
+    """One stage of the lab dict (the JSON-able form both engines read)."""
+    stop = _get(stage, "stop")
+    out = {
+        "name": _get(stage, "name"),
+        "control": _get(stage, "control"),
+        "normal_stress": _get(stage, "normal_stress"),
+        "speed": _get(stage, "speed"),
+        "shear_speed": _get(stage, "shear_speed"),
+        "max_vel": float(_get(stage, "max_vel", 1.0)),
+        "wall_damping": float(_get(stage, "wall_damping", 0.2)),
+        "record_every": int(_get(stage, "record_every", 100)),
+        "stop": {k: _get(stop, k) for k in ("max_steps", "steps", "shear_strain", "unbalanced",
+                                             "stress_tolerance")},
+    }
+    phi = _get(stage, "friction_deg")
+    if phi is not None:
+        out["friction_deg"] = float(phi)
+    return out
+
+
+def shear_lab_dict(case, stages) -> dict:
+    """The lab dict of a shear case: ``kind``, plate ids, thickness, stages."""
+    from demval.lab import sample_of
+
+    return {
+        "kind": "shear",
+        "walls": {name: i for i, name in enumerate(WALL_NAMES)},
+        "thickness": float(_get(sample_of(case), "wall_thickness", 0.001)),
+        "stages": [shear_stage_dict(s) for s in stages],
+    }
