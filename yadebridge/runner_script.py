@@ -2105,7 +2105,25 @@ class Run:
             self._on_step()
         except BaseException as exc:   # keep the traceback; main() writes what exists, exits 1
             self.error = (exc, traceback.format_exc())
-            self.O.pause()
+            self.pause()
+
+    def pause(self):
+        """Stop the loop after the current iteration; :meth:`wait_stopped` waits for that end."""
+        self.paused_at = int(self.O.iter) + 1
+        self.O.pause()
+
+    def wait_stopped(self, timeout_s=60.0):
+        """Wait until the iteration that called :meth:`pause` has really finished.
+
+        ``O.pause()`` only clears the loop's running flag, and ``O.run(-1, True)`` returns as soon as
+        it sees the flag cleared (it polls every 40 ms), possibly while the worker thread still runs
+        the engines after the PyRunner (Newton) and increments ``O.iter``: reading the state then
+        races with the step (seen once in ~10^2 runs as "run ended at step N-1").
+        """
+        target = getattr(self, "paused_at", None)
+        deadline = time.monotonic() + timeout_s
+        while target is not None and int(self.O.iter) < target and time.monotonic() < deadline:
+            time.sleep(0.001)
 
     def _on_step(self):
         O = self.O
@@ -2136,7 +2154,7 @@ class Run:
             self.end_lab_stage(step, reason or "run.steps", final)
         if final:
             self.finished = True
-            O.pause()
+            self.pause()
         self.progress(step, t)
         if time.monotonic() - self.last_flush >= self.run_cfg["flush_every_s"]:
             self.flush()
@@ -2281,6 +2299,7 @@ def main(argv):
                 O.run(job["run"]["steps"], True)
             else:
                 O.run(-1, True)
+            run.wait_stopped()
         if run.error is not None:
             raise run.error[0]
         if run.recorder.last_step != int(O.iter):     # e.g. steps == 0 after the initial record
