@@ -66,6 +66,11 @@ method (:func:`search_box_pairs`).
   with the largest cutoff for its smallest spheres.
 * ``"kdtree_single"``: one tree, ``query_pairs(2 r_max + skin)``, exact filter. As fast as
   ``"kdtree"`` for monodisperse samples, hopeless for a few large spheres among many small ones.
+* ``"grid"``: a uniform cell grid of side ``2 r_max + skin`` (sort by cell key, neighbour cells by
+  ``searchsorted``), exact filter. Pure NumPy; like ``"kdtree_single"`` it suffers from a few large
+  spheres among many small ones.
+* ``"sweep"``: sort-and-sweep on x with the y and z interval tests (the idea of YADE's
+  InsertionSortCollider, re-sorted at every search), exact filter.
 * ``"brute"``: all ``M (M-1)/2`` pairs in blocks, exact filter; for tests and tiny scenes.
 
 Tree cutoffs are enlarged by ``1e-9`` relative plus a few ulps of the coordinates, so the tree
@@ -229,10 +234,79 @@ def search_sphere_pairs_kdtree(pos: np.ndarray, radius: np.ndarray, skin: float,
     return _filter_pairs(pos, radius, np.concatenate(found), skin)
 
 
+def _ragged_pairs(first: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each k, the pairs ``(first[k], t)`` for t in ``[lo[k], hi[k])``: -> (Q,), (Q,) int64."""
+    counts = np.maximum(hi - lo, 0)
+    total = int(counts.sum())
+    if total == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    rows = np.repeat(np.arange(len(first)), counts)
+    offset = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+    return first[rows], lo[rows] + offset
+
+
+def search_sphere_pairs_grid(pos: np.ndarray, radius: np.ndarray, skin: float) -> np.ndarray:
+    """Uniform cell grid of side ``2 r_max + skin``, 13 half-space neighbours + own cell, exact
+    filter: (M,3), (M,) -> (P,2) int64 local ``i < j``.
+
+    Spheres are sorted by cell key; the members of a neighbour cell are found with ``searchsorted``
+    on the sorted keys, so the whole search is a handful of sorts and vectorised passes.
+    """
+    m = len(pos)
+    if m < 2:
+        return np.zeros((0, 2), np.int64)
+    h = _tree_cutoff(2.0 * float(radius.max()) + skin, pos)
+    lo = pos.min(axis=0)
+    cell = np.floor((pos - lo) / h).astype(np.int64)
+    dims = cell.max(axis=0) + 3  # one empty layer on each side: neighbours never wrap
+    cell += 1
+    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+    order = np.argsort(key, kind="stable")
+    skey = key[order]
+    found = []
+    offsets = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)]
+    half = [o for o in offsets if o > (0, 0, 0)]  # 13 neighbour cells, each pair of cells once
+    ranks = np.arange(m)
+    # own cell: pairs of sorted positions r < t with equal keys
+    first, second = _ragged_pairs(ranks, ranks + 1, np.searchsorted(skey, skey, side="right"))
+    found.append(np.stack((order[first], order[second]), axis=1))
+    for a, b, c in half:
+        nkey = skey + (a * dims[1] + b) * dims[2] + c
+        first, second = _ragged_pairs(ranks, np.searchsorted(skey, nkey, side="left"),
+                                      np.searchsorted(skey, nkey, side="right"))
+        found.append(np.stack((order[first], order[second]), axis=1))
+    return _filter_pairs(pos, radius, np.concatenate(found), skin)
+
+
+def search_sphere_pairs_sweep(pos: np.ndarray, radius: np.ndarray, skin: float) -> np.ndarray:
+    """Sort-and-sweep on x (YADE's InsertionSortCollider idea, sorted from scratch): bounds
+    ``x -+ (r + skin/2)``; a pair is a candidate when its x intervals overlap, then its y and z
+    intervals, then the exact filter: (M,3), (M,) -> (P,2) int64 local ``i < j``."""
+    m = len(pos)
+    if m < 2:
+        return np.zeros((0, 2), np.int64)
+    reach = radius + 0.5 * skin
+    reach = reach * (1.0 + _TREE_MARGIN) + 8.0 * np.finfo(float).eps * float(np.max(np.abs(pos)))
+    lower = pos - reach[:, None]
+    upper = pos + reach[:, None]
+    order = np.argsort(lower[:, 0], kind="stable")
+    lo_sorted = lower[order, 0]
+    ranks = np.arange(m)
+    # sorted position t > r overlaps r in x when lower_t <= upper_r
+    end = np.searchsorted(lo_sorted, upper[order, 0], side="right")
+    first, second = _ragged_pairs(ranks, ranks + 1, end)
+    i, j = order[first], order[second]
+    keep = ((lower[j, 1] <= upper[i, 1]) & (lower[i, 1] <= upper[j, 1])
+            & (lower[j, 2] <= upper[i, 2]) & (lower[i, 2] <= upper[j, 2]))
+    return _filter_pairs(pos, radius, np.stack((i[keep], j[keep]), axis=1), skin)
+
+
 #: method name -> sphere-pair search
 SPHERE_PAIR_SEARCHES: dict[str, SphereSearch] = {
     "kdtree": search_sphere_pairs_kdtree,
     "kdtree_single": search_sphere_pairs_kdtree_single,
+    "grid": search_sphere_pairs_grid,
+    "sweep": search_sphere_pairs_sweep,
     "brute": search_sphere_pairs_brute,
 }
 

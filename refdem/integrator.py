@@ -15,12 +15,49 @@ from __future__ import annotations
 
 import numpy as np
 
-from refdem import quaternion
+from refdem.kernels import repeat3, take_rows
 
 
 def cundall_damping(acc: np.ndarray, vel: np.ndarray, dt: float, damping: float) -> np.ndarray:
     """Damped acceleration a (1 - lambda sign(a (v + dt/2 a))), per component; sign(0) = 0."""
     return acc * (1.0 - damping * np.sign(acc * (vel + 0.5 * dt * acc)))
+
+
+def advance_orientations(ori: np.ndarray, angvel: np.ndarray, dt: float) -> None:
+    """``q <- normalize(q(|w| dt, w/|w|) q)`` in place for every body with ``w != 0``.
+
+    ori (N,4), angvel (N,3). The same arithmetic as :func:`refdem.quaternion.from_rotation_vector`,
+    :func:`~refdem.quaternion.multiply` and :func:`~refdem.quaternion.normalize`, term by term
+    (bit-identical), without their stacking and fancy-indexing overheads; bodies that do not spin
+    (walls, bodies at rest) are left untouched.
+    """
+    w0, w1, w2 = angvel[:, 0], angvel[:, 1], angvel[:, 2]
+    spin_sq = (w0 * w0 + w2 * w2) + w1 * w1  # = einsum("ij,ij->i", w, w)
+    spinning = spin_sq != 0.0
+    if not spinning.any():
+        return
+    every = bool(spinning.all())
+    sel = None if every else np.flatnonzero(spinning)
+    phi = angvel * dt if every else take_rows(angvel, sel) * dt
+    q = ori if every else take_rows(ori, sel)
+    angle = np.linalg.norm(phi, axis=-1)
+    half = 0.5 * angle
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(angle > 0.0, np.sin(half) / np.where(angle > 0.0, angle, 1.0), 0.0)
+    aw = np.cos(half)
+    ax, ay, az = phi[:, 0] * scale, phi[:, 1] * scale, phi[:, 2] * scale
+    bw, bx, by, bz = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    out = np.empty((len(q), 4))
+    out[:, 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[:, 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[:, 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[:, 3] = aw * bz + ax * by - ay * bx + az * bw
+    norm = np.linalg.norm(out, axis=-1)
+    out /= np.repeat(norm, 4).reshape(-1, 4)
+    if every:
+        ori[...] = out
+    else:
+        ori[sel] = out
 
 
 class NewtonIntegrator:
@@ -43,7 +80,7 @@ class NewtonIntegrator:
 
     def __call__(self, scene) -> None:
         b, dt = scene.bodies, scene.dt
-        m = b.mass[:, None]
+        m = repeat3(b.mass)  # (N,3), the broadcast of mass[:, None] written out
         gravity = np.where(self.free_t, self.gravity, 0.0) if self.has_gravity else None
         acc = np.where(self.free_t, b.force / m, 0.0)
         if gravity is not None and self.damp_gravity:
@@ -70,10 +107,7 @@ class NewtonIntegrator:
         b.angvel += dt * alpha
 
         b.pos += dt * b.vel
-        spinning = np.flatnonzero(np.einsum("ij,ij->i", b.angvel, b.angvel) != 0.0)
-        if len(spinning):
-            dq = quaternion.from_rotation_vector(b.angvel[spinning] * dt)
-            b.ori[spinning] = quaternion.normalize(quaternion.multiply(dq, b.ori[spinning]))
+        advance_orientations(b.ori, b.angvel, dt)
 
     def _boundary_work(self, scene) -> None:
         """Work of whatever imposes the velocity of blocked DOFs: -(contact force) . v dt."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from refdem.laws.cundall_strack import accumulate
+from refdem.kernels import accumulate, dot3, repeat3, scale_rows, take_rows
 
 #: YADE's factor in front of safety * sqrt(m/K) (close to, but not, sqrt(2))
 GSTS_FACTOR = 1.41044
@@ -35,24 +35,36 @@ class GlobalStiffnessTimeStepper:
         for table in scene.contacts.values():
             h = table.history
             idx = np.flatnonzero(table.real)
-            fn = h["normal_force"][idx]
-            idx = idx[np.einsum("ij,ij->i", fn, fn) != 0.0]
+            fn = take_rows(h["normal_force"], idx)
+            idx = idx[dot3(fn, fn) != 0.0]
             if len(idx) == 0:
                 continue
-            n2 = h["normal"][idx] ** 2
-            kn, ks = h["kn"][idx, None], h["ks"][idx, None]
-            k_trans = n2 * (kn - ks) + ks
-            k_rot = (n2.sum(axis=1, keepdims=True) - n2) * ks
+            n2 = take_rows(h["normal"], idx) ** 2
+            kn, ks = h["kn"][idx], h["ks"][idx]
+            ks3 = repeat3(ks)
+            k_trans = n2 * repeat3(kn - ks) + ks3
+            n2_sum = (n2[:, 0] + n2[:, 1]) + n2[:, 2]  # = n2.sum(axis=1), same order
+            k_rot = (repeat3(n2_sum) - n2) * ks3
             r1, r2 = self._arms(scene, table, idx)
-            accumulate(kt, table.id1[idx], k_trans)
-            accumulate(kt, table.id2[idx], k_trans)
-            accumulate(kr, table.id1[idx], k_rot * (r1**2)[:, None])
-            accumulate(kr, table.id2[idx], k_rot * (r2**2)[:, None])
-        bodies = np.flatnonzero(b.dynamic & kt.any(axis=1))
+            id1, id2 = table.id1[idx], table.id2[idx]
+            accumulate(kt, id1, k_trans)
+            accumulate(kt, id2, k_trans)
+            rot1, rot2 = scale_rows(r1**2, k_rot), scale_rows(r2**2, k_rot)
+            if "kr" in h:  # contact moments: + (ktw - kr) n n + kr (CohFrictPhys, yade-facts §5)
+                k_moment = n2 * repeat3(h["ktw"][idx] - h["kr"][idx]) + repeat3(h["kr"][idx])
+                rot1, rot2 = rot1 + k_moment, rot2 + k_moment
+            accumulate(kr, id1, rot1)
+            accumulate(kr, id2, rot2)
+        # (N,3) reductions over the short axis, written out per component (exact: max/min/any)
+        has_k = (kt[:, 0] != 0.0) | (kt[:, 1] != 0.0) | (kt[:, 2] != 0.0)
+        bodies = np.flatnonzero(b.dynamic & has_k)
         if len(bodies):
-            t2 = b.mass[bodies] / kt[bodies].max(axis=1)
+            ktb = take_rows(kt, bodies)
+            t2 = b.mass[bodies] / np.maximum(np.maximum(ktb[:, 0], ktb[:, 1]), ktb[:, 2])
+            krb, inb = take_rows(kr, bodies), take_rows(b.inertia, bodies)
             with np.errstate(divide="ignore"):
-                t2_rot = np.where(kr[bodies] != 0.0, b.inertia[bodies] / kr[bodies], np.inf).min(axis=1)
+                ratio = np.where(krb != 0.0, inb / krb, np.inf)
+            t2_rot = np.minimum(np.minimum(ratio[:, 0], ratio[:, 1]), ratio[:, 2])
             dt = GSTS_FACTOR * self.safety * np.sqrt(np.minimum(t2, t2_rot))
             self.previous_dt = min(float(dt.min()), 1.05 * self.previous_dt)
             scene.dt = self.previous_dt

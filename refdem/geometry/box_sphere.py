@@ -22,6 +22,7 @@ from refdem.geometry.scgeom import (
     plane_rotation,
     shear_increment,
 )
+from refdem.kernels import dot3, repeat3, scale_rows, take_rows
 
 
 class BoxSphereGeometry:
@@ -31,16 +32,21 @@ class BoxSphereGeometry:
         if len(table) == 0:
             return None
         ib, js = table.id1, table.id2
-        rot = bodies.rotation_matrices(ib)  # (P,3,3) box -> global
-        ext = bodies.half_size[ib]
+        # one rotation matrix per box (a few), then one row per pair
+        boxes = bodies.box_ids
+        slot = np.zeros(len(bodies), np.int64)
+        slot[boxes] = np.arange(len(boxes))
+        rot = take_rows(bodies.rotation_matrices(boxes), slot[ib])  # (P,3,3) box -> global
+        ext = take_rows(bodies.half_size, ib)
         radius = bodies.radius[js]
-        rel = bodies.pos[js] - bodies.pos[ib]
+        pos = bodies.pos
+        rel = take_rows(pos, js) - take_rows(pos, ib)
         local = np.einsum("pji,pj->pi", rot, rel)  # R^T rel
         clamped = np.clip(local, -ext, ext)
         inside = np.all(clamped == local, axis=1)
         on_box = np.einsum("pij,pj->pi", rot, clamped)  # closest box point, relative to the box centre
         to_box = on_box - rel  # from the sphere centre to that point
-        gap = np.sqrt(np.einsum("ij,ij->i", to_box, to_box))
+        gap = np.sqrt(dot3(to_box, to_box))
         un_all = np.where(inside, np.inf, radius - gap)
         idx = np.flatnonzero(table.real | (un_all >= 0.0))
         if len(idx) == 0:
@@ -48,17 +54,14 @@ class BoxSphereGeometry:
         id1, id2 = ib[idx], js[idx]
         R = radius[idx]
         inside = inside[idx]
-        out = ~inside
-        n = np.empty((len(idx), 3))
-        un = np.empty(len(idx))
-        cp = np.empty((len(idx), 3))
-        xb, xs = bodies.pos[id1], bodies.pos[id2]
-        # outside: the usual case
-        o = idx[out]
-        n[out] = -to_box[o] / gap[o, None]
-        un[out] = un_all[o]
-        cp[out] = 0.5 * ((xb[out] + on_box[o]) + (xs[out] - R[out, None] * n[out]))
-        if inside.any():  # centre inside the box: push out through the nearest face
+        any_inside = bool(inside.any())
+        xb, xs = take_rows(pos, id1), take_rows(pos, id2)
+        # outside: the usual case (every row is computed so; rows inside are overwritten below)
+        with np.errstate(invalid="ignore", divide="ignore"):  # gap = 0 only for rows inside
+            n = -take_rows(to_box, idx) / repeat3(take_rows(gap, idx))
+        un = take_rows(un_all, idx)
+        cp = 0.5 * ((xb + take_rows(on_box, idx)) + (xs - scale_rows(R, n)))
+        if any_inside:  # centre inside the box: push out through the nearest face
             k = idx[inside]
             depth_to_face = ext[k] - np.abs(local[k])
             axis = np.argmin(depth_to_face, axis=1)
@@ -74,11 +77,11 @@ class BoxSphereGeometry:
             un[inside] = np.linalg.norm(pt1 - pt2, axis=1)
             cp[inside] = 0.5 * (pt1 + pt2)
         is_new = ~table.real[idx]
-        v1, v2 = bodies.vel[id1], bodies.vel[id2]
-        w1, w2 = bodies.angvel[id1], bodies.angvel[id2]
-        orth, twist = plane_rotation(table["normal"][idx], n, w1, w2, dt, is_new)
+        v1, v2 = take_rows(bodies.vel, id1), take_rows(bodies.vel, id2)
+        w1, w2 = take_rows(bodies.angvel, id1), take_rows(bodies.angvel, id2)
+        orth, twist = plane_rotation(take_rows(table["normal"], idx), n, w1, w2, dt, is_new)
         vr = incident_velocity_at_point(v1, v2, w1, w2, xb, xs, cp)
-        if inside.any():
+        if any_inside:
             vr[inside] = incident_velocity_ratcheting(
                 v1[inside], v2[inside], w1[inside], w2[inside], R[inside], R[inside], un[inside], n[inside]
             )

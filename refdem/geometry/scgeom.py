@@ -8,7 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from refdem.vec import cross
+from refdem.kernels import dot3, put_rows, scale_rows
+from refdem.kernels import cross3 as cross
 
 
 @dataclass
@@ -42,9 +43,11 @@ def plane_rotation(n_old, n_new, w1, w2, dt, is_new):
     orthonormal_axis = n_old x n_new ;  twist_axis = (dt/2 n_old.(w1 + w2)) n_old ; both 0 for new contacts.
     """
     orth = cross(n_old, n_new)
-    twist = (0.5 * dt * np.einsum("ij,ij->i", n_old, w1 + w2))[:, None] * n_old
-    orth[is_new] = 0.0
-    twist[is_new] = 0.0
+    twist = scale_rows(0.5 * dt * dot3(n_old, w1 + w2), n_old)
+    if is_new.any():
+        new = np.flatnonzero(is_new)
+        put_rows(orth, new, 0.0)
+        put_rows(twist, new, 0.0)
     return orth, twist
 
 
@@ -63,7 +66,7 @@ def incident_velocity_ratcheting(v1, v2, w1, w2, r1, r2, un, n):
     vr = alpha (v2 - v1) + w2 x (-r2 n) - w1 x (r1 n),   alpha = (r1 + r2) / (r1 + r2 - un)
     """
     alpha = (r1 + r2) / (r1 + r2 - un)
-    return alpha[:, None] * (v2 - v1) + cross(w2, -r2[:, None] * n) - cross(w1, r1[:, None] * n)
+    return scale_rows(alpha, v2 - v1) + cross(w2, scale_rows(-r2, n)) - cross(w1, scale_rows(r1, n))
 
 
 def incident_velocity_at_point(v1, v2, w1, w2, x1, x2, point):
@@ -73,4 +76,4 @@ def incident_velocity_at_point(v1, v2, w1, w2, x1, x2, point):
 
 def shear_increment(vr, n, dt):
     """Tangential part of the relative velocity times dt: (vr - (n.vr) n) dt."""
-    return (vr - np.einsum("ij,ij->i", n, vr)[:, None] * n) * dt
+    return (vr - scale_rows(dot3(n, vr), n)) * dt

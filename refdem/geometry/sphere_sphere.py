@@ -9,6 +9,7 @@ from refdem.geometry.scgeom import (
     plane_rotation,
     shear_increment,
 )
+from refdem.kernels import dot3, scale_rows, take_rows
 
 
 class SphereSphereGeometry:
@@ -16,7 +17,8 @@ class SphereSphereGeometry:
     contact point ``x1 + (r1 - un/2) n``; shear increment with the anti-ratcheting correction.
 
     A pair becomes a contact when ``un >= 0``; once real it is updated every step until the law
-    erases it (``un < 0``).
+    erases it (``un < 0``). The overlap test runs over every potential pair (P); everything else
+    only over the active ones (A), gathered once with ``np.take`` (:mod:`refdem.kernels`).
     """
 
     table = "sphere_sphere"
@@ -25,20 +27,25 @@ class SphereSphereGeometry:
         if len(table) == 0:
             return None
         i1, i2 = table.id1, table.id2
-        d = bodies.pos[i2] - bodies.pos[i1]  # (P,3)
-        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-        r1, r2 = bodies.radius[i1], bodies.radius[i2]
+        pos = bodies.pos
+        d = take_rows(pos, i2) - take_rows(pos, i1)  # (P,3)
+        dist = np.sqrt(dot3(d, d))
+        radius = bodies.radius
+        r1, r2 = radius[i1], radius[i2]
         un_all = r1 + r2 - dist
-        idx = np.flatnonzero(table.real | (un_all >= 0.0))
+        active = un_all >= 0.0
+        active |= table.real
+        idx = np.flatnonzero(active)
         if len(idx) == 0:
             return None
         id1, id2 = i1[idx], i2[idx]
-        r1, r2, un = r1[idx], r2[idx], un_all[idx]
-        n = d[idx] / dist[idx, None]
+        r1, r2, un, dist = r1[idx], r2[idx], un_all[idx], dist[idx]
+        n = take_rows(d, idx) / dist.repeat(3).reshape(-1, 3)
         is_new = ~table.real[idx]
-        w1, w2 = bodies.angvel[id1], bodies.angvel[id2]
-        orth, twist = plane_rotation(table["normal"][idx], n, w1, w2, dt, is_new)
-        vr = incident_velocity_ratcheting(bodies.vel[id1], bodies.vel[id2], w1, w2, r1, r2, un, n)
+        w1, w2 = take_rows(bodies.angvel, id1), take_rows(bodies.angvel, id2)
+        orth, twist = plane_rotation(take_rows(table["normal"], idx), n, w1, w2, dt, is_new)
+        vr = incident_velocity_ratcheting(take_rows(bodies.vel, id1), take_rows(bodies.vel, id2), w1, w2,
+                                          r1, r2, un, n)
         return ContactGeometry(
             idx=idx,
             is_new=is_new,
@@ -46,7 +53,7 @@ class SphereSphereGeometry:
             id2=id2,
             normal=n,
             un=un,
-            contact_point=bodies.pos[id1] + (r1 - 0.5 * un)[:, None] * n,
+            contact_point=take_rows(pos, id1) + scale_rows(r1 - 0.5 * un, n),
             radius1=r1,
             radius2=r2,
             orthonormal_axis=orth,

@@ -1,0 +1,242 @@
+"""Throughput and memory of refdem beside ``yade -j1`` on dense triaxial samples (``demval bench``).
+
+For each N: the bundled ``triaxial-dense`` case scaled to N spheres (box side grown as N^(1/3), so
+the cloud has the same solid fraction), compacted once on refdem (cached by the packing key, see
+:func:`demval.lab.prepare_packing`), then ``steps`` steps of its loading stage (servo walls,
+strain-rate axial loading, friction 30 deg, global-stiffness time step) on each engine, each in a
+process of its own (:mod:`bench.refdem_steps`, :mod:`bench.yade_steps`). Both time only their step
+loop: no recording, no monitors.
+
+Reported per engine and N (``<out>/bench/bench.json``, ``bench.md``, ``throughput.png``):
+
+* particle-steps/s = N steps / t and contact-steps/s = C steps / t, C the mean number of real
+  contacts over the timed steps, t the process CPU time of the loop (the wall time is reported
+  too; on a shared machine it includes waiting for a core);
+* refdem / YADE ratio of particle-steps/s (> 1: refdem is faster);
+* memory per particle: refdem, the bytes of its scene arrays plus the peak of one step's
+  temporaries (``tracemalloc``); YADE, its peak resident memory (``ru_maxrss``) above the process
+  before the bodies were made; and the whole process's peak RSS for both;
+* the scaling exponent b of cost ~ N^b (least squares on log t/step against log N);
+* the colliders (:mod:`bench.colliders`): time per search and per step at each N.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_SIZES = (1000, 4000, 16000)
+#: the packing of the bench case: compaction stop rule (looser than the bundled case's 0.01: the
+#: bench needs a dense, jammed sample, not a fully relaxed one) and its step cap
+PREP_UNBALANCED = 0.05
+PREP_MAX_STEPS = 20000
+
+
+def bench_case(n: int):
+    """The bundled ``triaxial-dense`` case with ``n`` spheres (box side 0.1 m (n/300)^(1/3))."""
+    from demval.case import load_case
+
+    if n < 10:
+        raise ValueError(f"demval bench: sizes must be >= 10 spheres, got {n}")
+    side = 0.1 * (n / 300) ** (1.0 / 3.0)
+    return load_case("triaxial-dense", [
+        f"sample.count={n}", f"sample.box=[{side},{side},{side}]",
+        f"stages.0.stop.unbalanced={PREP_UNBALANCED}", f"stages.0.stop.max_steps={PREP_MAX_STEPS}",
+    ])
+
+
+def prepare(n: int, cache_dir, progress: bool = True) -> Path:
+    from demval.lab import prepare_packing
+
+    return prepare_packing(bench_case(n), cache_dir, progress=progress)
+
+
+def _child_env() -> dict:
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [env.get("PYTHONPATH")])])
+    return env
+
+
+def run_refdem(n: int, steps: int, cache_dir, work: Path, timeout_s: float) -> dict:
+    out = work / f"refdem-{n}.json"
+    subprocess.run([sys.executable, "-m", "bench.refdem_steps", str(n), str(steps), str(cache_dir), str(out)],
+                   check=True, env=_child_env(), timeout=timeout_s, cwd=REPO, stdin=subprocess.DEVNULL)
+    return json.loads(out.read_text())
+
+
+def run_yade(n: int, steps: int, cache_dir, work: Path, timeout_s: float) -> dict:
+    from demval.lab import resolve_loading
+    from yadebridge.bridge import job_from_resolved
+    from yadebridge.job import write_job
+    from yadebridge.process import find_yade
+
+    case = bench_case(n)
+    resolved = resolve_loading(case, prepare(n, cache_dir, progress=False))
+    job = write_job(job_from_resolved(resolved, work), work / f"job-{n}.json")
+    out = work / f"yade-{n}.json"
+    log = work / f"yade-{n}.log"
+    with open(log, "w", encoding="utf-8") as fh:
+        subprocess.run([find_yade(), "-j1", "-x", "-n", str(REPO / "bench" / "yade_steps.py"), str(job),
+                        str(steps), str(out)], check=True, env=_child_env(), timeout=timeout_s, cwd=work,
+                       stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+    return json.loads(out.read_text())
+
+
+def summarise(row: dict, n: int) -> dict:
+    """Add the throughput and memory figures to a raw engine row."""
+    steps = row["steps"]
+    contacts = 0.5 * (row["contacts_start"] + row["contacts_end"])
+    row = dict(row, n=n, contacts=contacts)
+    row["ms_per_step"] = 1e3 * row["cpu_s"] / steps
+    row["wall_ms_per_step"] = 1e3 * row["wall_s"] / steps
+    row["particle_steps_per_s"] = n * steps / row["cpu_s"]
+    row["contact_steps_per_s"] = contacts * steps / row["cpu_s"]
+    row["peak_rss_mb"] = row["max_rss_bytes"] / 2**20
+    if "state_bytes" in row:  # refdem: its arrays + the temporaries of a step (tracemalloc)
+        row["bytes_per_particle"] = (row["state_bytes"] + row["step_peak_bytes"]) / n
+    else:  # YADE: peak RSS above the process before the bodies were made
+        row["bytes_per_particle"] = max(row["max_rss_bytes"] - row["max_rss_before_bytes"], 0) / n
+    return row
+
+
+def scaling_exponent(ns, ms) -> float:
+    """b of ``cost = a N^b`` (least squares in log-log); NaN with fewer than two sizes."""
+    ns, ms = np.asarray(ns, float), np.asarray(ms, float)
+    ok = np.isfinite(ms) & (ms > 0)
+    if ok.sum() < 2:
+        return float("nan")
+    return float(np.polyfit(np.log(ns[ok]), np.log(ms[ok]), 1)[0])
+
+
+def run_bench(sizes=DEFAULT_SIZES, steps: int = 200, out_dir="reports/latest", *, cache_dir=None,
+              engines=("refdem", "yade"), colliders: bool = True, progress: bool = True,
+              timeout_s: float = 3600.0) -> dict:
+    """Run the benchmark and write ``<out_dir>/bench/{bench.json, bench.md, throughput.png}``."""
+    from bench.colliders import MAX_SEARCH_S, collider_rows
+    from bench.refdem_steps import loading_simulation
+
+    out = Path(out_dir) / "bench"
+    out.mkdir(parents=True, exist_ok=True)
+    cache_dir = Path(cache_dir) if cache_dir else out / "packings"
+    work = out / "runs"
+    work.mkdir(parents=True, exist_ok=True)
+    rows, collider_table, slow = [], [], set()
+    for n in sizes:
+        if progress:
+            print(f"bench: N = {n}: packing", flush=True)
+        prepare(n, cache_dir, progress=progress)
+        ref = None
+        for engine in engines:
+            if progress:
+                print(f"bench: N = {n}: {steps} steps on {engine}", flush=True)
+            runner = run_refdem if engine == "refdem" else run_yade
+            row = summarise(runner(n, steps, cache_dir, work, timeout_s), n)
+            rows.append(row)
+            ref = row if engine == "refdem" else ref
+        if colliders:
+            sim = loading_simulation(n, cache_dir)
+            rate = ref["searches"] / ref["steps"] if ref else 0.0
+            from refdem.engines import Collider
+
+            skin = sim.engine(Collider).verlet.skin
+            for row in collider_rows(sim.scene, skin, rate, skip=slow):
+                row["n"] = n
+                if row["search_s"] > MAX_SEARCH_S:
+                    slow.add(row["method"])
+                collider_table.append(row)
+    result = {"sizes": list(sizes), "steps": steps, "rows": rows, "colliders": collider_table,
+              "ratios": ratios(rows), "scaling": {e: scaling_exponent([r["n"] for r in rows if r["engine"] == e],
+                                                                      [r["ms_per_step"] for r in rows if r["engine"] == e])
+                                                  for e in engines},
+              "machine": machine_info()}
+    (out / "bench.json").write_text(json.dumps(result, indent=1))
+    (out / "bench.md").write_text(markdown(result))
+    plot(result, out / "throughput.png")
+    return result
+
+
+def ratios(rows) -> dict:
+    """N -> refdem/YADE ratio of particle-steps/s (only where both engines ran)."""
+    by = {(r["engine"], r["n"]): r for r in rows}
+    return {str(n): by[("refdem", n)]["particle_steps_per_s"] / by[("yade", n)]["particle_steps_per_s"]
+            for (e, n) in by if e == "refdem" and ("yade", n) in by}
+
+
+def machine_info() -> dict:
+    import platform
+
+    import scipy
+
+    info = {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
+            "cpus": os.cpu_count(), "load_average": list(os.getloadavg())}
+    try:
+        from yadebridge.process import yade_version
+
+        info["yade"] = yade_version()
+    except Exception:  # no yade: the refdem-only bench still runs
+        info["yade"] = None
+    return info
+
+
+def markdown(result: dict) -> str:
+    rows = result["rows"]
+    lines = ["# Throughput: refdem beside YADE (`demval bench`)", "",
+             f"Dense triaxial samples, {result['steps']} loading steps per engine and N, one core each; "
+             "times are the CPU time of the step loop (wall time in brackets). Memory per particle: "
+             "refdem, its scene arrays + the peak of a step's temporaries (tracemalloc); YADE, its peak RSS "
+             "above the process before the bodies were made. Peak RSS is the whole process.", "",
+             "| N | engine | contacts | ms/step (wall) | particle-steps/s | contact-steps/s | peak RSS MB | B/particle |",
+             "|---:|---|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['n']} | {r['engine']} | {r['contacts']:.0f} | {r['ms_per_step']:.2f} "
+                     f"({r['wall_ms_per_step']:.2f}) | {r['particle_steps_per_s']:.3g} | "
+                     f"{r['contact_steps_per_s']:.3g} | {r['peak_rss_mb']:.0f} | {r['bytes_per_particle']:.0f} |")
+    lines += ["", "refdem / YADE particle-steps/s: " + (", ".join(
+        f"N = {n}: **{v:.2f}**" for n, v in result["ratios"].items()) or "(YADE not run)"), "",
+        "Scaling exponent b of cost ~ N^b: " + ", ".join(
+            f"{e} {b:.2f}" for e, b in result["scaling"].items() if not math.isnan(b)), ""]
+    if result["colliders"]:
+        lines += ["## Colliders (sphere-pair search on the same packing)", "",
+                  "Per step = check without search + search x (searches per step of the refdem run).", "",
+                  "| N | method | pairs | ms/search | ms/check | ms/step |", "|---:|---|---:|---:|---:|---:|"]
+        for c in result["colliders"]:
+            lines.append(f"| {c['n']} | {c['method']} | {c['pairs']} | {1e3 * c['search_s']:.2f} | "
+                         f"{1e3 * c['check_s']:.3f} | {1e3 * c['per_step_s']:.3f} |")
+    m = result["machine"]
+    lines += ["", f"Machine: {m['cpus']} cores, load average {m['load_average'][0]:.1f} at the end; "
+              f"Python {m['python']}, NumPy {m['numpy']}, SciPy {m['scipy']}, YADE {m['yade']}.", ""]
+    return "\n".join(lines)
+
+
+def plot(result: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    for engine, style in (("refdem", "o-"), ("yade", "s--")):
+        rs = [r for r in result["rows"] if r["engine"] == engine]
+        if not rs:
+            continue
+        ns = [r["n"] for r in rs]
+        ax1.plot(ns, [r["particle_steps_per_s"] for r in rs], style, label=engine)
+        ax2.plot(ns, [r["ms_per_step"] for r in rs], style, label=f"{engine} (b = {result['scaling'][engine]:.2f})")
+    for ax in (ax1, ax2):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("N spheres")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+    ax1.set_ylabel("particle-steps / s (one core)")
+    ax2.set_ylabel("ms / step")
+    fig.suptitle("Dense triaxial loading: refdem beside yade -j1")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,72 @@
+"""Time a fixed number of steps of a job inside YADE: ``yade -j1 -x -n yade_steps.py job.json steps out.json``.
+
+The scene and the engines are the ones of :mod:`yadebridge.runner_script` (same functions), minus
+its recording ``PyRunner``: nothing but YADE's own engines runs in the timed loop, so the time is
+YADE's single-thread step cost. ``warmup`` steps (argument 4, default 20) run first and are not
+timed. Writes ``out.json`` with the wall and CPU seconds of the timed steps, the number of real
+contacts before and after, and the peak resident memory of the process (``ru_maxrss``) before
+the bodies were made and at the end.
+
+Like the runner, a fixed program: every value comes from the JSON job.
+"""
+import json
+import os
+import resource
+import sys
+import time
+
+
+
+def _runner_module():
+    """yadebridge/runner_script.py, loaded by path (YADE's Python has neither h5py nor this repo)."""
+    import importlib.util
+    here = os.path.dirname(os.path.abspath(sys.argv[0]))
+    path = os.path.join(os.path.dirname(here), "yadebridge", "runner_script.py")
+    spec = importlib.util.spec_from_file_location("demval_runner_script", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def max_rss_bytes():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def real_contacts(O):
+    return sum(1 for i in O.interactions if i.isReal)
+
+
+def main(argv):
+    job_path, steps, out_path = argv[1], int(argv[2]), argv[3]
+    warmup = int(argv[4]) if len(argv) > 4 else 20
+    rs = _runner_module()
+    rs.close_remote_servers()
+    job = rs.load_job(job_path)
+    import yade.wrapper as yw
+    from yade import utils
+    from yade.minieigenHP import Quaternion, Vector3
+    O = yw.Omega()
+    O.reset()
+    rss_before = max_rss_bytes()
+    rs.make_bodies(yw, utils, Vector3, Quaternion, job["bodies"], rs.make_materials(yw, job["materials"]))
+    O.engines = rs.make_engines(yw, job)[:-1]      # without the recording PyRunner
+    rs.make_restart_contacts(yw, utils, Vector3, job["contacts"])
+    O.dt = job["numerics"]["dt"]
+    if job.get("lab") is not None:
+        rs.LabDriver(yw, utils, job).apply_stage()
+    O.run(warmup, True)
+    contacts0 = real_contacts(O)
+    t_wall, t_cpu = time.perf_counter(), time.process_time()
+    O.run(steps, True)
+    wall, cpu = time.perf_counter() - t_wall, time.process_time() - t_cpu
+    out = {"engine": "yade", "steps": steps, "warmup": warmup, "wall_s": wall, "cpu_s": cpu,
+           "bodies": len(O.bodies), "contacts_start": contacts0, "contacts_end": real_contacts(O),
+           "max_rss_before_bytes": rss_before, "max_rss_bytes": max_rss_bytes(),
+           "threads": int(os.environ.get("OMP_NUM_THREADS", "1"))}
+    with open(out_path, "w", encoding="utf-8") as fh:
+        json.dump(out, fh)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))

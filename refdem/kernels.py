@@ -1,0 +1,101 @@
+"""Fast, bit-identical forms of the few array operations the step spends its time in.
+
+Measured on NumPy 2.4 (one core, A = 10 500 rows, see docs/performance.md): row gathers and
+scatters of ``(P,3)`` arrays by an index array, and products of an ``(A,)`` factor broadcast over an
+``(A,3)`` array, take the slow general paths of NumPy's indexing and broadcasting machinery:
+
+=======================================  =========  ======================================  =========
+operation                                 µs         replacement                              µs
+=======================================  =========  ======================================  =========
+``a[idx]`` (gather rows)                  200        ``np.take(a, idx, axis=0)``              15
+``a[idx] = v`` (scatter rows)             210        flat 1-d scatter on ``3 idx + k``        45
+``a[mask]`` (boolean rows)                380        ``np.take(a, flatnonzero(mask), 0)``     50
+``s[:, None] * v``                        55-70      ``v * s3`` with ``s3`` repeated          30
+``einsum("ij,ij->i", a, b)``              45-85      columns, same summation order            25-45
+=======================================  =========  ======================================  =========
+
+Every function here returns exactly the same bits as the plain expression it replaces (same
+products, same summation order); ``tests/refdem/test_perf_kernels.py`` checks that.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def take_rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``a[idx]`` for an integer index array: (P, ...) , (A,) -> (A, ...)."""
+    return np.take(a, idx, axis=0)
+
+
+def mask_rows(a: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``a[mask]`` for a boolean mask of the rows: (P, ...), (P,) bool -> (A, ...)."""
+    return np.take(a, np.flatnonzero(mask), axis=0)
+
+
+def flat_index3(idx: np.ndarray) -> np.ndarray:
+    """Flat element indices of rows ``idx`` of a C-ordered (P,3) array: (A,) -> (3A,) ``3 idx + k``."""
+    out = np.empty((len(idx), 3), np.int64)
+    np.multiply(idx, 3, out=out[:, 0])
+    np.add(out[:, 0], 1, out=out[:, 1])
+    np.add(out[:, 0], 2, out=out[:, 2])
+    return out.reshape(-1)
+
+
+def put_rows(a: np.ndarray, idx: np.ndarray, values, flat3: np.ndarray | None = None) -> None:
+    """``a[idx] = values`` for a C-contiguous (P,) or (P,3) array ``a``.
+
+    ``flat3`` (from :func:`flat_index3`) may be passed when several (P,3) arrays are scattered with
+    the same ``idx``. Falls back to plain indexing for any other shape or layout.
+    """
+    if a.ndim == 1:
+        a[idx] = values
+        return
+    if a.ndim == 2 and a.shape[1] == 3 and a.flags.c_contiguous:
+        flat3 = flat_index3(idx) if flat3 is None else flat3
+        values = np.asarray(values, dtype=a.dtype)
+        if values.ndim == 0:
+            a.reshape(-1)[flat3] = values
+        else:
+            a.reshape(-1)[flat3] = np.ascontiguousarray(values).reshape(-1)
+        return
+    a[idx] = values
+
+
+def repeat3(s: np.ndarray) -> np.ndarray:
+    """(A,) -> (A,3), each value three times (the broadcast of ``s[:, None]``, materialised)."""
+    return np.repeat(s, 3).reshape(len(s), 3)
+
+
+def scale_rows(s: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``s[:, None] * v`` for (A,) and (A,3) (same products, no broadcasting)."""
+    return repeat3(s) * v
+
+
+def dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot product of (A,3) arrays, bit-identical to ``einsum("ij,ij->i", a, b)``.
+
+    NumPy's einsum sums three terms as ``(a0 b0 + a2 b2) + a1 b1``; so does this.
+    """
+    return (a[:, 0] * b[:, 0] + a[:, 2] * b[:, 2]) + a[:, 1] * b[:, 1]
+
+
+def accumulate(out: np.ndarray, ids: np.ndarray, values: np.ndarray) -> None:
+    """``out[ids] += values`` with repeated ids summed; (N,3) += (A,3), one bincount per component.
+
+    Each component of each body sums its contributions in the order of ``ids`` (as ``bincount``
+    does), then adds that sum to ``out``.
+    """
+    n = len(out)
+    for k in range(out.shape[1]):
+        out[:, k] += np.bincount(ids, weights=values[:, k], minlength=n)
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise ``a x b`` of two (A,3) arrays (the arithmetic of :func:`refdem.vec.cross`)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    out = np.empty((len(a), 3))
+    out[:, 0] = a1 * b2 - a2 * b1
+    out[:, 1] = a2 * b0 - a0 * b2
+    out[:, 2] = a0 * b1 - a1 * b0
+    return out

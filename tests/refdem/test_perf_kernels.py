@@ -1,0 +1,148 @@
+"""The fast array kernels of the step (refdem.kernels) give the same bits as plain NumPy indexing.
+
+Two levels: each kernel against the expression it replaces, and whole runs (sphere–sphere and
+box–sphere contacts, sliding, damping, gravity, the global-stiffness time step, spinning bodies)
+with every kernel swapped for its plain expression: every array of the state must be identical.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from refdem import integrator, kernels, quaternion, timestep, vec
+from refdem.engines import Simulation, build_pipeline
+from refdem.geometry import box_sphere, scgeom, sphere_sphere
+from refdem.laws import cundall_strack
+from refdem.scene import MaterialTable, Scene
+
+rng = np.random.default_rng(7)
+
+
+@pytest.mark.parametrize("rows", [1, 2, 3, 7, 64, 1001])
+def test_kernels_equal_plain_expressions(rows):
+    a = rng.standard_normal((rows + 5, 3)) * 10.0 ** rng.uniform(-8, 8, (rows + 5, 1))
+    idx = np.sort(rng.choice(rows + 5, rows, replace=False))
+    v, w = rng.standard_normal((rows, 3)), rng.standard_normal((rows, 3))
+    s = rng.standard_normal(rows)
+    assert np.array_equal(kernels.take_rows(a, idx), a[idx])
+    mask = rng.random(rows + 5) < 0.5
+    assert np.array_equal(kernels.mask_rows(a, mask), a[mask])
+    plain, fast = a.copy(), a.copy()
+    plain[idx] = v
+    kernels.put_rows(fast, idx, v)
+    assert np.array_equal(fast, plain)
+    kernels.put_rows(fast, idx, 0.0, kernels.flat_index3(idx))
+    plain[idx] = 0.0
+    assert np.array_equal(fast, plain)
+    assert np.array_equal(kernels.scale_rows(s, v), s[:, None] * v)
+    assert np.array_equal(kernels.dot3(v, w), np.einsum("ij,ij->i", v, w))
+    assert np.array_equal(kernels.cross3(v, w), vec.cross(v, w))
+    out_fast, out_plain = np.zeros((9, 3)), np.zeros((9, 3))
+    ids = rng.integers(0, 9, rows)
+    kernels.accumulate(out_fast, ids, v)
+    for k in range(3):
+        out_plain[:, k] += np.bincount(ids, weights=v[:, k], minlength=9)
+    assert np.array_equal(out_fast, out_plain)
+
+
+def test_put_rows_falls_back_for_other_layouts():
+    a = np.zeros((6, 4))
+    kernels.put_rows(a, np.array([1, 4]), np.ones((2, 4)))
+    assert a.sum() == 8.0 and a[1].all() and a[4].all()
+    f = np.asfortranarray(np.zeros((5, 3)))
+    kernels.put_rows(f, np.array([0, 2]), np.arange(6.0).reshape(2, 3))
+    assert f[2].tolist() == [3.0, 4.0, 5.0]
+
+
+def plain_orientations(ori, angvel, dt):
+    """The orientation update as it was written before (refdem.quaternion, plain indexing)."""
+    spinning = np.flatnonzero(np.einsum("ij,ij->i", angvel, angvel) != 0.0)
+    if len(spinning):
+        dq = quaternion.from_rotation_vector(angvel[spinning] * dt)
+        ori[spinning] = quaternion.normalize(quaternion.multiply(dq, ori[spinning]))
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.4, 1.0])
+def test_advance_orientations_equals_the_quaternion_module(fraction):
+    n = 50
+    ori = quaternion.normalize(rng.standard_normal((n, 4)))
+    w = rng.standard_normal((n, 3)) * 30.0
+    w[rng.random(n) >= fraction] = 0.0
+    a, b = ori.copy(), ori.copy()
+    for _ in range(5):
+        integrator.advance_orientations(a, w, 1e-3)
+        plain_orientations(b, w, 1e-3)
+    assert np.array_equal(a, b)
+    assert fraction == 0.0 or not np.array_equal(a, ori)
+
+
+PLAIN = dict(
+    take_rows=lambda a, idx: a[idx],
+    put_rows=lambda a, idx, values, flat3=None: a.__setitem__(idx, values),
+    scale_rows=lambda s, v: s[:, None] * v,
+    repeat3=lambda s: s[:, None],
+    dot3=lambda a, b: np.einsum("ij,ij->i", a, b),
+    cross=vec.cross,
+    accumulate=kernels.accumulate,
+    _accumulate=kernels.accumulate,
+    advance_orientations=plain_orientations,
+)
+
+
+def plain_kernels(monkeypatch):
+    for module in (scgeom, sphere_sphere, box_sphere, cundall_strack, timestep, integrator):
+        for name, fn in PLAIN.items():
+            if hasattr(module, name):
+                monkeypatch.setattr(module, name, fn)
+
+
+def small_scene(seed: int) -> Scene:
+    """A jittered lattice of 125 spheres on a tilted box and against a wall box, overlapping, spinning, sliding
+    (one centre inside the floor)."""
+    r = np.random.default_rng(seed)
+    grid = np.stack(np.meshgrid(*[np.arange(5)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    n = len(grid)
+    radius = 1e-3 * r.uniform(0.99, 1.03, n)
+    pos = 2e-3 * grid + r.uniform(-2e-5, 2e-5, (n, 3)) + [0.0, 0.0, 1.4e-3]
+    pos[0] = [2.2e-2, 2.2e-2, 0.3e-3]  # centre inside the floor box, away from the heap
+    floor_q = quaternion.from_rotation_vector(np.array([0.02, 0.01, 0.0]))
+    materials = MaterialTable(("a",), np.array([5e7]), np.array([0.4]), np.array([np.radians(25.0)]),
+                              np.array([2600.0]))
+    scene = Scene.from_arrays(
+        pos=np.vstack((pos, [[6e-3, 6e-3, -2.05e-3], [-1.97e-3, 6e-3, 6e-3]])),
+        radius=np.concatenate((radius, [0.0, 0.0])), material=np.zeros(n + 2, int), materials=materials,
+        dt=2e-7, half_size=np.vstack((np.zeros((n, 3)), [[2e-2, 2e-2, 2.5e-3], [1e-3, 2e-2, 2e-2]])),
+        vel=np.vstack((r.standard_normal((n, 3)) * 0.05, np.zeros((2, 3)))),
+        angvel=np.vstack((r.standard_normal((n, 3)) * 20.0, np.zeros((2, 3)))),
+        ori=np.vstack((np.tile([1.0, 0, 0, 0], (n, 1)), floor_q, [1.0, 0, 0, 0])),
+        blocked=np.vstack((np.zeros((n, 6), bool), np.ones((2, 6), bool))),
+        gravity=(0.0, 0.0, -9.81), damping=0.2,
+    )
+    return scene
+
+
+def run(seed: int, steps: int = 20):
+    scene = small_scene(seed)
+    sim = Simulation(scene, build_pipeline(scene, skin=2e-4, timestepper="global_stiffness", safety=0.5))
+    sim.run(steps)
+    b = scene.bodies
+    state = dict(pos=b.pos, vel=b.vel, angvel=b.angvel, ori=b.ori, force=b.force, torque=b.torque,
+                 dt=np.array(scene.dt), energy=np.array(sorted(scene.energy.items()), dtype=object))
+    for name, table in scene.contacts.items():
+        state[name + ".real"] = table.real
+        state.update({f"{name}.{k}": v for k, v in table.history.items()})
+    return state
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_runs_are_bit_identical_to_plain_indexing(seed, monkeypatch):
+    fast = run(seed)
+    with monkeypatch.context() as m:
+        plain_kernels(m)
+        plain = run(seed)
+    assert fast.keys() == plain.keys()
+    for key in fast:
+        assert np.array_equal(fast[key], plain[key]), key
+    # the run exercised what it claims: contacts of both kinds, sliding, spinning
+    assert fast["sphere_sphere.real"].sum() > 50 and fast["box_sphere.real"].sum() > 5
+    assert dict(fast["energy"].tolist())["friction_dissipation"] > 0.0
