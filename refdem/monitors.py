@@ -1,10 +1,19 @@
 """Stability monitors: a blow-up is a recorded outcome with a diagnostic, never a garbage curve.
 
-Checked every ``check_every`` steps, at step 1 and at every record by both engines with the same rules:
-non-finite positions, velocities or forces; an overlap larger than ``max_overlap_fraction`` of the
-smaller radius; kinetic energy above ``energy_growth_factor`` times the reference energy
-(initial kinetic + elastic energy plus the magnitude of the work put in by gravity and by moving
-boundaries).
+Checked every ``check_every`` steps, at step 1 and at every record by both engines with the same rules
+(the YADE runner's ``Monitor`` applies them to YADE's state):
+
+1. non-finite positions, velocities or forces (names the body and the quantity);
+2. an overlap larger than ``max_overlap_fraction`` of the smaller radius (names the contact);
+3. kinetic energy above ``energy_growth_factor`` times the reference energy (initial kinetic +
+   elastic energy plus the magnitude of the work put in by gravity and by moving boundaries);
+4. a sphere leaving the walls of a contained scene (:class:`EscapeDomain`, names the body and
+   its distance outside).
+
+Between full checks refdem runs :meth:`StabilityMonitor.sentinel` after every step: one reduction
+over the positions and velocities (a NaN or inf anywhere shows in the sum the step it appears),
+the largest overlap of the contacts and the escape rule, so a blow-up is caught within a step of
+its first non-finite value, excessive overlap or escape.
 """
 from __future__ import annotations
 
@@ -15,12 +24,80 @@ class Instability(RuntimeError):
     """Raised by :class:`StabilityMonitor`; the message names the step, the body or contact and the quantity."""
 
 
+#: a contained sphere escapes when its centre is this many largest diameters outside the walls' box
+CONTAINED_MARGIN_DIAMETERS = 1.0
+
+
+def box_half_extents(half_size: np.ndarray, ori: np.ndarray) -> np.ndarray:
+    """(B,3) half extents along the global axes of boxes of half sizes (B,3) and orientations (B,4):
+    sum_j |R_ij| h_j."""
+    from refdem import quaternion
+
+    return np.einsum("bij,bj->bi", np.abs(quaternion.to_matrix(ori)), half_size)
+
+
+def box_bounds(pos: np.ndarray, half_size: np.ndarray, ori: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned bounds (lo (3,), hi (3,)) of boxes: centres pos (B,3), half sizes (B,3), ori (B,4)."""
+    ext = box_half_extents(half_size, ori)
+    return (pos - ext).min(axis=0), (pos + ext).max(axis=0)
+
+
+class EscapeDomain:
+    """Where the spheres must stay: the rule of monitor 4, fixed at the start of a run.
+
+    Only *contained* scenes have walls to leave: two boxes or more whose bounding box holds every
+    initial sphere centre (the six walls of a laboratory test, a channel). A sphere escapes when
+    its centre lies more than ``CONTAINED_MARGIN_DIAMETERS`` x the largest sphere diameter outside
+    the *current* bounding box of the boxes (walls move). In open scenes (no walls, a floor, an
+    incline) a body may fly anywhere: a sphere rolling off an incline or two spheres flying apart
+    are physics, and a blow-up there is caught by the other monitors.
+    """
+
+    def __init__(self, pos, radius, half_size, ori, is_sphere):
+        s, boxes = np.asarray(is_sphere, bool), ~np.asarray(is_sphere, bool)
+        self.box_ids = np.flatnonzero(boxes)
+        r = np.asarray(radius, float)
+        self.margin = CONTAINED_MARGIN_DIAMETERS * 2.0 * float(r[s].max()) if s.any() else 0.0
+        self._ori = self._ext = None
+        self.contained = False
+        if len(self.box_ids) >= 2 and s.any():
+            blo, bhi = box_bounds(pos[boxes], half_size[boxes], ori[boxes])
+            self.contained = bool(np.all((pos[s] >= blo) & (pos[s] <= bhi)))
+
+    def bounds(self, pos, half_size, ori) -> tuple[np.ndarray, np.ndarray]:
+        """The current (lo, hi) a sphere centre must stay within (contained scenes only)."""
+        b = self.box_ids
+        if self._ori is None or not np.array_equal(ori[b], self._ori):  # walls rarely turn: cache
+            self._ori = ori[b].copy()
+            self._ext = box_half_extents(half_size[b], self._ori)
+        centres = pos[b]
+        return (centres - self._ext).min(axis=0) - self.margin, (centres + self._ext).max(axis=0) + self.margin
+
+
+def escaped(pos: np.ndarray, is_sphere: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[int, float] | None:
+    """(body id, distance outside [lo, hi]) of the sphere farthest outside, or None if all are in."""
+    out = np.maximum(lo - pos, 0.0) + np.maximum(pos - hi, 0.0)
+    dist = np.where(is_sphere, np.linalg.norm(out, axis=1), 0.0)
+    i = int(np.argmax(dist))
+    return (i, float(dist[i])) if dist[i] > 0.0 else None
+
+
 class StabilityMonitor:
     def __init__(self, check_every: int, max_overlap_fraction: float, energy_growth_factor: float):
         self.check_every = int(check_every)
         self.max_overlap_fraction = float(max_overlap_fraction)
         self.energy_growth_factor = float(energy_growth_factor)
         self.initial_energy = None
+        self.domain = None
+        self._r_min = None  # smallest sphere radius: a quick bound before the per-contact test
+
+    def sentinel(self, scene) -> None:
+        """The cheap check after every step: non-finite state anywhere, excessive overlap, escape."""
+        b = scene.bodies
+        if not (np.isfinite(b.pos.sum()) and np.isfinite(b.vel.sum()) and np.isfinite(b.angvel.sum())):
+            self._check_finite(scene)
+        self._check_overlaps(scene)
+        self._check_escape(scene)
 
     def reference_energy(self, scene, kinetic: float, elastic: float) -> float:
         # initial overlaps become contacts during step 1 (their forces are those of the initial
@@ -33,17 +110,51 @@ class StabilityMonitor:
         e = scene.energy
         return self.initial_energy + abs(e.get("gravity_work", 0.0)) + abs(e.get("boundary_work", 0.0)) + 1e-300
 
-    def check(self, scene, kinetic: float, elastic: float) -> None:
+    def _check_finite(self, scene) -> None:
         b, step = scene.bodies, scene.step
         for name in ("pos", "vel", "angvel", "force", "torque"):
             bad = ~np.isfinite(getattr(b, name)).all(axis=1)
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
                 raise Instability(f"step {step}: body {i} has a non-finite {name} {getattr(b, name)[i].tolist()}")
+
+    def _check_escape(self, scene) -> None:
+        b = scene.bodies
+        if self.domain is None:
+            self.domain = EscapeDomain(b.pos, b.radius, b.half_size, b.ori, b.is_sphere)
+        if not self.domain.contained:
+            return
+        lo, hi = self.domain.bounds(b.pos, b.half_size, b.ori)
+        if np.all(b.pos.min(axis=0) >= lo) and np.all(b.pos.max(axis=0) <= hi):  # box centres lie within too
+            return
+        out = escaped(b.pos, b.is_sphere, lo, hi)
+        if out is not None:
+            i, dist = out
+            raise Instability(
+                f"step {scene.step}: sphere {i} left the walls: its centre {b.pos[i].tolist()} is {dist:.4g} m outside "
+                f"the walls' bounding box grown by {self.domain.margin:.4g} m (lo {lo.tolist()}, hi {hi.tolist()})"
+            )
+
+    def check(self, scene, kinetic: float, elastic: float) -> None:
+        self._check_finite(scene)
+        self._check_overlaps(scene)
+        self._check_escape(scene)
+        ref = self.reference_energy(scene, kinetic, elastic)
+        if kinetic > self.energy_growth_factor * ref:
+            raise Instability(
+                f"step {scene.step}: kinetic energy {kinetic:.4g} J exceeds {self.energy_growth_factor:g} x the reference "
+                f"energy {ref:.4g} J (initial + |gravity work| + |boundary work|)"
+            )
+
+    def _check_overlaps(self, scene) -> None:
+        b, step = scene.bodies, scene.step
+        if self._r_min is None:
+            self._r_min = float(b.radius[b.is_sphere].min()) if b.is_sphere.any() else np.inf
         for table in scene.contacts.values():
-            idx = table.real_ids()
-            if len(idx) == 0:
+            un = table["un"][table.real]
+            if len(un) == 0 or un.max() <= self.max_overlap_fraction * self._r_min:  # no contact can exceed
                 continue
+            idx = table.real_ids()
             r = np.where(b.is_sphere[table.id1[idx]], np.minimum(b.radius[table.id1[idx]], b.radius[table.id2[idx]]), b.radius[table.id2[idx]])
             frac = table["un"][idx] / r
             worst = int(np.argmax(frac))
@@ -52,9 +163,16 @@ class StabilityMonitor:
                     f"step {step}: contact {int(table.id1[idx][worst])}-{int(table.id2[idx][worst])} overlaps by "
                     f"{frac[worst]:.3g} of the smaller radius (limit {self.max_overlap_fraction:g})"
                 )
-        ref = self.reference_energy(scene, kinetic, elastic)
-        if kinetic > self.energy_growth_factor * ref:
-            raise Instability(
-                f"step {step}: kinetic energy {kinetic:.4g} J exceeds {self.energy_growth_factor:g} x the reference "
-                f"energy {ref:.4g} J (initial + |gravity work| + |boundary work|)"
-            )
+
+
+class SentinelEngine:
+    """Runs :meth:`StabilityMonitor.sentinel` at the start of every step, on the state the previous
+    step left (step count, positions and forces all of that step), for loops that do not call it
+    themselves (the laboratory stage loop). Put it first in the engine list."""
+
+    def __init__(self, monitor: StabilityMonitor):
+        self.monitor = monitor
+
+    def __call__(self, scene) -> None:
+        if scene.step > 0:
+            self.monitor.sentinel(scene)

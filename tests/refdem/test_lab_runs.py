@@ -426,4 +426,6 @@ def test_run_resolved_lab_run_cap_and_instability(tmp_path):
     # 25x the stable step: the monitors end the run with a diagnostic, the records so far are kept
     res = read_results(run_resolved(resolved_lab(stages, dt=25 * DT), tmp_path / "boom.h5", progress=False))
     assert res.status == "unstable" and len(res.series) >= 2
-    assert "the walls crossed: inner box size (w, h, d)" in res.attrs["message"]
+    # the per-step check usually sees the overlap first, the wall check otherwise
+    msg = res.attrs["message"]
+    assert "the walls crossed: inner box size (w, h, d)" in msg or "overlaps by" in msg, msg

@@ -1,0 +1,202 @@
+"""demval sweep: the grid, derived axes, hashing and resuming on Dask; validation.pareto's tables."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from demval.case import CaseError, load_case
+from demval.sweep import (BUNDLED, SweepError, SweepRun, grid_points, inertial_rate_factor, parse_grid, plan,
+                          point_overrides, run_sweep)
+from validation import pareto
+
+
+# --- the grid ----------------------------------------------------------------------------------
+def test_parse_grid_values_and_errors():
+    g = parse_grid(["dt_factor=0.1,0.2", "numerics.gravity=[0, 0, -9.81],[0, 0, 0]", "numerics.timestepper=fixed"])
+    assert g == {"dt_factor": [0.1, 0.2], "numerics.gravity": [[0, 0, -9.81], [0, 0, 0]], "numerics.timestepper": ["fixed"]}
+    assert grid_points({"a": [1, 2], "b": [3]}) == [{"a": 1, "b": 3}, {"a": 2, "b": 3}]
+    with pytest.raises(SweepError, match="expected AXIS=v1,v2"):
+        parse_grid(["dt_factor"])
+    with pytest.raises(SweepError, match="given twice"):
+        parse_grid(["damping=0.1", "damping=0.2"])
+
+
+def test_inertial_number_axis():
+    """I = rate d sqrt(rho / p): triaxial-small has d = 1 cm, rho = 2600, p = 10 kPa."""
+    case = load_case("triaxial-small")
+    factor = 0.01 * math.sqrt(2600 / 1e4)
+    assert inertial_rate_factor(case, case.stages[1]) == pytest.approx(factor, rel=1e-12)
+    (ov,) = point_overrides(case, {"I": 1e-3})
+    assert ov.startswith("stages[1].y.strain_rate=")
+    assert float(ov.split("=")[1]) == pytest.approx(1e-3 / factor, rel=1e-12)
+    with pytest.raises(SweepError, match="needs a laboratory case"):
+        point_overrides(load_case("impact-head-on"), {"I": 1e-3})
+
+
+def test_inertial_number_axis_of_the_shear_box():
+    """Shear box: I = (shear_speed / h) d sqrt(rho / sigma_n), h = cloud height, sigma_n of the cnl stage."""
+    case = load_case("shear-small")
+    (ov,) = point_overrides(case, {"I": 1e-3})
+    i = next(k for k, s in enumerate(case.stages) if s.control == "cnl")
+    assert ov.startswith(f"stages[{i}].shear_speed=")
+    d, h = 2 * case.sample.radius, case.sample.box[1]
+    sigma = [s.normal_stress for s in case.stages[: i + 1] if s.normal_stress is not None][-1]
+    assert float(ov.split("=")[1]) / h * d * math.sqrt(2600.0 / sigma) == pytest.approx(1e-3, rel=1e-12)
+
+
+def test_sample_count_axis_keeps_the_solid_fraction():
+    case = load_case("triaxial-small")
+    overrides = point_overrides(case, {"N": 1600})
+    new = load_case("triaxial-small", overrides)
+    assert new.sample.count == 1600
+    frac = lambda c: c.sample.count / np.prod(c.sample.box)
+    assert frac(new) == pytest.approx(frac(case), rel=1e-12)
+
+
+def test_plan_keys_are_stable_and_bad_values_fail_early():
+    runs = plan("impact-head-on", {"dt_factor": [0.1, 0.2], "damping": [0.0]})
+    assert [r.overrides for r in runs] == [("numerics.dt_factor=0.1", "numerics.damping=0.0"),
+                                           ("numerics.dt_factor=0.2", "numerics.damping=0.0")]
+    again = plan("impact-head-on", {"dt_factor": [0.1, 0.2], "damping": [0.0]})
+    assert [r.key() for r in runs] == [r.key() for r in again] and len({r.key() for r in runs}) == 2
+    with pytest.raises(CaseError, match=r"numerics.damping = 2.0 is out of range"):
+        plan("impact-head-on", {"damping": [2.0]})
+
+
+def test_packing_overrides_split():
+    run = SweepRun("triaxial-small", {}, ("numerics.dt_factor=0.2", "sample.count=100", "seed=3", "stages[1].y.strain_rate=0.1"))
+    assert run.packing_overrides() == ("sample.count=100", "seed=3")
+
+
+def test_bundled_grid_is_valid():
+    for name, spec in BUNDLED.items():
+        runs = plan(name, spec["grid"], spec["base"])
+        assert len(runs) == int(np.prod([len(v) for v in spec["grid"].values()]))
+
+
+# --- running and resuming ----------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def client():
+    from dask.distributed import Client
+
+    c = Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=":0")
+    yield c
+    c.close()
+
+
+def test_sweep_runs_resumes_and_redoes_interrupted(tmp_path, client):
+    runs = plan("impact-head-on", {"dt_factor": [0.05, 0.1]}, ("run.steps=300",))
+    rows = run_sweep(runs, tmp_path, ("ref",), client=client, progress=False)
+    assert [r["status"] for r in rows] == ["ok", "ok"] and not any(r["reused"] for r in rows)
+    assert [r["axis:dt_factor"] for r in rows] == [0.05, 0.1]
+    for run in runs:
+        point = json.loads((tmp_path / "runs" / run.key() / "point.json").read_text())
+        assert point["overrides"] == list(run.overrides)
+    summary = pd.read_csv(tmp_path / "summary.csv")
+    assert list(summary["key"]) == [r.key() for r in runs]
+    # finished runs are not redone; a run whose file is missing (interrupted: only a .part was left) is
+    again = run_sweep(runs, tmp_path, ("ref",), client=client, progress=False)
+    assert all(r["reused"] for r in again)
+    path = tmp_path / "runs" / runs[1].key() / "impact-head-on" / "ref.h5"
+    path.rename(path.with_name(".ref.h5.1234.part"))
+    third = run_sweep(runs, tmp_path, ("ref",), client=client, progress=False)
+    assert [r["reused"] for r in third] == [True, False] and path.exists()
+
+
+def test_a_failing_run_is_a_row_not_a_crash(tmp_path, client, monkeypatch):
+    import demval.sweep as sweep
+
+    def broken(run, out, engine, packing=None):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(sweep, "execute", broken)
+    runs = plan("impact-head-on", {"dt_factor": [0.05]}, ("run.steps=10",))
+    rows = run_sweep(runs, tmp_path, ("ref",), client=client, progress=False)
+    assert rows[0]["status"] == "error" and rows[0]["message"] == "RuntimeError: disk full"
+    with pytest.raises(SweepError, match="unknown engine 'nosuchengine'"):
+        run_sweep(runs, tmp_path, ("nosuchengine",), client=client, progress=False)
+
+
+# --- errors, fronts, recommendations ------------------------------------------------------------------
+def _rows_with_curves(tmp_path):
+    """Synthetic sweep: q = sin-like curve + error proportional to dt_factor * I; cost ~ 1/(dt I)."""
+    x = np.linspace(0, 0.01, 101)
+    rows, curves = [], {}
+    for engine in ("ref", "yade"):
+        for dt in (0.1, 0.2, 0.4):
+            for inertial in (1e-4, 1e-3):
+                path = f"{engine}-{dt}-{inertial}"
+                eps = 10 * dt * inertial
+                curves[path] = pd.DataFrame(dict(strain_axial=x, q=1e4 * np.tanh(300 * x) * (1 + eps),
+                                                 strain_vol=-0.1 * x * (1 + 2 * eps)))
+                rows.append({"key": path, "engine": engine, "axis:dt_factor": dt, "axis:I": inertial,
+                             "status": "ok", "message": "", "steps": 1, "wall_time_s": 1 / (dt * inertial), "path": path})
+    return rows, curves.__getitem__
+
+
+def test_analyse_against_the_converged_reference(tmp_path):
+    rows, reader = _rows_with_curves(tmp_path)
+    table = pareto.analyse(rows, "triaxial", window=0.01, reader=reader)
+    ref = table[table["reference"]]
+    assert set(ref["engine"]) == {"ref", "yade"} and (ref["dt_factor"] == 0.1).all() and (ref["I"] == 1e-4).all()
+    row = table[(table.engine == "ref") & (table.dt_factor == 0.4) & (table.I == 1e-3)].iloc[0]
+    # strain_vol = -0.1 x (1 + 2 eps): the difference is a ramp, RMS(ramp) / max(ramp) on the grid
+    grid = np.linspace(0, 0.01, pareto.POINTS)
+    eps, eps_ref = 10 * 0.4 * 1e-3, 10 * 0.1 * 1e-4
+    expected = 2 * (eps - eps_ref) / (1 + 2 * eps_ref) * np.sqrt(np.mean(grid**2)) / grid.max()
+    assert row["err_strain_vol"] == pytest.approx(expected, rel=1e-9)
+    assert row["error"] == max(row["err_q"], row["err_strain_vol"])
+    best = pareto.cheapest(table[table.engine == "ref"], 1e-2)
+    assert (best["dt_factor"], best["I"]) == (0.4, 1e-3)  # every point reaches 1 %: the cheapest wins
+    best = pareto.cheapest(table[table.engine == "ref"], 1e-3)
+    assert (best["dt_factor"], best["I"]) == (0.4, 1e-4)
+    md = pareto.write_sweep_md(table, tmp_path / "sweep.md", case="synthetic", window=0.01)
+    assert "| ref | 0.001 | I = 0.0001, dt_factor = 0.4 |" in md.read_text()
+    png = pareto.plot_pareto(table, tmp_path / "pareto_synthetic.png", "synthetic")
+    assert png.stat().st_size > 10_000
+
+
+def test_ensemble_axis_is_averaged():
+    x = np.linspace(0, 1, 11)
+    members = [(x, {"q": x + s}) for s in (-0.1, 0.1)]
+    mean = pareto.mean_curves(members, x)
+    np.testing.assert_allclose(mean["q"], x, atol=1e-15)
+
+
+def test_pareto_front_and_thresholds():
+    cost = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    err = np.array([0.5, 0.6, 0.1, np.nan, 0.05])
+    assert pareto.pareto_front(cost, err).tolist() == [0, 2, 4]
+    assert pareto.stability_threshold([0.5, 1.0, 1.5, 2.0, 3.0], ["ok", "ok", "unstable", "ok", "error"]) == (1.0, 1.5)
+    assert pareto.stability_threshold([0.5, 1.0], ["ok", "ok"]) == (1.0, None)
+
+
+def test_cost_at_error_uses_the_final_stretch():
+    t = pd.DataFrame(dict(integrator="lf", force_evaluations=[10, 20, 40, 80], error=[1e-1, 1e-4, 2e-2, 1e-3]))
+    # the lucky 1e-4 at 20 does not count: below 1e-2 for good only between 40 and 80 (log-log)
+    frac = math.log(1e-2 / 2e-2) / math.log(1e-3 / 2e-2)
+    assert pareto.cost_at_error(t, 1e-2)["lf"] == pytest.approx(40 * 2**frac)
+    assert pareto.cost_at_error(t, 0.5)["lf"] == 10.0
+    assert math.isnan(pareto.cost_at_error(t, 1e-4)["lf"])
+
+
+def test_cli_sweep_reports_a_bad_grid(capsys):
+    from demval.cli import main
+
+    assert main(["sweep", "impact-head-on", "--grid", "dt_factor", "--quiet"]) == 2
+    assert "expected AXIS=v1,v2" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_triaxial_sweep_loading_rate_dominates(tmp_path, client):
+    """Real runs from one packing: 16x the inertial number costs > 3 % in q / ev on the first 0.25 %
+    of axial strain, while 2x the time-step factor costs < 1 % (the bundled grid's finding)."""
+    runs = plan("triaxial-small", {"dt_factor": [0.2, 0.4], "I": [2.5e-4, 4e-3]}, ("stages[1].stop.axial_strain=0.0025",))
+    rows = run_sweep(runs, tmp_path, ("ref",), client=client, progress=False)
+    table = pareto.analyse(rows, "triaxial", window=0.0025).set_index(["dt_factor", "I"])
+    assert table.loc[(0.2, 4e-3), "error"] > 0.03
+    assert table.loc[(0.4, 2.5e-4), "error"] < 0.01
