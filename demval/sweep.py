@@ -245,7 +245,19 @@ class SweepRun:
         return Path(out) / "runs" / self.key()
 
     def packing_overrides(self) -> tuple[str, ...]:
-        return tuple(o for o in self.overrides if o.split("=", 1)[0].split(".")[0].split("[")[0] in PACKING_KEYS)
+        """The overrides the packing may depend on: PACKING_KEYS and every stage override (only the
+        preparation stages' reach the packing: :func:`packing_group` tells runs apart by the key)."""
+        return tuple(o for o in self.overrides
+                     if o.split("=", 1)[0].split(".")[0].split("[")[0] in (*PACKING_KEYS, "stages"))
+
+    def packing_group(self) -> str:
+        """Runs with the same group share one packing (the packing file's key; "" for a non-lab case)."""
+        from demval.lab import is_lab, packing_key
+
+        case = load_case(self.case, list(self.packing_overrides()))
+        if not is_lab(case):
+            return ""
+        return packing_key(case)
 
 
 def plan(case_name: str, grid: dict[str, list], base: Sequence[str] = (), reference: dict | None = None) -> list[SweepRun]:
@@ -343,12 +355,14 @@ def run_sweep(runs: Sequence[SweepRun], out, engines: Sequence[str] = ("ref",), 
     if client is None:
         client, own = _client(scheduler, workers)
     try:
-        packings: dict[tuple, object] = {}
+        packings: dict[str, object] = {}
+        groups = {run.key(): run.packing_group() for run in runs}
         for run in runs:
-            packings.setdefault(run.packing_overrides(), client.submit(prepare, run, out, pure=False))
+            if groups[run.key()] not in packings:
+                packings[groups[run.key()]] = client.submit(prepare, run, out, pure=False)
         token = uuid.uuid4().hex[:8]  # a task key per call: Dask would hand back a previous call's result
         tasks = {f"run-{run.key()}-{engine}-{token}": (run, engine) for run in runs for engine in engines}
-        futures = [client.submit(execute, run, out, engine, packings[run.packing_overrides()], key=key)
+        futures = [client.submit(execute, run, out, engine, packings[groups[run.key()]], key=key)
                    for key, (run, engine) in tasks.items()]
         rows = []
         with tqdm(total=len(futures), disable=not progress, desc="sweep", unit="run") as bar:

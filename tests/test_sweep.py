@@ -69,7 +69,17 @@ def test_plan_keys_are_stable_and_bad_values_fail_early():
 
 def test_packing_overrides_split():
     run = SweepRun("triaxial-small", {}, ("numerics.dt_factor=0.2", "sample.count=100", "seed=3", "stages[1].y.strain_rate=0.1"))
-    assert run.packing_overrides() == ("sample.count=100", "seed=3")
+    assert run.packing_overrides() == ("sample.count=100", "seed=3", "stages[1].y.strain_rate=0.1")
+
+
+def test_packing_groups_follow_the_preparation_stages_only():
+    """A loading-stage override shares the packing; a compaction-stage override does not."""
+    base = SweepRun("triaxial-small", {}, ("numerics.dt_factor=0.2",))
+    loading = SweepRun("triaxial-small", {}, ("stages[1].y.strain_rate=0.2",))
+    compaction = SweepRun("triaxial-small", {}, ("stages[0].x.stress=20000.0", "stages[0].y.stress=20000.0",
+                                                 "stages[0].z.stress=20000.0"))
+    assert base.packing_group() == loading.packing_group() != compaction.packing_group()
+    assert SweepRun("impact-head-on", {}, ()).packing_group() == ""
 
 
 def test_bundled_grid_is_valid():
