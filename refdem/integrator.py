@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from refdem.kernels import repeat3, take_rows
+from refdem.kernels import flat_index, repeat3, take_rows
 
 
 def cundall_damping(acc: np.ndarray, vel: np.ndarray, dt: float, damping: float) -> np.ndarray:
@@ -40,24 +40,26 @@ def advance_orientations(ori: np.ndarray, angvel: np.ndarray, dt: float) -> None
     sel = None if every else np.flatnonzero(spinning)
     phi = angvel * dt if every else take_rows(angvel, sel) * dt
     q = ori if every else take_rows(ori, sel)
-    angle = np.linalg.norm(phi, axis=-1)
+    p0, p1, p2 = phi[:, 0], phi[:, 1], phi[:, 2]
+    angle = np.sqrt((p0 * p0 + p1 * p1) + p2 * p2)  # = np.linalg.norm(phi, axis=-1), same order
     half = 0.5 * angle
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = np.where(angle > 0.0, np.sin(half) / np.where(angle > 0.0, angle, 1.0), 0.0)
     aw = np.cos(half)
-    ax, ay, az = phi[:, 0] * scale, phi[:, 1] * scale, phi[:, 2] * scale
+    ax, ay, az = p0 * scale, p1 * scale, p2 * scale
     bw, bx, by, bz = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     out = np.empty((len(q), 4))
     out[:, 0] = aw * bw - ax * bx - ay * by - az * bz
     out[:, 1] = aw * bx + ax * bw + ay * bz - az * by
     out[:, 2] = aw * by - ax * bz + ay * bw + az * bx
     out[:, 3] = aw * bz + ax * by - ay * bx + az * bw
-    norm = np.linalg.norm(out, axis=-1)
+    o0, o1, o2, o3 = out[:, 0], out[:, 1], out[:, 2], out[:, 3]
+    norm = np.sqrt(((o0 * o0 + o1 * o1) + o2 * o2) + o3 * o3)  # = np.linalg.norm(out, axis=-1)
     out /= np.repeat(norm, 4).reshape(-1, 4)
     if every:
         ori[...] = out
-    else:
-        ori[sel] = out
+    else:  # flat scatter of the rows (4 sel + k): the fast form of ori[sel] = out
+        ori.reshape(-1)[flat_index(sel, 4)] = out.reshape(-1)
 
 
 class NewtonIntegrator:
@@ -75,6 +77,10 @@ class NewtonIntegrator:
         self.damp_gravity = bool(scene.damp_gravity)
         self.free_t = ~b.blocked[:, :3]
         self.free_r = ~b.blocked[:, 3:]
+        #: bodies with a blocked DOF and their blocked masks (fixed when the pipeline is built)
+        self.constrained = np.flatnonzero(b.blocked.any(axis=1))
+        self.blocked_t = ~self.free_t[self.constrained]
+        self.blocked_r = ~self.free_r[self.constrained]
         for key in ("damping_dissipation", "gravity_work", "boundary_work"):
             scene.energy.setdefault(key, 0.0)
 
@@ -110,10 +116,17 @@ class NewtonIntegrator:
         advance_orientations(b.ori, b.angvel, dt)
 
     def _boundary_work(self, scene) -> None:
-        """Work of whatever imposes the velocity of blocked DOFs: -(contact force) . v dt."""
+        """Work of whatever imposes the velocity of blocked DOFs: -(contact force) . v dt.
+
+        Only the bodies with a blocked DOF (the walls, a few) are looked at."""
+        c = self.constrained
+        if len(c) == 0:
+            return
         b = scene.bodies
-        moving_t = ~self.free_t & (b.vel != 0.0)
-        moving_r = ~self.free_r & (b.angvel != 0.0)
+        vel, angvel = take_rows(b.vel, c), take_rows(b.angvel, c)
+        moving_t = self.blocked_t & (vel != 0.0)
+        moving_r = self.blocked_r & (angvel != 0.0)
         if moving_t.any() or moving_r.any():
-            w = -np.sum(np.where(moving_t, b.force * b.vel, 0.0)) - np.sum(np.where(moving_r, b.torque * b.angvel, 0.0))
+            w = -np.sum(np.where(moving_t, take_rows(b.force, c) * vel, 0.0)) - np.sum(
+                np.where(moving_r, take_rows(b.torque, c) * angvel, 0.0))
             scene.energy["boundary_work"] += float(w) * scene.dt

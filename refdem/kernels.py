@@ -32,13 +32,19 @@ def mask_rows(a: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.take(a, np.flatnonzero(mask), axis=0)
 
 
+def flat_index(idx: np.ndarray, width: int) -> np.ndarray:
+    """Flat element indices of rows ``idx`` of a C-ordered (P, width) array: (A,) -> (width A,),
+    ``width idx + k`` row by row."""
+    out = np.empty((len(idx), width), np.int64)
+    np.multiply(idx, width, out=out[:, 0])
+    for k in range(1, width):
+        np.add(out[:, 0], k, out=out[:, k])
+    return out.reshape(-1)
+
+
 def flat_index3(idx: np.ndarray) -> np.ndarray:
     """Flat element indices of rows ``idx`` of a C-ordered (P,3) array: (A,) -> (3A,) ``3 idx + k``."""
-    out = np.empty((len(idx), 3), np.int64)
-    np.multiply(idx, 3, out=out[:, 0])
-    np.add(out[:, 0], 1, out=out[:, 1])
-    np.add(out[:, 0], 2, out=out[:, 2])
-    return out.reshape(-1)
+    return flat_index(idx, 3)
 
 
 def put_rows(a: np.ndarray, idx: np.ndarray, values, flat3: np.ndarray | None = None) -> None:
@@ -79,23 +85,34 @@ def dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (a[:, 0] * b[:, 0] + a[:, 2] * b[:, 2]) + a[:, 1] * b[:, 1]
 
 
-def accumulate(out: np.ndarray, ids: np.ndarray, values: np.ndarray) -> None:
-    """``out[ids] += values`` with repeated ids summed; (N,3) += (A,3), one bincount per component.
+def accumulate(out: np.ndarray, ids: np.ndarray, values: np.ndarray, flat: np.ndarray | None = None) -> None:
+    """``out[ids] += values`` with repeated ids summed; (N,3) += (A,3), one ``bincount`` in all.
 
-    Each component of each body sums its contributions in the order of ``ids`` (as ``bincount``
-    does), then adds that sum to ``out``.
+    One bincount over the flat element index ``3 id + k`` (:func:`flat_index3`, which may be
+    passed as ``flat`` when the same ids are reduced again): every element ``(id, k)`` sums its
+    contributions in the order of ``ids``, exactly as one bincount per component does, so the
+    result is bit-identical to that; the weights are read contiguously (a component column
+    ``values[:, k]`` is strided and bincount copies it first).
     """
-    n = len(out)
-    for k in range(out.shape[1]):
-        out[:, k] += np.bincount(ids, weights=values[:, k], minlength=n)
+    n, width = out.shape
+    if width != 3 or not out.flags.c_contiguous:
+        for k in range(width):
+            out[:, k] += np.bincount(ids, weights=values[:, k], minlength=n)
+        return
+    flat = flat_index3(ids) if flat is None else flat
+    weights = np.ascontiguousarray(values, dtype=float).reshape(-1)
+    out.reshape(-1)[:] += np.bincount(flat, weights=weights, minlength=3 * n)
 
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise ``a x b`` of two (A,3) arrays (the arithmetic of :func:`refdem.vec.cross`)."""
+    """Row-wise ``a x b`` of two (A,3) arrays (the arithmetic of :func:`refdem.vec.cross`).
+
+    Each component's difference is written straight into its column (no temporary per column).
+    """
     a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
     b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
     out = np.empty((len(a), 3))
-    out[:, 0] = a1 * b2 - a2 * b1
-    out[:, 1] = a2 * b0 - a0 * b2
-    out[:, 2] = a0 * b1 - a1 * b0
+    np.subtract(a1 * b2, a2 * b1, out=out[:, 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[:, 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[:, 2])
     return out

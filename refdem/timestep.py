@@ -13,6 +13,8 @@ nothing has ever been computed the default step is used. The P-wave step lives w
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from refdem.kernels import accumulate, dot3, repeat3, scale_rows, take_rows
@@ -21,43 +23,99 @@ from refdem.kernels import accumulate, dot3, repeat3, scale_rows, take_rows
 GSTS_FACTOR = 1.41044
 
 
+@dataclass
+class StiffnessInput:
+    """What the law of this step leaves on a contact table for the time stepper (no second gather).
+
+    step : the scene step it was computed in;  pairs : the table's ``id1`` array it refers to
+    id1, id2 : (A,) body ids;  normal : (A,3);  kn, ks : (A,);  loaded : (A,) bool, ``|Fn| != 0``
+    radius1, radius2 : (A,) refR1/refR2;  body1_3, body2_3 : (3A,) flat indices ``3 id + k``
+    """
+
+    step: int
+    pairs: np.ndarray
+    id1: np.ndarray
+    id2: np.ndarray
+    normal: np.ndarray
+    kn: np.ndarray
+    ks: np.ndarray
+    loaded: np.ndarray
+    radius1: np.ndarray
+    radius2: np.ndarray
+    body1_3: np.ndarray | None = None
+    body2_3: np.ndarray | None = None
+
+    def valid_for(self, scene, table) -> bool:
+        return self.step == scene.step and self.pairs is table.id1
+
+
 class GlobalStiffnessTimeStepper:
+    """YADE's GlobalStiffnessTimeStepper with ``timeStepUpdateInterval = 1`` (its default, and
+    what the YADE runner uses): dt is recomputed at every step, as YADE does."""
+
     def __init__(self, safety: float, default_dt: float):
         self.safety = float(safety)
         self.default_dt = float(default_dt)
         self.previous_dt = np.inf
         self.computed_once = False
+        self._dynamic = None  # (N,) bool, Body.isDynamic: blocked DOFs are fixed once the run starts (as in Newton)
+
+    @staticmethod
+    def _gathered(scene, table):
+        """(StiffnessInput, table rows) of the contacts with a nonzero normal force, read from the
+        table's history; None if there are none."""
+        h = table.history
+        idx = np.flatnonzero(table.real)
+        fn = take_rows(h["normal_force"], idx)
+        idx = idx[dot3(fn, fn) != 0.0]
+        if len(idx) == 0:
+            return None
+        r1, r2 = GlobalStiffnessTimeStepper._arms(scene, table, idx)
+        return StiffnessInput(step=scene.step, pairs=table.id1, id1=table.id1[idx], id2=table.id2[idx],
+                              normal=take_rows(h["normal"], idx), kn=h["kn"][idx], ks=h["ks"][idx],
+                              loaded=np.ones(len(idx), bool), radius1=r1, radius2=r2), idx
+
+    @staticmethod
+    def _contacts(scene, table):
+        """(StiffnessInput of the loaded contacts, their table rows or None), or None if there are none.
+
+        The law's record of this step when there is one (all its contacts loaded: the usual case),
+        else the history."""
+        rec = getattr(table, "stiffness_input", None)
+        if rec is None or not rec.valid_for(scene, table) or "kr" in table.history:
+            return GlobalStiffnessTimeStepper._gathered(scene, table)
+        if not rec.loaded.all():
+            return GlobalStiffnessTimeStepper._gathered(scene, table)
+        return rec, None
 
     def __call__(self, scene) -> None:
         b = scene.bodies
         kt = np.zeros((len(b), 3))
         kr = np.zeros((len(b), 3))
         for table in scene.contacts.values():
-            h = table.history
-            idx = np.flatnonzero(table.real)
-            fn = take_rows(h["normal_force"], idx)
-            idx = idx[dot3(fn, fn) != 0.0]
-            if len(idx) == 0:
+            found = self._contacts(scene, table)
+            if found is None:
                 continue
-            n2 = take_rows(h["normal"], idx) ** 2
-            kn, ks = h["kn"][idx], h["ks"][idx]
-            ks3 = repeat3(ks)
-            k_trans = n2 * repeat3(kn - ks) + ks3
+            c, idx = found
+            h = table.history
+            n2 = c.normal ** 2
+            ks3 = repeat3(c.ks)
+            k_trans = n2 * repeat3(c.kn - c.ks) + ks3
             n2_sum = (n2[:, 0] + n2[:, 1]) + n2[:, 2]  # = n2.sum(axis=1), same order
             k_rot = (repeat3(n2_sum) - n2) * ks3
-            r1, r2 = self._arms(scene, table, idx)
-            id1, id2 = table.id1[idx], table.id2[idx]
-            accumulate(kt, id1, k_trans)
-            accumulate(kt, id2, k_trans)
-            rot1, rot2 = scale_rows(r1**2, k_rot), scale_rows(r2**2, k_rot)
+            accumulate(kt, c.id1, k_trans, c.body1_3)
+            accumulate(kt, c.id2, k_trans, c.body2_3)
+            rot1, rot2 = scale_rows(c.radius1**2, k_rot), scale_rows(c.radius2**2, k_rot)
             if "kr" in h:  # contact moments: + (ktw - kr) n n + kr (CohFrictPhys, yade-facts §5)
                 k_moment = n2 * repeat3(h["ktw"][idx] - h["kr"][idx]) + repeat3(h["kr"][idx])
                 rot1, rot2 = rot1 + k_moment, rot2 + k_moment
-            accumulate(kr, id1, rot1)
-            accumulate(kr, id2, rot2)
+            accumulate(kr, c.id1, rot1, c.body1_3)
+            accumulate(kr, c.id2, rot2, c.body2_3)
         # (N,3) reductions over the short axis, written out per component (exact: max/min/any)
         has_k = (kt[:, 0] != 0.0) | (kt[:, 1] != 0.0) | (kt[:, 2] != 0.0)
-        bodies = np.flatnonzero(b.dynamic & has_k)
+        if self._dynamic is None or len(self._dynamic) != len(b):
+            self._dynamic = b.dynamic
+        bodies = np.flatnonzero(self._dynamic & has_k)
         if len(bodies):
             ktb = take_rows(kt, bodies)
             t2 = b.mass[bodies] / np.maximum(np.maximum(ktb[:, 0], ktb[:, 1]), ktb[:, 2])

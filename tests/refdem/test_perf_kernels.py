@@ -40,9 +40,12 @@ def test_kernels_equal_plain_expressions(rows):
     out_fast, out_plain = np.zeros((9, 3)), np.zeros((9, 3))
     ids = rng.integers(0, 9, rows)
     kernels.accumulate(out_fast, ids, v)
+    kernels.accumulate(out_fast, ids[::-1], w[::-1], kernels.flat_index3(ids[::-1]))
     for k in range(3):
         out_plain[:, k] += np.bincount(ids, weights=v[:, k], minlength=9)
+        out_plain[:, k] += np.bincount(ids[::-1], weights=w[::-1, k], minlength=9)
     assert np.array_equal(out_fast, out_plain)
+    assert np.array_equal(kernels.flat_index(idx, 4), (4 * idx[:, None] + np.arange(4)).ravel())
 
 
 def test_put_rows_falls_back_for_other_layouts():
@@ -76,6 +79,17 @@ def test_advance_orientations_equals_the_quaternion_module(fraction):
     assert fraction == 0.0 or not np.array_equal(a, ori)
 
 
+def plain_accumulate(out, ids, values, flat=None):
+    """out[ids] += values the way it was written before: one bincount per component."""
+    for k in range(out.shape[1]):
+        out[:, k] += np.bincount(ids, weights=values[:, k], minlength=len(out))
+
+
+def gathered_contacts(scene, table):
+    """The time stepper reading everything from the history (no record left by the law)."""
+    return timestep.GlobalStiffnessTimeStepper._gathered(scene, table)
+
+
 PLAIN = dict(
     take_rows=lambda a, idx: a[idx],
     put_rows=lambda a, idx, values, flat3=None: a.__setitem__(idx, values),
@@ -83,8 +97,8 @@ PLAIN = dict(
     repeat3=lambda s: s[:, None],
     dot3=lambda a, b: np.einsum("ij,ij->i", a, b),
     cross=vec.cross,
-    accumulate=kernels.accumulate,
-    _accumulate=kernels.accumulate,
+    accumulate=plain_accumulate,
+    _accumulate=plain_accumulate,
     advance_orientations=plain_orientations,
 )
 
@@ -94,6 +108,7 @@ def plain_kernels(monkeypatch):
         for name, fn in PLAIN.items():
             if hasattr(module, name):
                 monkeypatch.setattr(module, name, fn)
+    monkeypatch.setattr(timestep.GlobalStiffnessTimeStepper, "_contacts", staticmethod(gathered_contacts))
 
 
 def small_scene(seed: int) -> Scene:
@@ -146,3 +161,31 @@ def test_runs_are_bit_identical_to_plain_indexing(seed, monkeypatch):
     # the run exercised what it claims: contacts of both kinds, sliding, spinning
     assert fast["sphere_sphere.real"].sum() > 50 and fast["box_sphere.real"].sum() > 5
     assert dict(fast["energy"].tolist())["friction_dissipation"] > 0.0
+
+
+def test_time_stepper_takes_the_laws_record():
+    """The law leaves its per-contact arrays for the time stepper of the same step, and the stepper
+    recognises a record of another step or of replaced pairs as stale."""
+    scene = small_scene(3)
+    sim = Simulation(scene, build_pipeline(scene, skin=2e-4, timestepper="global_stiffness", safety=0.5))
+    used = []
+    original = timestep.GlobalStiffnessTimeStepper._contacts
+
+    def spy(scene_, table):
+        found = original(scene_, table)
+        used.append(found is not None and found[1] is None)
+        return found
+
+    timestep.GlobalStiffnessTimeStepper._contacts = staticmethod(spy)
+    try:
+        sim.run(5)
+    finally:
+        timestep.GlobalStiffnessTimeStepper._contacts = staticmethod(original)
+    assert used and all(used)
+    table = scene.contacts["sphere_sphere"]
+    rec = table.stiffness_input
+    assert not rec.valid_for(scene, table)  # scene.step moved on after the step that made it
+    scene.step -= 1
+    assert rec.valid_for(scene, table)
+    table.set_pairs(np.stack((table.id1, table.id2), axis=1))  # a re-search replaces the pair arrays
+    assert not rec.valid_for(scene, table)
