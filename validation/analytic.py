@@ -52,6 +52,18 @@ def incline_acceleration(theta: float, mu: float, g: float = 9.81) -> tuple[floa
     return g * (np.sin(theta) - mu * np.cos(theta)), "sliding"
 
 
+def incline_acceleration_resisted(theta: float, mu: float, eta: float, g: float = 9.81) -> tuple[float, str]:
+    """The same with rolling resistance, the moment capped at eta R |Fn| (seed Eq. 7-8): at rest
+    when tan(theta) <= eta (raises: no acceleration to compare); rolling 5/7 g (sin(theta) -
+    eta cos(theta)) while that needs no more friction than mu (2/7 tan(theta) + 5/7 eta <= mu);
+    sliding g (sin(theta) - mu cos(theta)) otherwise (the moment only slows the spin)."""
+    if np.tan(theta) <= eta:
+        raise ValueError(f"tan(theta) = {np.tan(theta):.4g} <= eta_roll = {eta:g}: the sphere stays at rest")
+    if 2.0 / 7.0 * np.tan(theta) + 5.0 / 7.0 * eta <= mu:
+        return 5.0 / 7.0 * g * (np.sin(theta) - eta * np.cos(theta)), "rolling"
+    return g * (np.sin(theta) - mu * np.cos(theta)), "sliding"
+
+
 # --- measurements -------------------------------------------------------------------------------
 def crossing_times(time: np.ndarray, signal: np.ndarray) -> np.ndarray:
     """Times where ``signal`` changes sign, by linear interpolation between records."""
@@ -130,15 +142,31 @@ def oblique_errors(case, res) -> dict[str, float]:
     return dict(tangential=abs(vel[0] / v_t / ratio - 1), spin=abs(w[1] / spin - 1), normal=abs(vel[2] / v_n - 1))
 
 
+def _rolling_strength(case):
+    """eta_roll of the sphere-box contact when it has a capped contact moment, else None: the
+    moment law acts only when both materials have a rolling block and kr > 0 (harmonic mean of
+    the alpha_kr); the cap is min(eta_1 R, eta_2 R), both radii the sphere's (yade-facts §2.2)."""
+    rolls = [case.materials[b.material].rolling for b in case.bodies]
+    if any(r is None for r in rolls) or min(r.alpha_kr for r in rolls) <= 0.0:
+        return None
+    etas = [r.eta_roll for r in rolls]
+    return None if any(e is None for e in etas) else float(min(etas))
+
+
 def incline_errors(case, res) -> dict[str, float]:
-    """A sphere released on a tilted box under gravity: the fitted acceleration down the slope."""
+    """A sphere released on a tilted box under gravity: the fitted acceleration down the slope
+    (with rolling resistance when the contact has a capped moment, :func:`_rolling_strength`)."""
     from refdem.quaternion import rotation_angle, to_matrix
 
     box = case.bodies[1]
     q = np.array(box.orientation)
     theta = float(rotation_angle(q))
     g = np.asarray(case.numerics.gravity, float)
-    expected, regime = incline_acceleration(theta, _mu(case), float(np.linalg.norm(g)))
+    eta = _rolling_strength(case)
+    if eta is None:
+        expected, regime = incline_acceleration(theta, _mu(case), float(np.linalg.norm(g)))
+    else:
+        expected, regime = incline_acceleration_resisted(theta, _mu(case), eta, float(np.linalg.norm(g)))
     normal = to_matrix(q) @ np.array([0.0, 0.0, 1.0])
     down = g - (g @ normal) * normal
     down /= np.linalg.norm(down)
@@ -167,5 +195,12 @@ def reference_for(case):
         if not g.any() and not tilted and case.numerics.damping == 0 and a.velocity[2] < 0 and not any(a.angular_velocity):
             return "oblique impact in gross sliding", oblique_errors
         if g.any() and tilted and not any(a.velocity) and not any(a.angular_velocity):
+            rolls = [case.materials[x.material].rolling for x in bodies]
+            if any(case.materials[x.material].cohesion is not None for x in bodies):
+                return None  # adhesion: no closed form here
+            if _rolling_strength(case) is not None:
+                return "sphere on an incline with rolling resistance", incline_errors
+            if all(r is not None for r in rolls) and min(r.alpha_kr for r in rolls) > 0.0:
+                return None  # an uncapped rolling spring: the sphere rocks, no closed form here
             return "sphere on an incline", incline_errors
     return None

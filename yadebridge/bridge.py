@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from demval.results import write_results
+from refdem.physics_cohesive import MOMENT_FIELDS
 from refdem.scene import DOF_LETTERS, box_mass_inertia, sphere_mass_inertia
 from yadebridge.job import write_job
 from yadebridge.process import run_yade_job, yade_version

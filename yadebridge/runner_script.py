@@ -1887,6 +1887,9 @@ def make_restart_contacts(yw, utils, Vector3, contacts):
         for st, q in zip(states, keep):
             st.ori = q
         i = O.interactions[ct["id1"], ct["id2"]]
+        # made real before this run: else the first step sees a "fresh" contact, and the
+        # CohesionMoment law (Interaction::isFresh) zeroes the restored shear force
+        i.iterMadeReal = -1
         i.phys.kn = ct["kn"]
         i.phys.ks = ct["ks"]
         i.phys.tangensOfFrictionAngle = ct["tan_phi"]

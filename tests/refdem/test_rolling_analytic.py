@@ -10,10 +10,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from demval.case import Case
+from demval.case import Case, load_case
+from demval.engines import run_engine
 from demval.resolve import resolve
+from demval.results import read_results
 from planted import plant
 from refdem.run import make_simulation
+from validation.analytic import reference_for
+from validation.tolerances import ANALYTIC
 
 G, R, E, RHO, RATIO = 9.81, 0.01, 1e7, 2500.0, 0.25
 ETA = 0.1
@@ -81,3 +85,37 @@ def test_rolling_checks_catch_a_wrong_cap_radius(monkeypatch):
     plant(monkeypatch, "roll_cap_half")
     assert acceleration_error(2.0 * ETA, "total") > 10 * ROLLING_TOL
     assert not at_rest(0.9 * ETA)
+
+
+# --- the bundled case and its analytic reference (validation.analytic) ---------------------------
+BUNDLED = "incline-rolling-resistance"
+
+
+def bundled_error(out, duration: float = 0.03) -> float:
+    """Error of the bundled case's refdem run (shortened, written under ``out``) against its reference."""
+    case = load_case(BUNDLED, [f"run.duration={duration}"])
+    _, errors = reference_for(case)
+    res = read_results(run_engine("ref", resolve(case), out, progress=False))
+    return max(errors(case, res).values())
+
+
+def test_bundled_rolling_resistance_incline_has_its_own_reference():
+    """The rolling-resistance incline is not taken for the plain rolling incline; a rolling block
+    on one material only (no moment law) or without a cap (an elastic spring) is not either."""
+    assert reference_for(load_case(BUNDLED))[0] == "sphere on an incline with rolling resistance"
+    assert reference_for(load_case("incline-rolling"))[0] == "sphere on an incline"
+    spec = incline_case(2.0 * ETA)
+    spec["materials"]["box"] = {k: v for k, v in spec["materials"]["m"].items() if k != "rolling"}
+    spec["bodies"][1]["material"] = "box"
+    assert reference_for(Case.from_dict(spec))[0] == "sphere on an incline"
+    spec = incline_case(2.0 * ETA)
+    del spec["materials"]["m"]["rolling"]["eta_roll"]
+    assert reference_for(Case.from_dict(spec)) is None
+
+
+def test_bundled_case_meets_its_reference_and_a_wrong_cap_does_not(tmp_path, monkeypatch):
+    """Measured: 7.5e-5 (full 0.1 s, both engines), 1.2e-4 over 0.03 s; with the cap at R/2 ~50 %."""
+    limit = ANALYTIC["sphere on an incline with rolling resistance"].value
+    assert bundled_error(tmp_path / "right") <= limit
+    plant(monkeypatch, "roll_cap_half")
+    assert bundled_error(tmp_path / "planted") > 10 * limit
