@@ -3,7 +3,7 @@ VENV   := .venv
 STAMP  := $(VENV)/.demval-installed
 DEMVAL := $(VENV)/bin/demval
 
-.PHONY: setup test report clean
+.PHONY: setup test report baseline clean
 
 $(STAMP): pyproject.toml scripts/setup.sh
 	bash scripts/setup.sh
@@ -11,11 +11,16 @@ $(STAMP): pyproject.toml scripts/setup.sh
 
 setup: $(STAMP)
 
+# the regression check first (its drift table), then the suite, whose summary line closes the run
 test: setup
+	$(DEMVAL) check --subset fast --quiet
 	$(VENV)/bin/python -m pytest -q -p no:cacheprovider
 
 report: setup
 	$(DEMVAL) report --out reports/latest
+
+baseline: setup
+	$(DEMVAL) baseline update --subset ci
 
 clean:
 	rm -rf $(VENV) out reports/latest

@@ -5,6 +5,14 @@
     demval report [--out DIR] [--engine ...]       every bundled case, then the report
     demval vtk RESULTS.h5 DIR [--every N]          ParaView files of a run
     demval ensemble CASE [--seeds N]               ensemble agreement of a laboratory case
+    demval baseline update [--subset fast|ci]      regression baselines into reports/baselines/
+    demval check [--subset fast|ci]                rerun a subset; exit 1 with a table of what drifted
+    demval bench [--sizes 1000,4000,16000] [--steps N]  throughput of refdem beside yade -j1
+    demval sweep CASE [--grid AXIS=v1,v2 ...] [--engine ...] [--out DIR] [--scheduler ADDRESS]
+                                                   run time against error over a grid (docs/sweep.md)
+    demval stability CASE --factors f1,f2,... [--engine ...]   time-step factor past critical
+    demval calibrate study CASE [--param NAME=v1,v2 ...] [--seeds N]  the seed's Fig. 7-10 families
+    demval calibrate fit TARGETS.toml [--check-yade]  contact parameters from macroscopic targets
 """
 from __future__ import annotations
 
@@ -47,9 +55,24 @@ def cmd_run(args) -> int:
 def cmd_report(args) -> int:
     from validation.report import build_report
 
-    path = build_report(Path(args.out), engines=_engines(args.engine), progress=not args.quiet)
-    print(f"report: {path}")
+    path = build_report(Path(args.out), engines=_engines(args.engine), progress=not args.quiet,
+                        jobs=args.jobs, fresh=args.fresh)
+    print(f"report: {path.resolve()}")
     return 0
+
+
+def cmd_baseline(args) -> int:
+    from validation.baseline import update_baselines
+
+    for path in update_baselines(args.subset, directory=args.dir, progress=not args.quiet, jobs=args.jobs):
+        print(f"baseline: {path}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    from validation.baseline import check_command
+
+    return check_command(args.subset, directory=args.dir, progress=not args.quiet, jobs=args.jobs)
 
 
 def cmd_ensemble(args) -> int:
@@ -58,7 +81,7 @@ def cmd_ensemble(args) -> int:
     from validation.ensemble import run_ensemble
 
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    result = run_ensemble(args.case, seeds, args.out, overrides=args.set or [], progress=not args.quiet)
+    result = run_ensemble(args.case, seeds, args.out, overrides=args.set or [], progress=not args.quiet, jobs=args.jobs)
     print(f"{'metric':18s} {'refdem':>22s} {'yade':>22s} {'|diff|':>10s} {'noise':>10s}  verdict")
     for metric, v in result["comparison"].items():
         r, y = v["ref"], v["yade"]
@@ -74,6 +97,37 @@ def cmd_vtk(args) -> int:
     from validation.vtk import write_series
 
     print(write_series(args.results, args.directory, every=args.every))
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from demval.sweep import sweep_command
+
+    return sweep_command(args)
+
+
+def cmd_stability(args) -> int:
+    from demval.sweep import stability_command
+
+    return stability_command(args)
+
+
+def cmd_calibrate(args) -> int:
+    from demval.calibrate import fit_command, study_command
+
+    return study_command(args) if args.action == "study" else fit_command(args)
+
+
+def cmd_bench(args) -> int:
+    from bench.throughput import run_bench
+
+    sizes = [int(x) for x in args.sizes.split(",") if x.strip()]
+    engines = ("refdem",) if args.no_yade else ("refdem", "yade")
+    result = run_bench(sizes, args.steps, args.out, cache_dir=args.cache, engines=engines,
+                       colliders=not args.no_colliders, progress=not args.quiet)
+    for n, ratio in result["ratios"].items():
+        print(f"N = {n}: refdem / yade particle-steps/s = {ratio:.2f}")
+    print(f"bench: {Path(args.out) / 'bench' / 'bench.md'}")
     return 0
 
 
@@ -94,16 +148,90 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="run every bundled case and write the report")
     rep.add_argument("--out", default="reports/latest", type=Path)
     rep.add_argument("--engine", choices=(*ENGINES, "both"), default="both")
+    rep.add_argument("--jobs", type=int, default=2, help="engine runs at a time (default 2)")
+    rep.add_argument("--fresh", action="store_true", help="ignore cached results files")
     rep.add_argument("--quiet", action="store_true")
     rep.set_defaults(func=cmd_report)
+    bl = sub.add_parser("baseline", help="regression baselines (metrics of a subset of cases)")
+    bl.add_argument("action", choices=("update",))
+    bl.add_argument("--subset", choices=("fast", "ci"), default="ci")
+    bl.add_argument("--dir", type=Path, default=None, help="baseline directory (default reports/baselines)")
+    bl.add_argument("--jobs", type=int, default=2)
+    bl.add_argument("--quiet", action="store_true")
+    bl.set_defaults(func=cmd_baseline)
+    ck = sub.add_parser("check", help="rerun a subset against the baselines; exit 1 when a metric drifted")
+    ck.add_argument("--subset", choices=("fast", "ci"), default="ci")
+    ck.add_argument("--dir", type=Path, default=None, help="baseline directory (default reports/baselines)")
+    ck.add_argument("--jobs", type=int, default=2)
+    ck.add_argument("--quiet", action="store_true")
+    ck.set_defaults(func=cmd_check)
     en = sub.add_parser("ensemble", help="a laboratory case over several seeds on both engines, with YADE's noise floor")
     en.add_argument("case")
     en.add_argument("--seeds", type=int, default=5)
     en.add_argument("--first-seed", type=int, default=1)
     en.add_argument("--set", action="append", metavar="KEY.PATH=VALUE")
     en.add_argument("--out", default=Path("out/ensemble"), type=Path)
+    en.add_argument("--jobs", type=int, default=2, help="engine runs at a time (default 2)")
     en.add_argument("--quiet", action="store_true")
     en.set_defaults(func=cmd_ensemble)
+    sw = sub.add_parser("sweep", help="a grid of settings on Dask: run time against error, Pareto plot, recommended settings")
+    sw.add_argument("case")
+    sw.add_argument("--grid", action="append", metavar="AXIS=V1,V2,...",
+                    help="a grid axis: dt_factor, damping, skin, I (inertial number), N (sample count), seed, "
+                         "or any --set key path (repeatable; default: the case's bundled grid)")
+    sw.add_argument("--set", action="append", metavar="KEY.PATH=VALUE", help="override for every run")
+    sw.add_argument("--engine", choices=(*ENGINES, "both"), default="ref")
+    sw.add_argument("--out", default=Path("out/sweep"), type=Path, help="runs, packings and summary (default: out/sweep)")
+    sw.add_argument("--report", type=Path, help="where the sweep/ folder (Pareto plot, sweep.md) goes (default: --out)")
+    sw.add_argument("--window", type=float, help="compared abscissa range, e.g. 0.01 = 1 %% axial strain")
+    sw.add_argument("--scheduler", metavar="ADDRESS", help="a Dask scheduler (default: a local cluster, one worker per core)")
+    sw.add_argument("--workers", type=int, help="local cluster size (default: the number of cores)")
+    sw.add_argument("--quiet", action="store_true")
+    sw.set_defaults(func=cmd_sweep)
+    st = sub.add_parser("stability", help="sweep the time-step factor past critical; the factor where each engine goes unstable")
+    st.add_argument("case")
+    st.add_argument("--factors", required=True, metavar="F1,F2,...", help="numerics.dt_factor values")
+    st.add_argument("--set", action="append", metavar="KEY.PATH=VALUE")
+    st.add_argument("--engine", choices=(*ENGINES, "both"), default="both")
+    st.add_argument("--out", default=Path("out/stability"), type=Path)
+    st.add_argument("--report", type=Path)
+    st.add_argument("--scheduler", metavar="ADDRESS")
+    st.add_argument("--workers", type=int)
+    st.add_argument("--quiet", action="store_true")
+    st.set_defaults(func=cmd_stability)
+    ca = sub.add_parser("calibrate", help="contact parameters from triaxial targets (the seed's Section 5, docs/calibration.md)")
+    cas = ca.add_subparsers(dest="action", required=True)
+    cs = cas.add_parser("study", help="sensitivity families of the seed's Fig. 7-10, ensemble means per point")
+    cs.add_argument("case")
+    cs.add_argument("--param", action="append", metavar="NAME=V1,V2,...",
+                    help="a family: young, stiffness_ratio, friction_deg, alpha_kr, eta_roll (default: all five)")
+    cs.add_argument("--seeds", type=int, default=3)
+    cs.add_argument("--first-seed", type=int, default=1)
+    cs.add_argument("--set", action="append", metavar="KEY.PATH=VALUE", help="override for every run")
+    cs.add_argument("--engine", choices=(*ENGINES, "both"), default="both")
+    cs.add_argument("--out", default=Path("out/calibration"), type=Path)
+    cs.add_argument("--report", type=Path, help="where the calibration/ folder goes (default: --out)")
+    cs.add_argument("--scheduler", metavar="ADDRESS")
+    cs.add_argument("--workers", type=int)
+    cs.set_defaults(func=cmd_calibrate)
+    cf = cas.add_parser("fit", help="contact parameters from macroscopic targets, in the seed's order")
+    cf.add_argument("targets", type=Path, help="a targets TOML file (docs/calibration.md)")
+    cf.add_argument("--engine", choices=("ref", "yade"), default="ref")
+    cf.add_argument("--check-yade", action="store_true", help="rerun the final parameters on YADE against the tolerances")
+    cf.add_argument("--out", default=Path("out/calibration-fit"), type=Path)
+    cf.add_argument("--report", type=Path, help="where the calibration/ folder goes (default: --out)")
+    cf.add_argument("--scheduler", metavar="ADDRESS")
+    cf.add_argument("--workers", type=int)
+    cf.set_defaults(func=cmd_calibrate)
+    be = sub.add_parser("bench", help="throughput and memory of refdem beside yade -j1 on dense triaxial samples")
+    be.add_argument("--sizes", default="1000,4000,16000", help="comma-separated numbers of spheres")
+    be.add_argument("--steps", type=int, default=200, help="timed loading steps per engine and size")
+    be.add_argument("--out", default="reports/latest", type=Path, help="writes OUT/bench/")
+    be.add_argument("--cache", type=Path, default=None, help="packing cache (default OUT/bench/packings)")
+    be.add_argument("--no-yade", action="store_true", help="refdem only")
+    be.add_argument("--no-colliders", action="store_true", help="skip the collider comparison")
+    be.add_argument("--quiet", action="store_true")
+    be.set_defaults(func=cmd_bench)
     v = sub.add_parser("vtk", help="ParaView files (.vtu per record, .pvd series, walls) from a results file")
     v.add_argument("results", type=Path)
     v.add_argument("directory", type=Path)

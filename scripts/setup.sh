@@ -22,6 +22,12 @@ if ! command -v yade >/dev/null 2>&1; then
   apt_install yade || echo "setup: WARNING: could not install yade; tests that need it will be skipped" >&2
 fi
 
+# headless Chromium for the browser test of the report (tests/test_html_report.py skips without it)
+if ! command -v chromium >/dev/null 2>&1 || ! command -v chromedriver >/dev/null 2>&1; then
+  echo "setup: installing chromium and chromium-driver" >&2
+  apt_install chromium chromium-driver || echo "setup: WARNING: could not install chromium; the browser test will be skipped" >&2
+fi
+
 if [ ! -x .venv/bin/python ]; then
   "$PYTHON" -m venv .venv
 fi

@@ -33,10 +33,34 @@ def test_same_distribution_passes_and_a_shifted_one_fails():
     assert not any(v["passed"] for v in shifted.values())
 
 
-def test_judge_is_relative_to_the_yade_noise():
-    from validation.ensemble import Summary
+def test_judge_is_a_welch_test_against_the_pooled_yade_scatter():
+    from scipy import stats
 
-    a, b, c = Summary(10.0, 0.5, 5), Summary(11.0, 0.5, 5), Summary(10.8, 0.5, 5)
-    r = judge(a, b, c)
-    assert r["noise_floor"] == pytest.approx(0.2 + 1.0) and r["passed"]
-    assert not judge(Summary(12.5, 0.5, 5), b, c)["passed"]
+    from validation.ensemble import ALPHA, Summary
+
+    ref, yade, yade_b = Summary(10.0, 0.0, 5, 1.0), Summary(11.0, 0.0, 5, 1.0), Summary(10.8, 0.0, 5, 2.0)
+    r = judge(ref, yade, yade_b)
+    s2 = (4 * 1.0 + 4 * 4.0) / 8  # pooled YADE variance
+    a, b = 1.0 / 5, s2 / 5
+    dof = (a + b) ** 2 / (a**2 / 4 + b**2 / 8)
+    assert r["noise_floor"] == pytest.approx(stats.t.ppf(1 - ALPHA / 2, dof) * np.sqrt(a + b))
+    assert r["passed"] and r["difference"] == pytest.approx(1.0)
+    assert r["yade_difference"] == pytest.approx(0.2)
+    assert not judge(Summary(16.0, 0.0, 5, 1.0), yade, yade_b)["passed"]
+
+
+def test_ensemble_rule_catches_a_shift_of_the_mean_and_passes_chance():
+    """Synthetic ensembles of 5 (the bundled size) with a 4 % scatter between packings, about that
+    of the bundled dense sample's peak q: chance passes, a 15 % shift fails, 10 % mostly."""
+    rng = np.random.default_rng(7)
+
+    def ensemble(mean):
+        return summarize(rng.normal(mean, 0.04 * 16700, 5))
+
+    same = shift10 = shift15 = 0
+    for _ in range(200):
+        yade, yade_b = ensemble(16700), ensemble(16700)
+        same += judge(ensemble(16700), yade, yade_b)["passed"]
+        shift10 += not judge(ensemble(1.10 * 16700), yade, yade_b)["passed"]
+        shift15 += not judge(ensemble(1.15 * 16700), yade, yade_b)["passed"]
+    assert same >= 190 and shift15 >= 190 and shift10 >= 120, (same, shift10, shift15)

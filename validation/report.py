@@ -1,193 +1,416 @@
-"""The main job: every bundled case on each engine, then ``report.md`` and ``index.html``.
+"""The main job: every bundled case on both engines, then ``report.md``, ``index.html``, ``report.json``.
 
-Per case: status, steps and run time of each engine; the worst record-by-record relative
-difference refdem vs YADE (positions ... torques); the error against the analytic solution where
-the case poses one (:func:`validation.analytic.reference_for`); a plot of the energy terms.
+Per case: status, steps, run time and steps/s of each engine, engine versions, case hash and seed;
+the checks of :mod:`validation.compare` (elementary cases: record by record and against the
+analytic answer; laboratory tests: the shared-state window, and the curve metrics — judged by
+ensembles where :data:`validation.tolerances.ENSEMBLES` asks for them, shown otherwise); curves with
+ensemble bands, energies, the biaxial sample's force chains, a view of the 3D samples, ParaView
+files. A summary at the top says what passed and what failed, by how much; the bench and sweep
+pages (``<out>/bench/``, ``<out>/sweep/``) are linked when present.
+
+Runs go through :mod:`validation.runner` (``jobs`` processes, results cached per file), so a
+second report reruns only what changed. Budget on 2 cores (see README): the full report is the
+sum of its runs divided by two plus a little; ``report.json`` records every run's wall time.
+
+Every number printed comes from a results file named in ``report.json`` (tests/test_report.py
+recomputes them).
 """
 from __future__ import annotations
 
 import html
+import json
 import shutil
+import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+from demval.case import list_bundled_cases, load_case
+from demval.results import read_results
+from validation import compare, plots
+from validation import tolerances as tol
+from validation.metrics import metric_table, metrics, unit_of
+from validation.runner import Outcome, Task, case_tasks, run_tasks
 
-from demval.case import list_bundled_cases, load_case  # noqa: E402
-from demval.engines import resolve_case, run_engine  # noqa: E402
-from demval.results import read_results  # noqa: E402
-from validation.analytic import reference_for  # noqa: E402
-
-QUANTITIES = ("pos", "vel", "angvel", "force", "torque")
-AGREEMENT_TOL = 1e-9  # elementary cases, every body quantity (tests/crossengine)
-LAB_AGREEMENT_TOL = 1e-6  # q in the shared-state window of laboratory tests (tests/lab)
-ANALYTIC_TOL = {"head-on impact": 2e-3, "oblique impact in gross sliding": 1e-3, "sphere on an incline": 1e-3}
+LAB_KINDS = ("triaxial", "biaxial", "shear")
+#: about this many VTK snapshots per run when bodies are recorded (small samples)
+VTK_RECORDS = 20
 
 
-def engine_difference(ref, yade) -> float | None:
-    """max over quantities of max|ref - yade| / max|yade| (bodies recorded by both), else None."""
-    if not ref.bodies or not yade.bodies or ref.bodies["pos"].shape != yade.bodies["pos"].shape:
-        return None
-    worst = 0.0
-    for q in QUANTITIES:
-        a, b = ref.bodies[q], yade.bodies[q]
-        scale = np.max(np.abs(b))
-        worst = max(worst, float(np.max(np.abs(a - b)) / scale) if scale > 0 else float(np.max(np.abs(a))))
-    return worst
+@dataclass(frozen=True)
+class CasePlan:
+    """One case of the report: a bundled name (or path), ``overrides`` (``--set`` style), the
+    ensemble size ``seeds`` (1: the case's own seed only) and the label it is shown under."""
+
+    name: str
+    overrides: tuple[str, ...] = ()
+    seeds: int = 1
+    label: str | None = None
+
+    @property
+    def title(self) -> str:
+        return self.label or Path(self.name).stem
 
 
-#: strain window in which the engines are compared record by record in laboratory tests (chaos
-#: beyond it, see tests/lab/test_shared_state.py)
-LAB_WINDOW = 0.001
+def default_plan() -> list[CasePlan]:
+    """Every bundled case, with the ensemble sizes of :data:`validation.tolerances.ENSEMBLES`."""
+    return [CasePlan(n, seeds=tol.ENSEMBLES.get(n, 1)) for n in list_bundled_cases()]
 
 
-def lab_difference(ref, yade) -> float | None:
-    """max |q_ref - q_yade| / max |q_yade| over the records both engines took at the same step with
-    0 < axial strain <= LAB_WINDOW; None when there is no such record (then nothing was compared)."""
-    if "q" not in ref.series or "q" not in yade.series:
-        return None
-    a = ref.series.set_index("step")
-    b = yade.series.set_index("step")
-    steps = a.index.intersection(b.index)
-    steps = [k for k in steps if k > 0 and a.at[k, "strain_axial"] <= LAB_WINDOW]
-    if not steps:
-        return None
-    qa, qb = a.loc[steps, "q"].to_numpy(), b.loc[steps, "q"].to_numpy()
-    return float(np.max(np.abs(qa - qb)) / max(np.max(np.abs(qb)), 1e-300))
+def fmt(x) -> str:
+    """How every number is printed (tests/test_report.py parses it back)."""
+    if x is None:
+        return "–"
+    if isinstance(x, (int, np.integer)):
+        return str(int(x))
+    x = float(x)
+    return "nan" if not np.isfinite(x) else f"{x:.6g}"
 
 
-def lab_metrics(res) -> dict:
-    s = res.series
-    k = int(np.argmax(s["q"].to_numpy()))
-    return dict(peak_q=float(s["q"].iloc[k]), strain_at_peak=float(s["strain_axial"].iloc[k]),
-                final_strain_vol=float(s["strain_vol"].iloc[-1]), final_q=float(s["q"].iloc[-1]))
+# --- running ------------------------------------------------------------------------------------
+def plan_tasks(plan, runs: Path, engines) -> dict[CasePlan, list[Task]]:
+    out = {}
+    for p in plan:
+        case = load_case(p.name, list(p.overrides))
+        seeds = [case.seed + i for i in range(p.seeds)]
+        noise = [s + tol.NOISE_SEED_OFFSET for s in seeds] if p.seeds > 1 else []
+        out[p] = case_tasks(p.name, runs / p.title, overrides=p.overrides, seeds=seeds, engines=engines, noise_seeds=noise,
+                            packing=case.kind in LAB_KINDS)
+    return out
 
 
-def plot_lab(results: dict, path: Path) -> None:
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
-    for engine, res in results.items():
-        s = res.series
-        style = "-" if engine == "ref" else "--"
-        a1.plot(100 * s["strain_axial"], s["q"], style, label=engine)
-        a2.plot(100 * s["strain_axial"], 100 * s["strain_vol"], style, label=engine)
-    a1.set_xlabel("axial strain [%]"), a1.set_ylabel("q [Pa]")
-    a2.set_xlabel("axial strain [%]"), a2.set_ylabel("volumetric strain [%] (contraction +)")
-    a1.legend(), a2.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _rel(path: Path, out: Path) -> str:
+    return Path(path).resolve().relative_to(out.resolve()).as_posix()
 
 
-def plot_energies(results: dict, path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    for engine, res in results.items():
-        s = res.series
-        style = "-" if engine == "ref" else "--"
-        for key in ("kinetic_energy", "elastic_energy_normal", "friction_dissipation"):
-            ax.plot(s["time"], s[key], style, label=f"{key} ({engine})")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("energy [J]")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+# --- one case -----------------------------------------------------------------------------------
+def assemble(p: CasePlan, tasks: list[Task], done: dict[Task, Outcome], out: Path, img: Path) -> dict:
+    """The report row of one case: runs, checks, metrics, pictures, VTK links."""
+    case = load_case(p.name, list(p.overrides))
+    seed0 = case.seed
+    row = dict(label=p.title, name=case.name, kind=case.kind, description=case.description, seed=seed0,
+               sha=case.sha256(), seeds=p.seeds, engines={}, checks=[], errors=[], plots=[], vtk={},
+               metrics={}, sources={})
+    members: dict[str, list] = {}
+    noise = {s + tol.NOISE_SEED_OFFSET for s in range(seed0, seed0 + p.seeds)} if p.seeds > 1 else set()
+    for t in tasks:
+        o = done[t]
+        if o.error:
+            row["errors"].append(f"{t.label}: {o.error}")
+            continue
+        if t.engine == "prepare":
+            continue
+        label = "yade_b" if t.seed in noise else t.engine
+        res = read_results(o.path)
+        members.setdefault(label, []).append(res)
+        if t.seed == seed0:
+            a = res.attrs
+            wall = float(a["wall_time_s"])
+            row["engines"][t.engine] = dict(status=a["status"], steps=int(a["steps"]), wall=wall,
+                                            steps_per_s=int(a["steps"]) / max(wall, 1e-9),
+                                            version=str(a["engine_version"]), message=str(a["message"]),
+                                            cached=o.cached, file=_rel(o.path, out))
+            row["sources"][t.engine] = _rel(o.path, out)
+    primary = {e: members[e][0] for e in ("ref", "yade") if e in members}
+    if not primary:
+        return row
+    row["checks"] += compare.status(primary)
+    both = {"ref", "yade"} <= set(primary)
+    if case.kind in LAB_KINDS:
+        _lab(row, case, p, members, primary, both, img)
+    else:
+        if both:
+            row["checks"] += compare.exact(primary["ref"], primary["yade"])
+        row["checks"] += compare.analytic(case, primary)
+        png = plots.plot_energies(primary, img / f"{p.title}-energy.png", f"{p.title}: energies")
+        row["plots"].append(("energies", _rel(png, out)))
+    return row
 
 
-def build_report(out: Path, engines=("ref", "yade"), progress: bool = True) -> Path:
+def _lab(row, case, p, members, primary, both, img) -> None:
+    kind = case.kind
+    out = img.parent
+    if both:
+        row["checks"] += compare.window(primary["ref"], primary["yade"], kind)
+    row["metrics"] = {e: metrics(r, kind) for e, r in primary.items()}
+    ensemble = p.seeds > 1 and both and all(len(members.get(e, ())) >= 2 for e in ("ref", "yade", "yade_b"))
+    if ensemble:
+        per = {e: [metrics(r, kind) for r in members[e]] for e in ("ref", "yade", "yade_b")}
+        row["ensemble_members"] = {e: [_rel(r.path, out) for r in members[e]] for e in per}
+        row["checks"] += compare.ensemble_checks(kind, per)
+    elif p.seeds > 1:
+        row["errors"].append("ensemble incomplete: fewer than two good runs per engine")
+    else:
+        row["checks"] += compare.single_metrics(kind, row["metrics"])
+    curves = {e: members[e] for e in ("ref", "yade", "yade_b") if e in members} if ensemble else \
+        {e: [r] for e, r in primary.items()}
+    png = plots.plot_curves(kind, curves, img / f"{p.title}-curves.png", f"{p.title}")
+    row["plots"].append(("curves", _rel(png, out)))
+    finals = {e: r.final for e, r in primary.items() if r.final}
+    if finals:
+        if kind == "biaxial":
+            png = plots.plot_force_chains(finals, img / f"{p.title}-force-chains.png",
+                                          f"{p.title}: force chains at the end (width ∝ |Fn|, red compression, blue tension)")
+            row["plots"].append(("force chains", _rel(png, out)))
+        else:
+            view = dict(elevation=10.0, azimuth=0.0) if kind == "shear" else {}  # shear: along z, onto the x-y plane
+            png = plots.plot_sample_view(finals, img / f"{p.title}-sample.png", f"{p.title}: the sample at the end", **view)
+            row["plots"].append(("sample", _rel(png, out)))
+    from validation.vtk import write_series
+
+    for e, r in primary.items():
+        pvd = write_series(r, out / "vtk" / p.title / e, every=max(1, len(r.series) // VTK_RECORDS))
+        row["vtk"][e] = {name: _rel(pvd.parent / name, out) for name in ("spheres.pvd", "final.vtu", "walls.vtu")
+                         if (pvd.parent / name).exists()}
+
+
+def verdict(row) -> bool:
+    """Pass: no error, every judged check passes, and something was compared between engines
+    when both ran (status alone is not a pass)."""
+    if row["errors"] or not row["engines"]:
+        return False
+    judged = [c for c in row["checks"] if c.passed is not None]
+    compared = [c for c in judged if c.kind != "status"]
+    if len(row["engines"]) > 1 and not compared:
+        return False
+    return all(c.passed for c in judged)
+
+
+# --- the whole report -----------------------------------------------------------------------------
+def build_report(out: Path, plan=None, engines=("ref", "yade"), *, jobs: int = 2, progress: bool = True,
+                 fresh: bool = False) -> Path:
+    """Run the plan (default: every bundled case) and write the report; -> ``out/index.html``."""
+    t0 = time.perf_counter()
     out = Path(out)
-    runs = out / "runs"
+    out.mkdir(parents=True, exist_ok=True)
+    runs, img = out / "runs", out / "img"
+    img.mkdir(exist_ok=True)
     engines = tuple(engines)
     notes = []
     if "yade" in engines and shutil.which("yade") is None:
         engines = tuple(e for e in engines if e != "yade")
         notes.append("yade is not installed (apt-get install -y yade): refdem only.")
-    rows = []
-    names = list_bundled_cases()
-    for name in tqdm(names, desc="cases", disable=not progress):
-        case = load_case(name)
-        resolved = resolve_case(case, runs, progress=progress)
-        results = {e: read_results(run_engine(e, resolved, runs, progress=progress)) for e in engines}
-        row = dict(name=name, kind=case.kind, sha=case.sha256()[:12], seed=case.seed, engines={})
-        for e, res in results.items():
-            a = res.attrs
-            row["engines"][e] = dict(status=a["status"], steps=int(a["steps"]), wall=float(a["wall_time_s"]),
-                                     version=a["engine_version"], message=a["message"])
-        both = {"ref", "yade"} <= set(results)
-        lab = "q" in results["ref"].series
-        compare = lab_difference if lab else engine_difference
-        row["difference"] = compare(results["ref"], results["yade"]) if both else None
-        row["metrics"] = {e: lab_metrics(r) for e, r in results.items()} if lab else {}
-        ref = reference_for(case)
-        row["analytic"] = {}
-        if ref is not None:
-            row["reference"] = ref[0]
-            for e, res in results.items():
-                try:
-                    row["analytic"][e] = max(ref[1](case, res).values())
-                except (ValueError, KeyError) as exc:
-                    row["analytic"][e] = f"not measurable: {exc}"
-        png = out / "img" / f"{name}-{'curves' if lab else 'energy'}.png"
-        png.parent.mkdir(parents=True, exist_ok=True)
-        (plot_lab if lab else plot_energies)(results, png)
-        row["plot"] = png.relative_to(out).as_posix()
-        rows.append(row)
-    return write_report(out, rows, engines, notes)
+    plan = list(plan or default_plan())
+    if fresh and runs.exists():
+        shutil.rmtree(runs)
+    by_case = plan_tasks(plan, runs, engines)
+    done = run_tasks([t for ts in by_case.values() for t in ts], jobs=jobs, progress=progress)
+    rows = [assemble(p, ts, done, out, img) for p, ts in by_case.items()]
+    budget = dict(jobs=jobs, wall_s=time.perf_counter() - t0, runs=sum(t.engine != "prepare" for t in done),
+                  cached=sum(o.cached for o in done.values()),
+                  run_s={e: sum(o.wall_s for t, o in done.items() if t.engine == e) for e in ("prepare", "ref", "yade")},
+                  cpu_s={e: sum(o.cpu_s for t, o in done.items() if t.engine == e) for e in ("prepare", "ref", "yade")})
+    return write_report(out, rows, engines, notes, budget, done)
 
 
-def _verdict(row) -> bool:
-    ok = all(v["status"] == "ok" for v in row["engines"].values())
-    if row["difference"] is not None:
-        ok &= row["difference"] <= (LAB_AGREEMENT_TOL if row["metrics"] else AGREEMENT_TOL)
-    elif len(row["engines"]) > 1:
-        ok = False  # both engines ran but nothing could be compared: not a pass
-    tol = ANALYTIC_TOL.get(row.get("reference", ""), None)
-    for err in row["analytic"].values():
-        ok &= isinstance(err, float) and tol is not None and err <= tol
-    return bool(ok)
-
-
-def write_report(out: Path, rows, engines, notes) -> Path:
-    passed = sum(_verdict(r) for r in rows)
-    lines = ["# demval report", "", f"**{passed} of {len(rows)} cases pass** (engines: {', '.join(engines)}; "
-             f"agreement tolerance {AGREEMENT_TOL:g} relative, laboratory window {LAB_AGREEMENT_TOL:g}).", ""]
-    lines += [f"- {n}" for n in notes]
-    lines += ["", "| case | verdict | engine | status | steps | wall [s] | steps/s | ref vs yade | analytic error |",
-              "|---|---|---|---|---|---|---|---|---|"]
+def _summary(rows):
+    passed = [r for r in rows if verdict(r)]
+    failed = []
     for r in rows:
-        for e, v in r["engines"].items():
-            diff = "not compared" if r["difference"] is None else f"{r['difference']:.2e}"
-            an = r["analytic"].get(e, "")
-            an = f"{an:.2e} ({r['reference']})" if isinstance(an, float) else an
-            lines.append(f"| {r['name']} | {'pass' if _verdict(r) else 'FAIL'} | {e} {v['version']} | {v['status']} | "
-                         f"{v['steps']} | {v['wall']:.2f} | {v['steps'] / max(v['wall'], 1e-9):.0f} | {diff} | {an} |")
-    lab_rows = [r for r in rows if r["metrics"]]
-    if lab_rows:
-        lines += ["", f"Laboratory tests (ref vs yade above: q over the first {100 * LAB_WINDOW:g} % of axial strain):", "",
-                  "| case | engine | peak q [Pa] | strain at peak | final q [Pa] | final strain_vol |", "|---|---|---|---|---|---|"]
-        for r in lab_rows:
-            for e, m in r["metrics"].items():
-                lines.append(f"| {r['name']} | {e} | {m['peak_q']:.4g} | {m['strain_at_peak']:.4f} | {m['final_q']:.4g} | {m['final_strain_vol']:.4f} |")
-    lines += ["", "Case hashes: " + ", ".join(f"{r['name']} {r['sha']}" for r in rows), ""]
-    lines += [f"![{r['name']}]({r['plot']})" for r in rows]
-    md = out / "report.md"
-    out.mkdir(parents=True, exist_ok=True)
-    md.write_text("\n".join(lines) + "\n")
-    body = [f"<h1>demval report</h1><p id='summary'><b>{passed} of {len(rows)} cases pass</b></p>"]
-    body += [f"<p>{html.escape(n)}</p>" for n in notes]
-    body.append("<table border=1 cellpadding=4><tr><th>case</th><th>verdict</th><th>engine</th><th>status</th>"
-                "<th>steps</th><th>wall [s]</th><th>ref vs yade</th><th>analytic error</th></tr>")
-    for r in rows:
-        for e, v in r["engines"].items():
-            diff = "" if r["difference"] is None else f"{r['difference']:.2e}"
-            an = r["analytic"].get(e, "")
-            an = f"{an:.2e}" if isinstance(an, float) else html.escape(str(an))
-            body.append(f"<tr><td>{html.escape(r['name'])}</td><td>{'pass' if _verdict(r) else 'FAIL'}</td><td>{e}</td>"
-                        f"<td>{v['status']}</td><td>{v['steps']}</td><td>{v['wall']:.2f}</td><td>{diff}</td><td>{an}</td></tr>")
-    body.append("</table>")
-    body += [f"<h2>{html.escape(r['name'])}</h2><img src='{r['plot']}' alt='{html.escape(r['name'])} energies'>" for r in rows]
-    (out / "index.html").write_text("<!doctype html><meta charset='utf-8'><title>demval report</title>" + "\n".join(body))
+        for e in r["errors"]:
+            failed.append((r["label"], "error", e, None, None))
+        for c in r["checks"]:
+            if c.passed is False:
+                failed.append((r["label"], f"{c.kind}: {c.name}", c.detail, c.value, c.tolerance))
+        if not verdict(r) and not r["errors"] and all(c.passed is not False for c in r["checks"]):
+            failed.append((r["label"], "nothing compared", "both engines ran but no check compared them", None, None))
+    closest = sorted(((c.margin, r["label"], c) for r in rows for c in r["checks"]
+                      if c.passed and c.margin is not None), key=lambda x: -x[0])[:5]
+    return passed, failed, closest
+
+
+def _extras(out: Path):
+    """Pages of ``demval bench``, ``demval sweep`` and ``demval calibrate`` written into the report directory."""
+    extras = []
+    for name, title in (("bench", "Throughput (demval bench)"), ("sweep", "Run time against error (demval sweep)"),
+                        ("calibration", "Calibration (demval calibrate)")):
+        d = out / name
+        if d.is_dir():
+            pages = sorted(d.glob("*.md")) + sorted(d.glob("*.html"))
+            pngs = sorted(d.glob("*.png"))
+            if pages or pngs:
+                extras.append((title, [_rel(x, out) for x in pages], [_rel(x, out) for x in pngs]))
+    return extras
+
+
+def _check_dict(c: compare.Check) -> dict:
+    d = asdict(c)
+    d["values"] = json.loads(json.dumps(d["values"], default=float))
+    return d
+
+
+def write_report(out: Path, rows, engines, notes, budget, done) -> Path:
+    passed, failed, closest = _summary(rows)
+    extras = _extras(out)
+    data = dict(engines=list(engines), notes=notes, budget=budget, passed=len(passed), cases=len(rows),
+                rows=[{**{k: v for k, v in r.items() if k != "checks"}, "checks": [_check_dict(c) for c in r["checks"]],
+                       "verdict": verdict(r)} for r in rows],
+                runs=[dict(task=t.label, engine=t.engine, seed=t.seed, wall_s=o.wall_s, cpu_s=o.cpu_s, cached=o.cached,
+                           file=_rel(o.path, out) if o.path else None, error=o.error) for t, o in done.items()])
+    (out / "report.json").write_text(json.dumps(data, indent=1, default=float))
+    (out / "report.md").write_text(markdown(rows, engines, notes, budget, passed, failed, closest, extras))
+    (out / "index.html").write_text(to_html(rows, engines, notes, budget, passed, failed, closest, extras))
     return out / "index.html"
+
+
+ENSEMBLE_CAPTION = ("Metrics, mean ± 95 % half-width over the packings (validation/metrics.py). Tolerance: the "
+                    "difference of means chance gives, t·se with the scatter between packings that two YADE "
+                    f"ensembles measure (Welch test at {tol.ENSEMBLE_ALPHA:g}, validation/ensemble.py):")
+SINGLE_CAPTION = ("Metrics of the case's packing (validation/metrics.py); one packing per engine is not judged: past "
+                  "the shared-state window the engines diverge by chaos, only ensembles can judge them:")
+
+
+def _metric_rows(r):
+    """(metric label, unit, refdem, yade, difference, tolerance, verdict) of a laboratory case."""
+    kind = r["kind"]
+    if kind not in LAB_KINDS:
+        return []
+    units = {m.name: unit_of(m, kind) for m in metric_table(kind)}
+    out = []
+    for c in r["checks"]:
+        if c.kind not in ("metric", "ensemble"):
+            continue
+        if c.kind == "ensemble":
+            val = {e: (f"{fmt(v[0])} ± {fmt(v[1])}" if np.isfinite(v[1]) else fmt(v[0])) for e, v in c.values.items()}
+            tolerance = fmt(c.tolerance)
+        else:
+            val = {e: fmt(v) for e, v in c.values.items()}
+            tolerance = "–"
+        verdict_ = "not judged" if c.passed is None else ("pass" if c.passed else "FAIL")
+        out.append((c.name, units[c.name], val.get("ref", "–"), val.get("yade", "–"), fmt(c.value), tolerance, verdict_,
+                    val.get("yade_b")))
+    return out
+
+
+def _seeds(r) -> str:
+    if r["seeds"] == 1:
+        return str(r["seed"])
+    return f"{r['seed']} .. {r['seed'] + r['seeds'] - 1} (+ noise ensemble)"
+
+
+def _ensemble_note(r) -> str:
+    n = r["seeds"]
+    return "" if n == 1 else f" (ensemble of {n} packings per engine + {n} for the YADE noise floor)"
+
+
+def markdown(rows, engines, notes, budget, passed, failed, closest, extras) -> str:
+    L = ["# demval report", "",
+         f"**{len(passed)} of {len(rows)} cases pass** (engines: {', '.join(engines)}). "
+         f"Report built in {budget['wall_s']:.0f} s with {budget['jobs']} parallel runs "
+         f"({budget['runs']} runs, {budget['cached']} from the cache).", ""]
+    L += [f"- {n}" for n in notes]
+    if failed:
+        L += ["", "## What failed", "", "| case | check | value | tolerance | value / tolerance | detail |", "|---|---|---|---|---|---|"]
+        for label, name, detail, v, t in failed:
+            ratio = fmt(v / t) if v is not None and t else "–"
+            L.append(f"| {label} | {name} | {fmt(v)} | {fmt(t)} | {ratio} | {detail} |")
+    else:
+        L += ["", "Nothing failed."]
+    if closest:
+        L += ["", "Closest passes (value / tolerance): " + ", ".join(f"{lab} {c.kind} {c.name} {fmt(m)}" for m, lab, c in closest)]
+    L += ["", "## Cases", "", "| case | kind | verdict | seeds | case hash |", "|---|---|---|---|---|"]
+    L += [f"| [{r['label']}](#{r['label']}) | {r['kind']} | {'pass' if verdict(r) else 'FAIL'} | "
+          f"{_seeds(r)} | {r['sha'][:12]} |"
+          for r in rows]
+    for title, pages, pngs in extras:
+        L += ["", f"## {title}", ""] + [f"- [{x}]({x})" for x in pages] + [f"![{title}]({x})" for x in pngs]
+    for r in rows:
+        L += ["", f"## {r['label']}", "", f"<a id='{r['label']}'></a>", "",
+              (r["description"].splitlines()[0] if r["description"] else ""), "",
+              f"kind {r['kind']}, seed {r['seed']}, case hash {r['sha'][:12]}, verdict **{'pass' if verdict(r) else 'FAIL'}**", ""]
+        L += [f"- error: {e}" for e in r["errors"]]
+        if r["engines"]:
+            L += ["| engine | version | status | steps | wall [s] | steps/s | results file |", "|---|---|---|---|---|---|---|"]
+            for e, v in r["engines"].items():
+                L.append(f"| {e} | {v['version']} | {v['status']} | {v['steps']} | {v['wall']:.2f} | {v['steps_per_s']:.0f} | "
+                         f"[{v['file']}]({v['file']}){' (cached)' if v['cached'] else ''} |")
+        checks = [c for c in r["checks"] if c.kind not in ("metric", "ensemble")]
+        if checks:
+            L += ["", "| check | value | tolerance | verdict | detail |", "|---|---|---|---|---|"]
+            for c in checks:
+                L.append(f"| {c.kind}: {c.name} | {fmt(c.value)} | {fmt(c.tolerance)} | "
+                         f"{'–' if c.passed is None else ('pass' if c.passed else 'FAIL')} | {c.detail} |")
+        mrows = _metric_rows(r)
+        if mrows:
+            ens = any(c.kind == "ensemble" for c in r["checks"])
+            head = "| metric | unit | refdem | YADE | difference | tolerance | verdict |"
+            L += ["", (ENSEMBLE_CAPTION if ens else SINGLE_CAPTION), "", head, "|---|---|---|---|---|---|---|"]
+            L += [f"| {m} | {u} | {a} | {b} | {d} | {t} | {v} |" for m, u, a, b, d, t, v, _ in mrows]
+        if r["vtk"]:
+            L += ["", "ParaView: " + ", ".join(f"[{e} {Path(f).name}]({f})" for e, files in r["vtk"].items() for f in files.values())]
+        L += [""] + [f"![{r['label']} {what}]({png})" for what, png in r["plots"]]
+    L += ["", "## Budget", "", f"Wall time {budget['wall_s']:.0f} s on {budget['jobs']} processes; run time summed per kind of run: "
+          + ", ".join(f"{k} {v:.0f} s" for k, v in budget["run_s"].items()) + "; CPU time: "
+          + ", ".join(f"{k} {v:.0f} s" for k, v in budget["cpu_s"].items()) + ".", ""]
+    return "\n".join(L) + "\n"
+
+
+CSS = """body{font-family:sans-serif;max-width:1150px;margin:1em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;margin:.5em 0;font-size:13px}td,th{border:1px solid #bbb;padding:3px 6px;text-align:left}
+th{background:#eee}.pass{color:#0a0;font-weight:bold}.FAIL{color:#c00;font-weight:bold}img{max-width:100%;display:block;margin:.5em 0}
+#summary{font-size:18px;padding:.5em;border:2px solid #888;background:#f6f6f6}"""
+
+
+def _tag(v: str) -> str:
+    return f"<span class='{v}'>{v}</span>" if v in ("pass", "FAIL") else html.escape(v)
+
+
+def _table(head, rows) -> str:
+    h = "".join(f"<th>{html.escape(x)}</th>" for x in head)
+    body = "".join("<tr>" + "".join(f"<td>{x}</td>" for x in row) + "</tr>" for row in rows)
+    return f"<table><tr>{h}</tr>{body}</table>"
+
+
+def to_html(rows, engines, notes, budget, passed, failed, closest, extras) -> str:
+    e = html.escape
+    B = [f"<h1>demval report</h1><div id='summary'><b>{len(passed)} of {len(rows)} cases pass</b> "
+         f"(engines: {e(', '.join(engines))}; built in {budget['wall_s']:.0f} s, {budget['jobs']} parallel runs, "
+         f"{budget['runs']} runs, {budget['cached']} cached)"]
+    if failed:
+        B.append("<p>What failed:</p>" + _table(
+            ("case", "check", "value", "tolerance", "value / tolerance", "detail"),
+            [(f"<a href='#{e(lab)}'>{e(lab)}</a>", e(name), fmt(v), fmt(t), fmt(v / t) if v is not None and t else "–", e(d))
+             for lab, name, d, v, t in failed]))
+    else:
+        B.append("<p>Nothing failed.</p>")
+    if closest:
+        B.append("<p>Closest passes (value / tolerance): " + e(", ".join(f"{lab} {c.kind} {c.name} {fmt(m)}" for m, lab, c in closest)) + "</p>")
+    B.append("</div>")
+    B += [f"<p>{e(n)}</p>" for n in notes]
+    B.append(_table(("case", "kind", "verdict", "seeds", "case hash"),
+                    [(f"<a href='#{e(r['label'])}'>{e(r['label'])}</a>", r["kind"], _tag("pass" if verdict(r) else "FAIL"),
+                      str(r["seeds"]), r["sha"][:12]) for r in rows]))
+    for title, pages, pngs in extras:
+        B.append(f"<h2>{e(title)}</h2>" + "".join(f"<p><a href='{e(x)}'>{e(x)}</a></p>" for x in pages)
+                 + "".join(f"<img src='{e(x)}' alt='{e(title)}'>" for x in pngs))
+    for r in rows:
+        B.append(f"<h2 id='{e(r['label'])}'>{e(r['label'])} — {_tag('pass' if verdict(r) else 'FAIL')}</h2>")
+        B.append(f"<p>{e(r['description'])}</p><p>kind {e(r['kind'])}, seed {r['seed']}"
+                 f"{_ensemble_note(r)}"
+                 f", case hash <code>{r['sha'][:12]}</code></p>")
+        B += [f"<p class='FAIL'>error: {e(x)}</p>" for x in r["errors"]]
+        if r["engines"]:
+            B.append(_table(("engine", "version", "status", "steps", "wall [s]", "steps/s", "results file"),
+                            [(k, e(v["version"]), e(v["status"]), str(v["steps"]), f"{v['wall']:.2f}", f"{v['steps_per_s']:.0f}",
+                              f"<a href='{e(v['file'])}'>{e(v['file'])}</a>{' (cached)' if v['cached'] else ''}")
+                             for k, v in r["engines"].items()]))
+        checks = [c for c in r["checks"] if c.kind not in ("metric", "ensemble")]
+        if checks:
+            B.append(_table(("check", "value", "tolerance", "verdict", "detail"),
+                            [(e(f"{c.kind}: {c.name}"), fmt(c.value), fmt(c.tolerance),
+                              _tag("–" if c.passed is None else ("pass" if c.passed else "FAIL")), e(c.detail)) for c in checks]))
+        mrows = _metric_rows(r)
+        if mrows:
+            ens = any(c.kind == "ensemble" for c in r["checks"])
+            B.append(f"<p>{e(ENSEMBLE_CAPTION if ens else SINGLE_CAPTION)}</p>")
+            B.append(_table(("metric", "unit", "refdem", "YADE", "difference", "tolerance", "verdict"),
+                            [(e(m), e(u), e(a), e(b), d, e(t), _tag(v)) for m, u, a, b, d, t, v, _ in mrows]))
+        if r["vtk"]:
+            B.append("<p>ParaView: " + ", ".join(f"<a href='{e(f)}'>{e(k)} {e(Path(f).name)}</a>"
+                                                for k, files in r["vtk"].items() for f in files.values()) + "</p>")
+        B += [f"<img src='{e(png)}' alt='{e(r['label'])} {e(what)}'>" for what, png in r["plots"]]
+    B.append(f"<h2>Budget</h2><p>Wall time {budget['wall_s']:.0f} s on {budget['jobs']} processes; run time summed: "
+             + e(", ".join(f"{k} {v:.0f} s" for k, v in budget["run_s"].items())) + "</p>")
+    return f"<!doctype html><html><head><meta charset='utf-8'><title>demval report</title><style>{CSS}</style></head><body>" \
+        + "\n".join(B) + "</body></html>\n"

@@ -1,0 +1,78 @@
+"""Every tolerance of the comparisons and the ensemble plan of the bundled cases, in one place.
+
+Each tolerance says why it has its value; tests/test_tolerances_planted.py shows that each one
+catches a planted bug of refdem (tests/planted.py), i.e. that none is too loose to catch anything.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """A relative tolerance ``value`` (|a − b| / scale) and the reason for it."""
+
+    value: float
+    why: str
+
+
+#: exact comparison of elementary cases, record by record, every body quantity (pos ... torque).
+EXACT = Tolerance(1e-9, "both engines evaluate the same formulas in double precision; measured "
+                        "agreement 1e-19..1e-15 over these runs (tests/crossengine): 1e-9 leaves "
+                        "room for a summation order, while ks x1.1 on the sliding sphere moves "
+                        "its state by 6e-2")
+
+#: shared-state window of the laboratory tests (q, εv; T/N and height in shear), records at the
+#: same step in the window.
+WINDOW = Tolerance(1e-6, "acceptance of issue 4; the engines start 1e-13 apart and chaos grows "
+                         "it ~10x per 30-60 steps (tests/lab/test_shared_state.py), so inside the "
+                         "window the difference is round-off (measured 1e-11..1e-13), while "
+                         "ks x1.1 moves q in the window by 8e-5 (biaxial) to >1e-4 (triaxial)")
+
+#: the window, in axial strain (u/h for shear), by kind; measured where the 1e-6 agreement ends
+#: on 120-sphere samples: 0.22 % (triaxial), 0.114 % (biaxial) (tests/lab/test_shared_state.py);
+#: the windows are about half of that.
+WINDOW_STRAIN = {"triaxial": 1e-3, "biaxial": 5e-4, "shear": 2e-3}
+
+#: error against the analytic answer, by the name :func:`validation.analytic.reference_for` gives;
+#: each is a few times the discretisation error measured with the bundled dt (t_c / 1000 or so).
+ANALYTIC = {
+    "head-on impact": Tolerance(2e-3, "duration and peak overlap are found between records of "
+                                      "dt = t_c/1038: interpolation error ~1e-3 (measured "
+                                      "1e-6 undamped); kn x1.1 shifts the duration by 5 %"),
+    "oblique impact in gross sliding": Tolerance(1e-3, "leapfrog error at dt = t_c/1467 is "
+                                                       "1.8e-4; friction +2 deg changes the spin by 11 %"),
+    "sphere on an incline with rolling resistance": Tolerance(1e-3, "measured 7.5e-5 over the bundled "
+                                                                   "0.1 s (both engines), 1.2e-4 over 0.03 s; "
+                                                                   "the moment cap at R/2 is off by ~50 %"),
+    "sphere on an incline": Tolerance(1e-3, "the fitted acceleration's error with records every 10 "
+                                            "steps is ~1e-5 (rolling) .. 1e-4 (sliding)"),
+    "sphere on an incline with rolling resistance": Tolerance(1e-3, "the fitted acceleration's error "
+                                                                    "is 7.5e-5 on both engines (the friction arm is R - un/2, the cap's R); "
+                                                                    "the cap at R/2 moves it by > 10 %"),
+}
+
+#: metrics of regression baselines (``demval check``): the fast subset runs only deterministic
+#: problems (elementary cases; laboratory runs inside the shared-state window), where a run is
+#: reproducible to round-off.
+BASELINE = Tolerance(1e-6, "the subset's runs are deterministic: re-runs agree bit for bit on one "
+                           "machine and to ~1e-12 across NumPy builds (the two engines agree to "
+                           "1e-11 on them); the damping sign flipped moves the damped impact's "
+                           "rebound velocity by >1e-4 of its scale (tests/test_baseline.py)")
+
+#: significance of one ensemble comparison (validation.ensemble.judge, a Welch test against the
+#: scatter two YADE ensembles measure). With ~10 metrics per case and 3 ensemble cases a report
+#: makes ~30 comparisons: at 1 % agreeing engines fail somewhere by chance about one report in four
+#: at worst (the metrics are correlated, so less often); at 5 % most reports would. With 5 packings
+#: and a 4 % scatter, a 15 % shift of a mean is caught 99 % of the time, 10 % 78 %
+#: (tests/test_ensemble.py). Measured scatter between packings of the bundled 300-sphere dense
+#: sample: peak q 16 %, residual q 12 %, E50 10 % (sd): the ensembles resolve shifts of ~40 % there,
+#: gross errors only; finer judgement needs larger samples or more packings.
+ENSEMBLE_ALPHA = 0.01
+
+#: ensemble sizes (number of packings, seeds seed, seed+1, ...) of the bundled cases; the report
+#: also runs a second YADE ensemble (seeds + 1000) as the noise floor (validation/ensemble.py).
+#: Five seeds: issue 4's minimum; the report's budget (<= 20 min on 2 cores) leaves no more.
+ENSEMBLES = {"triaxial-dense": 5, "triaxial-loose": 5, "shear-small": 5}
+#: the second YADE ensemble's seeds start here past the first ensemble's
+NOISE_SEED_OFFSET = 1000
