@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 import refdem.geometry.sphere_sphere
+import refdem.integrator
 import refdem.physics
-import refdem.quaternion
 import refdem.scene
 
 TUTORIAL = Path(__file__).resolve().parents[1] / "docs" / "tutorial.md"
@@ -170,13 +170,13 @@ def _inertia_half(radius, density):
     return m, 1.25 * inertia
 
 
-def _rotation_backwards(phi):
+def _rotation_backwards(ori, angvel, dt):
     """Orientation turned the wrong way (a sign error in the integrator)."""
-    return ORIGINAL_FROM_ROTATION_VECTOR(-np.asarray(phi))
+    return ORIGINAL_ADVANCE_ORIENTATIONS(ori, -np.asarray(angvel), dt)
 
 
 ORIGINAL_SPHERE_MASS_INERTIA = refdem.scene.sphere_mass_inertia
-ORIGINAL_FROM_ROTATION_VECTOR = refdem.quaternion.from_rotation_vector
+ORIGINAL_ADVANCE_ORIENTATIONS = refdem.integrator.advance_orientations
 
 PLANTED = {
     # bug name: (module, attribute, replacement, a string of the block that must fail)
@@ -184,7 +184,7 @@ PLANTED = {
                            'h["shear_force"], Fs'),
     "kn arithmetic mean": (refdem.physics, "harmonic_mean2", _arithmetic_mean, 'h["kn"], kn'),
     "inertia 1/2 m R^2": (refdem.scene, "sphere_mass_inertia", _inertia_half, "b.inertia, [[I1]"),
-    "rotation backwards": (refdem.quaternion, "from_rotation_vector", _rotation_backwards,
+    "rotation backwards": (refdem.integrator, "advance_orientations", _rotation_backwards,
                            "rotation_quaternion(w1_new)"),
 }
 
