@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from refdem.kernels import flat_index, repeat3, take_rows
+from refdem.kernels import repeat3, take_rows
 
 
 def cundall_damping(acc: np.ndarray, vel: np.ndarray, dt: float, damping: float) -> np.ndarray:
@@ -36,10 +36,11 @@ def advance_orientations(ori: np.ndarray, angvel: np.ndarray, dt: float) -> None
     spinning = spin_sq != 0.0
     if not spinning.any():
         return
+    # every row is computed (a row that does not spin would come out as q / |q|), and only the
+    # spinning rows are written back: cheaper than gathering and scattering them
     every = bool(spinning.all())
-    sel = None if every else np.flatnonzero(spinning)
-    phi = angvel * dt if every else take_rows(angvel, sel) * dt
-    q = ori if every else take_rows(ori, sel)
+    phi = angvel * dt
+    q = ori
     p0, p1, p2 = phi[:, 0], phi[:, 1], phi[:, 2]
     angle = np.sqrt((p0 * p0 + p1 * p1) + p2 * p2)  # = np.linalg.norm(phi, axis=-1), same order
     half = 0.5 * angle
@@ -58,8 +59,8 @@ def advance_orientations(ori: np.ndarray, angvel: np.ndarray, dt: float) -> None
     out /= np.repeat(norm, 4).reshape(-1, 4)
     if every:
         ori[...] = out
-    else:  # flat scatter of the rows (4 sel + k): the fast form of ori[sel] = out
-        ori.reshape(-1)[flat_index(sel, 4)] = out.reshape(-1)
+    else:
+        np.copyto(ori, out, where=np.repeat(spinning, 4).reshape(-1, 4))
 
 
 class NewtonIntegrator:
@@ -123,10 +124,9 @@ class NewtonIntegrator:
         if len(c) == 0:
             return
         b = scene.bodies
+        # a DOF at rest adds f 0 = 0 in its place of the sum (the same sum as leaving it out by a
+        # mask of the moving DOFs; finite forces: a non-finite one is an instability anyway)
         vel, angvel = take_rows(b.vel, c), take_rows(b.angvel, c)
-        moving_t = self.blocked_t & (vel != 0.0)
-        moving_r = self.blocked_r & (angvel != 0.0)
-        if moving_t.any() or moving_r.any():
-            w = -np.sum(np.where(moving_t, take_rows(b.force, c) * vel, 0.0)) - np.sum(
-                np.where(moving_r, take_rows(b.torque, c) * angvel, 0.0))
-            scene.energy["boundary_work"] += float(w) * scene.dt
+        w = -np.sum(np.where(self.blocked_t, take_rows(b.force, c) * vel, 0.0)) - np.sum(
+            np.where(self.blocked_r, take_rows(b.torque, c) * angvel, 0.0))
+        scene.energy["boundary_work"] += float(w) * scene.dt

@@ -23,13 +23,16 @@ import numpy as np
 
 
 def take_rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """``a[idx]`` for an integer index array: (P, ...) , (A,) -> (A, ...)."""
-    return np.take(a, idx, axis=0)
+    """``a[idx]`` for an integer index array: (P, ...) , (A,) -> (A, ...).
+
+    The array method, not ``np.take``: the same call without the two Python-level wrappers of
+    ``np.take`` (≈ 1 µs a call, ~50 calls a step)."""
+    return a.take(idx, axis=0)
 
 
 def mask_rows(a: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """``a[mask]`` for a boolean mask of the rows: (P, ...), (P,) bool -> (A, ...)."""
-    return np.take(a, np.flatnonzero(mask), axis=0)
+    return a.take(np.flatnonzero(mask), axis=0)
 
 
 def flat_index(idx: np.ndarray, width: int) -> np.ndarray:
@@ -69,7 +72,7 @@ def put_rows(a: np.ndarray, idx: np.ndarray, values, flat3: np.ndarray | None = 
 
 def repeat3(s: np.ndarray) -> np.ndarray:
     """(A,) -> (A,3), each value three times (the broadcast of ``s[:, None]``, materialised)."""
-    return np.repeat(s, 3).reshape(len(s), 3)
+    return s.repeat(3).reshape(len(s), 3)
 
 
 def scale_rows(s: np.ndarray, v: np.ndarray) -> np.ndarray:

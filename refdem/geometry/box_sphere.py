@@ -25,6 +25,20 @@ from refdem.geometry.scgeom import (
 from refdem.kernels import dot3, repeat3, scale_rows, take_rows
 
 
+def _unrotated(ori: np.ndarray, boxes: np.ndarray) -> bool:
+    """True when every box has the identity orientation (1, 0, 0, 0) exactly: its rotation matrix
+    is then I and the products with it return their operand (up to the sign of a zero)."""
+    q = take_rows(ori, boxes)
+    return bool(np.all(q[:, 0] == 1.0)) and not q[:, 1:].any()
+
+
+def _pair_rotations(bodies, boxes: np.ndarray, ib: np.ndarray) -> np.ndarray:
+    """(P,3,3) rotation matrices (box frame -> global) of the boxes ``ib`` of the pairs."""
+    slot = np.zeros(len(bodies), np.int64)
+    slot[boxes] = np.arange(len(boxes))
+    return take_rows(bodies.rotation_matrices(boxes), slot[ib])
+
+
 class BoxSphereGeometry:
     table = "box_sphere"
 
@@ -32,19 +46,22 @@ class BoxSphereGeometry:
         if len(table) == 0:
             return None
         ib, js = table.id1, table.id2
-        # one rotation matrix per box (a few), then one row per pair
         boxes = bodies.box_ids
-        slot = np.zeros(len(bodies), np.int64)
-        slot[boxes] = np.arange(len(boxes))
-        rot = take_rows(bodies.rotation_matrices(boxes), slot[ib])  # (P,3,3) box -> global
+        aligned = _unrotated(bodies.ori, boxes)
         ext = take_rows(bodies.half_size, ib)
         radius = bodies.radius[js]
         pos = bodies.pos
         rel = take_rows(pos, js) - take_rows(pos, ib)
-        local = np.einsum("pji,pj->pi", rot, rel)  # R^T rel
+        if aligned:  # every box frame is the global one (walls): R = I, and R^T x = x exactly
+            rot = None
+            local = rel
+        else:  # one rotation matrix per box (a few), then one row per pair
+            rot = _pair_rotations(bodies, boxes, ib)  # (P,3,3) box -> global
+            local = np.einsum("pji,pj->pi", rot, rel)  # R^T rel
         clamped = np.clip(local, -ext, ext)
-        inside = np.all(clamped == local, axis=1)
-        on_box = np.einsum("pij,pj->pi", rot, clamped)  # closest box point, relative to the box centre
+        inside = (clamped[:, 0] == local[:, 0]) & (clamped[:, 1] == local[:, 1]) & (clamped[:, 2] == local[:, 2])
+        # closest box point, relative to the box centre
+        on_box = clamped if aligned else np.einsum("pij,pj->pi", rot, clamped)
         to_box = on_box - rel  # from the sphere centre to that point
         gap = np.sqrt(dot3(to_box, to_box))
         un_all = np.where(inside, np.inf, radius - gap)
@@ -63,6 +80,8 @@ class BoxSphereGeometry:
         cp = 0.5 * ((xb + take_rows(on_box, idx)) + (xs - scale_rows(R, n)))
         if any_inside:  # centre inside the box: push out through the nearest face
             k = idx[inside]
+            if rot is None:
+                rot = _pair_rotations(bodies, boxes, ib)
             depth_to_face = ext[k] - np.abs(local[k])
             axis = np.argmin(depth_to_face, axis=1)
             rows = np.arange(len(k))

@@ -65,8 +65,10 @@ def incident_velocity_ratcheting(v1, v2, w1, w2, r1, r2, un, n):
 
     vr = alpha (v2 - v1) + w2 x (-r2 n) - w1 x (r1 n),   alpha = (r1 + r2) / (r1 + r2 - un)
     """
-    alpha = (r1 + r2) / (r1 + r2 - un)
-    return scale_rows(alpha, v2 - v1) + cross(w2, scale_rows(-r2, n)) - cross(w1, scale_rows(r1, n))
+    reach = r1 + r2
+    alpha = reach / (reach - un)
+    # w2 x (-r2 n) written as -(w2 x (r2 n)): negation is exact, so the sum is the same bits
+    return scale_rows(alpha, v2 - v1) - cross(w2, scale_rows(r2, n)) - cross(w1, scale_rows(r1, n))
 
 
 def incident_velocity_at_point(v1, v2, w1, w2, x1, x2, point):

@@ -238,7 +238,10 @@ class TriaxialStressController:
         """stiffness_w = sum of kn over the real contacts of wall w with a nonzero normal force."""
         index = self.wall_index(len(scene.bodies))
         stiffness = np.zeros(6)
-        for table in scene.contacts.values():
+        walls_are_spheres = bool(scene.bodies.is_sphere[self.walls].any())
+        for name, table in scene.contacts.items():
+            if name == "sphere_sphere" and not walls_are_spheres:
+                continue  # no wall in this table: it would add nothing
             idx = table.real_ids()
             if len(idx) == 0:
                 continue

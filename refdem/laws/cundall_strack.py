@@ -88,7 +88,7 @@ class CundallStrack:
         id1, id2 = _keep_rows(geom.id1, keep), _keep_rows(geom.id2, keep)
         layout = self._layout(table, idx, id1, id2)
         n, un = _keep_rows(geom.normal, keep), _keep_rows(geom.un, keep)
-        kn, ks, tan_phi = hist["kn"][idx], hist["ks"][idx], hist["tan_phi"][idx]
+        kn, ks, tan_phi = hist["kn"].take(idx), hist["ks"].take(idx), hist["tan_phi"].take(idx)
         flat3 = layout.rows3
 
         fn = scale_rows(kn * un, n)  # Eq. 1
