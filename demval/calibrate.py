@@ -474,6 +474,8 @@ def plot_family(fam: Family, per_engine: Mapping[str, list[Point]], path: Path) 
             ax.set_ylabel(m)
             if fam.parameter in ("young", "alpha_kr", "eta_roll"):
                 ax.set_xscale("log")
+                ax.minorticks_off()  # the family's own values as the ticks (log minor labels overlap)
+            ax.set_xticks(fam.values, [f"{v:g}" for v in fam.values])
         if curves and all(str(path).endswith(".h5") for p in pts for path in p.paths):
             for k, p in enumerate(pts):
                 c = mean_curves(p.paths)

@@ -22,8 +22,9 @@ axis                overrides
 Every grid point is a :class:`SweepRun` named by the hash of its case and overrides
 (:meth:`SweepRun.key`); it writes ``<out>/runs/<key>/<case>/<engine>.h5`` (the layout of
 :func:`demval.engines.run_engine`) and ``<out>/runs/<key>/point.json``. A results file is written
-atomically when its run ends, so a run whose file exists is finished and is not redone; an
-interrupted run left no file and runs again.
+atomically when its run ends, so an interrupted run left no file and runs again; a run whose
+file ends ``ok`` or ``unstable`` is finished and is not redone, one that ended otherwise
+(``failed``, ``timeout``) runs again on the next sweep (:data:`FINAL_STATUSES`).
 
 Laboratory cases prepare their packing once per distinct packing (the overrides of ``sample``,
 ``seed`` and ``materials`` change it; the others do not) with the case's own numerics, in
@@ -284,9 +285,29 @@ def result_file(run: SweepRun, out: Path, engine: str) -> Path:
     return result_path(run.directory(out), case.name, engine)
 
 
+#: the endings a rerun keeps: ``ok``, and ``unstable`` (the time step's own verdict, which a rerun
+#: reproduces). ``timeout`` depends on the machine's load and ``failed`` is mostly a run cut short
+#: from outside (a YADE process killed by a signal, a runner fault since fixed), so both run again;
+#: a deterministic failure then fails again, once per rerun, with its message in the summary.
+FINAL_STATUSES = ("ok", "unstable")
+
+
+def finished_status(path: Path) -> str | None:
+    """The status of the results file at ``path``; None when there is none or it cannot be read."""
+    from demval.results import read_results
+
+    if not Path(path).exists():
+        return None
+    try:
+        return read_results(path).status
+    except (OSError, KeyError, ValueError):
+        return None
+
+
 def is_done(run: SweepRun, out: Path, engine: str) -> bool:
-    """A results file exists (files are renamed into place only when complete)."""
-    return result_file(run, out, engine).exists()
+    """A results file exists (files are renamed into place only when complete) and its status is
+    one of :data:`FINAL_STATUSES`."""
+    return finished_status(result_file(run, out, engine)) in FINAL_STATUSES
 
 
 def prepare(run: SweepRun, out: Path) -> str | None:
@@ -300,7 +321,8 @@ def prepare(run: SweepRun, out: Path) -> str | None:
 
 
 def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -> dict:
-    """Run one engine on one grid point (skipped when its results file exists); the summary row."""
+    """Run one engine on one grid point (skipped when its results file exists with a status of
+    :data:`FINAL_STATUSES`, else run again and the file replaced); the summary row."""
     from demval.engines import run_engine
     from demval.lab import resolve_loading
     from demval.resolve import resolve
@@ -312,7 +334,7 @@ def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -
     directory.mkdir(parents=True, exist_ok=True)
     (directory / "point.json").write_text(json.dumps({"case": run.case, "point": run.point, "overrides": list(run.overrides)}, indent=1))
     path = result_file(run, out, engine)
-    reused = path.exists()
+    reused = finished_status(path) in FINAL_STATUSES
     if not reused:
         resolved = resolve_loading(case, packing) if packing else resolve(case)
         path = run_engine(engine, resolved, directory, progress=False)

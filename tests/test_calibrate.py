@@ -255,3 +255,15 @@ def test_a_failed_run_raises_in_the_fit_and_is_left_out_of_the_study(tmp_path):
     pt = ens.evaluate(p, "elastic")
     assert np.isnan(pt.values["poisson"][0]) and np.isfinite(pt.mean["poisson"]) and len(ens.failures) == 1
     assert "seed 1: failed: yade exited" in ens.failures[0]
+
+
+def test_the_report_links_the_calibration_pages_when_present(tmp_path):
+    """validation.report lists <report>/calibration/ (study.md, fit.md, the family plots) once written."""
+    from validation.report import _extras
+
+    assert not [e for e in _extras(tmp_path) if e[0].startswith("Calibration")]
+    fams = cal.study_families(cal.parse_params(["young=2.5e7,5e7"]))
+    ens = ensembles(tmp_path / "study", seeds=(1, 2))
+    cal.run_study(CASE, tmp_path / "study", families=fams, report=tmp_path, ensembles=ens)
+    (calib,) = [e for e in _extras(tmp_path) if e[0].startswith("Calibration")]
+    assert "calibration/study.md" in calib[1] and calib[2] == ["calibration/study_young.png"]

@@ -117,6 +117,27 @@ def test_sweep_runs_resumes_and_redoes_interrupted(tmp_path, client):
     assert [r["reused"] for r in third] == [True, False] and path.exists()
 
 
+def test_a_rerun_redoes_failed_and_timed_out_runs_and_keeps_unstable_ones(tmp_path, client):
+    """A results file that ended failed / timeout is run again (and replaced); ok and unstable stay."""
+    import h5py
+
+    from demval.sweep import FINAL_STATUSES, finished_status, is_done
+
+    runs = plan("impact-head-on", {"dt_factor": [0.05, 0.1, 0.2, 0.4]}, ("run.steps=300",))
+    run_sweep(runs, tmp_path, ("ref",), client=client, progress=False)
+    endings = ["failed", "timeout", "unstable", "ok"]
+    for run, status in zip(runs, endings):
+        path = tmp_path / "runs" / run.key() / "impact-head-on" / "ref.h5"
+        with h5py.File(path, "r+") as f:
+            f.attrs["status"] = status
+        assert finished_status(path) == status and is_done(run, tmp_path, "ref") == (status in FINAL_STATUSES)
+    again = run_sweep(runs, tmp_path, ("ref",), client=client, progress=False)
+    assert [r["reused"] for r in again] == [False, False, True, True]
+    assert [r["status"] for r in again] == ["ok", "ok", "unstable", "ok"]   # the redone ones replaced their files
+    assert all(is_done(run, tmp_path, "ref") for run in runs)
+    assert finished_status(tmp_path / "missing.h5") is None
+
+
 def test_a_failing_run_is_a_row_not_a_crash(tmp_path, client, monkeypatch):
     import demval.sweep as sweep
 
