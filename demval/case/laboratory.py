@@ -50,6 +50,14 @@ LAB_KINDS = tuple(AXES)
 _POSITIVE = Interval(0, lo_open=True)
 _FRACTION = Interval(0, 1, hi_open=True)
 
+#: Stage keys every laboratory kind shares (one definition, used by the shear kind too).
+FRICTION_CHANGE = Key("friction_deg", FLOAT, default=None, check=Interval(0, 90, hi_open=True),
+                      unit="deg",
+                      doc="Friction angle set at the stage start on the sample material and every live "
+                          "contact (YADE `setContactFriction`); absent: unchanged.")
+RECORD_EVERY = Key("record_every", INT, default=100, check=Interval(1),
+                   doc="Record every N steps (and the first and last step of the stage).")
+
 
 # ----------------------------------------------------------------------------------------------
 # Dataclasses
@@ -410,12 +418,8 @@ STAGE = Table(
             check=Interval(1, 1.1, lo_open=True),
             doc="TSC `finalMaxMultiplier`, used once the mean stress has reached the goal "
                 "(growth only); at most max_multiplier."),
-        Key("friction_deg", FLOAT, default=None, check=Interval(0, 90, hi_open=True),
-            unit="deg",
-            doc="Friction angle set at the stage start on the sample material and every live "
-                "contact (YADE `setContactFriction`); absent: unchanged."),
-        Key("record_every", INT, default=100, check=Interval(1),
-            doc="Record every N steps (and the first and last step of the stage)."),
+        FRICTION_CHANGE,
+        RECORD_EVERY,
         STOP,
     ),
     build=lambda v, path: _build_stage(v, path),
@@ -428,9 +432,9 @@ STAGES = TableList("stages", STAGE, title="[[stages]]")
 # Rules on the whole case
 
 
-def check_sample_materials(case: "Case") -> None:
-    """``sample.material`` and ``sample.wall_material`` name materials."""
-    for key in ("material", "wall_material"):
+def check_sample_materials(case: "Case", keys=("material", "wall_material")) -> None:
+    """The sample's material keys (``sample.material``, ``sample.wall_material``) name materials."""
+    for key in keys:
         name = getattr(case.sample, key)
         if name not in case.materials:
             where = join("sample", key)

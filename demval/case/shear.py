@@ -29,7 +29,8 @@ from typing import TYPE_CHECKING
 from .errors import Invalid
 from .kinds import Kind, register_kind
 from .laboratory import SAMPLE as _LAB_SAMPLE
-from .laboratory import _build_sample, check_stage_order
+from .laboratory import (FRICTION_CHANGE, RECORD_EVERY, _build_sample, check_sample_materials,
+                         check_stage_order)
 from .model import RUN
 from .schema import (BOOL, FLOAT, INT, STRING, Choice, Interval, Key, Pattern, Refused, Table,
                      TableList, Vector, index, join, show)
@@ -267,12 +268,8 @@ SHEAR_STAGE = Table(
         Key("wall_damping", FLOAT, default=0.2, check=_FRACTION,
             doc="cnl: the normal servo moves by (1 - wall_damping) of the stiffness estimate "
                 "(YADE wallDamping)."),
-        Key("friction_deg", FLOAT, default=None, check=Interval(0, 90, hi_open=True),
-            unit="deg",
-            doc="Friction angle set at the stage start on the sample material and every live "
-                "contact (YADE `setContactFriction`); absent: unchanged."),
-        Key("record_every", INT, default=100, check=Interval(1),
-            doc="Record every N steps (and the first and last step of the stage)."),
+        FRICTION_CHANGE,
+        RECORD_EVERY,
         SHEAR_STOP,
     ),
     build=lambda v, path: _build_shear_stage(v, path),
@@ -283,12 +280,7 @@ SHEAR_STAGES = TableList("stages", SHEAR_STAGE, title="[[stages]]")
 
 def check_shear_materials(case: "Case") -> None:
     """The sample's three material keys name materials."""
-    for key in ("material", "plate_material", "wall_material"):
-        name = getattr(case.sample, key)
-        if name not in case.materials:
-            where = join("sample", key)
-            raise Invalid(f"{where} = {show(name)} names no material (allowed: "
-                          f"{', '.join(case.materials)})", where)
+    check_sample_materials(case, ("material", "plate_material", "wall_material"))
 
 
 def check_shear_after_compression(case: "Case") -> None:
