@@ -63,8 +63,24 @@ RECORD_EVERY = Key("record_every", INT, default=100, check=Interval(1),
 # Dataclasses
 
 
+class SizeDistribution:
+    """The radius distribution of a generated sample: ``radius`` with ``radius_spread``, or a ``sieve``."""
+
+    radius: float | None
+    radius_spread: float | None
+    sieve: tuple[tuple[float, float], ...] | None
+
+    @property
+    def radius_range(self) -> tuple[float, float]:
+        """Smallest and largest possible radius [m]."""
+        if self.sieve is not None:
+            radii = [r for r, _ in self.sieve]
+            return min(radii), max(radii)
+        return self.radius * (1.0 - self.radius_spread), self.radius * (1.0 + self.radius_spread)
+
+
 @dataclass(frozen=True)
-class Sample:
+class Sample(SizeDistribution):
     """The generated sample: sphere sizes, initial wall box, materials.
 
     Exactly one of ``radius`` (with ``radius_spread``) and ``sieve`` is set, the other None.
@@ -100,14 +116,6 @@ class Sample:
     wall_material: str
     wall_thickness: float
     disc_mass: bool
-
-    @property
-    def radius_range(self) -> tuple[float, float]:
-        """Smallest and largest possible radius [m]."""
-        if self.sieve is not None:
-            radii = [r for r, _ in self.sieve]
-            return min(radii), max(radii)
-        return self.radius * (1.0 - self.radius_spread), self.radius * (1.0 + self.radius_spread)
 
 
 @dataclass(frozen=True)

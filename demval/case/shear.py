@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 from .errors import Invalid
 from .kinds import Kind, register_kind
 from .laboratory import SAMPLE as _LAB_SAMPLE
-from .laboratory import (FRICTION_CHANGE, RECORD_EVERY, _build_sample, check_sample_materials,
+from .laboratory import (FRICTION_CHANGE, RECORD_EVERY, SizeDistribution, _build_sample, check_sample_materials,
                          check_stage_order)
 from .model import RUN
 from .schema import (BOOL, FLOAT, INT, STRING, Choice, Interval, Key, Pattern, Refused, Table,
@@ -49,7 +49,7 @@ _FRACTION = Interval(0, 1, hi_open=True)
 
 
 @dataclass(frozen=True)
-class ShearSample:
+class ShearSample(SizeDistribution):
     """The generated shear-box sample (exactly one of ``radius`` and ``sieve`` is set).
 
     Attributes
@@ -75,14 +75,6 @@ class ShearSample:
     plate_material: str
     wall_material: str
     wall_thickness: float
-
-    @property
-    def radius_range(self) -> tuple[float, float]:
-        """Smallest and largest possible radius [m]."""
-        if self.sieve is not None:
-            radii = [r for r, _ in self.sieve]
-            return min(radii), max(radii)
-        return self.radius * (1.0 - self.radius_spread), self.radius * (1.0 + self.radius_spread)
 
 
 @dataclass(frozen=True)
