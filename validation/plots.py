@@ -30,6 +30,13 @@ PANELS["biaxial"] = (("strain_axial", "q", "axial strain ε1 [%]", "deviator q [
 _PERCENT = {"strain_axial", "strain_vol", "shear_strain"}
 
 
+def _save(fig, path: Path) -> Path:
+    """Lay out, write the PNG and free the figure."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
 def _xy(series, xkey: str, ykey: str):
     s = loading_records(series)
     x = s[xkey].to_numpy(float)
@@ -73,10 +80,7 @@ def plot_curves(kind: str, runs: dict[str, list], path: Path, title: str = "") -
         ax.legend(fontsize=7)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_energies(results: dict, path: Path, title: str = "") -> Path:
@@ -93,10 +97,7 @@ def plot_energies(results: dict, path: Path, title: str = "") -> Path:
     ax.legend(fontsize=7)
     if title:
         ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def contact_forces(final: dict):
@@ -138,10 +139,7 @@ def plot_force_chains(finals: dict[str, dict], path: Path, title: str = "") -> P
         ax.set_xticks([]), ax.set_yticks([])
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_sample_view(finals: dict[str, dict], path: Path, title: str = "", elevation: float = 25.0, azimuth: float = 35.0) -> Path:
@@ -186,7 +184,4 @@ def plot_sample_view(finals: dict[str, dict], path: Path, title: str = "", eleva
         ax.set_title(f"{STYLE[engine]['label']}: {len(r)} spheres (colour: Σ|Fn|, max {f.max():.3g} N)", fontsize=9)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
