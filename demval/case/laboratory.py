@@ -317,27 +317,30 @@ def _axis_table(axis: str) -> Table:
     )
 
 
-_STOP_RULES = ("steps", "axial_strain", "unbalanced")
-
-
-def _build_stop(v: dict, path: str) -> StopRule:
-    """At least one rule; unbalanced goes with stress_tolerance; steps within max_steps."""
+def check_stop_rules(v: dict, path: str, strain_rule: str, stressed: str) -> None:
+    """The stop table of any laboratory stage: at least one of ``steps``, ``strain_rule`` and
+    ``unbalanced``; ``unbalanced`` goes with ``stress_tolerance`` (``stressed`` says which stresses
+    it judges); ``steps`` within ``max_steps``."""
     paired = ("unbalanced", "stress_tolerance")
     given = [k for k in paired if v[k] is not None]
     if len(given) == 1:
         other = next(k for k in paired if k != given[0])
         raise Invalid(f"{join(path, given[0])} requires {join(path, other)} (the rule is "
-                      f"unbalanced force <= unbalanced and every stressed axis within "
+                      f"unbalanced force <= unbalanced and {stressed} within "
                       f"stress_tolerance of its goal)", join(path, given[0]), join(path, other))
-    if all(v[k] is None for k in _STOP_RULES):
+    if all(v[k] is None for k in ("steps", strain_rule, "unbalanced")):
         raise Invalid(f"{path} has no stop rule (give at least one of {join(path, 'steps')}, "
-                      f"{join(path, 'axial_strain')}, {join(path, 'unbalanced')} with "
+                      f"{join(path, strain_rule)}, {join(path, 'unbalanced')} with "
                       f"{join(path, 'stress_tolerance')}; max_steps only bounds a stage)",
                       path)
     if v["steps"] is not None and v["steps"] > v["max_steps"]:
         raise Invalid(f"{join(path, 'steps')} = {v['steps']} exceeds {join(path, 'max_steps')} = "
                       f"{v['max_steps']} (the stage would always end at max_steps)",
                       join(path, "steps"), join(path, "max_steps"))
+
+
+def _build_stop(v: dict, path: str) -> StopRule:
+    check_stop_rules(v, path, "axial_strain", "every stressed axis")
     return StopRule(**v)
 
 

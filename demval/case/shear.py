@@ -29,8 +29,8 @@ from typing import TYPE_CHECKING
 from .errors import Invalid
 from .kinds import Kind, register_kind
 from .laboratory import SAMPLE as _LAB_SAMPLE
-from .laboratory import (FRICTION_CHANGE, RECORD_EVERY, SizeDistribution, _build_sample, check_sample_materials,
-                         check_stage_order)
+from .laboratory import (FRICTION_CHANGE, RECORD_EVERY, SizeDistribution, _build_sample,
+                         check_sample_materials, check_stage_order, check_stop_rules)
 from .model import RUN
 from .schema import (BOOL, FLOAT, INT, STRING, Choice, Interval, Key, Pattern, Refused, Table,
                      TableList, Vector, index, join, show)
@@ -153,25 +153,8 @@ SHEAR_SAMPLE = Table(
 )
 
 
-_STOP_RULES = ("steps", "shear_strain", "unbalanced")
-
-
 def _build_shear_stop(v: dict, path: str) -> ShearStop:
-    paired = ("unbalanced", "stress_tolerance")
-    given = [k for k in paired if v[k] is not None]
-    if len(given) == 1:
-        other = next(k for k in paired if k != given[0])
-        raise Invalid(f"{join(path, given[0])} requires {join(path, other)} (the rule is "
-                      f"unbalanced force <= unbalanced and the normal stress within "
-                      f"stress_tolerance of its goal)", join(path, given[0]), join(path, other))
-    if all(v[k] is None for k in _STOP_RULES):
-        raise Invalid(f"{path} has no stop rule (give at least one of {join(path, 'steps')}, "
-                      f"{join(path, 'shear_strain')}, {join(path, 'unbalanced')} with "
-                      f"{join(path, 'stress_tolerance')}; max_steps only bounds a stage)", path)
-    if v["steps"] is not None and v["steps"] > v["max_steps"]:
-        raise Invalid(f"{join(path, 'steps')} = {v['steps']} exceeds {join(path, 'max_steps')} = "
-                      f"{v['max_steps']} (the stage would always end at max_steps)",
-                      join(path, "steps"), join(path, "max_steps"))
+    check_stop_rules(v, path, "shear_strain", "the normal stress")
     return ShearStop(**v)
 
 
