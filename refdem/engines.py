@@ -16,7 +16,7 @@ import numpy as np
 from refdem.collider import VerletCollider
 from refdem.geometry import BoxSphereGeometry, SphereSphereGeometry
 from refdem.integrator import NewtonIntegrator
-from refdem.interactions import ContactTable
+from refdem.interactions import BASE_FIELDS, ContactTable
 from refdem.laws import CundallStrack
 from refdem.physics import FrictionalPhysics
 from refdem.timestep import GlobalStiffnessTimeStepper
@@ -48,16 +48,23 @@ class Collider:
 
 
 class InteractionLoop:
-    """For each shape pair: geometry of its active pairs, physics of new contacts, then the law."""
+    """For each shape pair: geometry of its active pairs, physics of new contacts, then the law.
 
-    def __init__(self, geometries, physics, law):
+    ``passes`` do all three for one table in one compiled loop (:mod:`refdem.compiled`); a pass
+    that declines a step (it returns False) leaves that step to the functors."""
+
+    def __init__(self, geometries, physics, law, passes=()):
         self.geometries = list(geometries)
         self.physics = physics
         self.law = law
+        self.passes = {fused.table: fused for fused in passes}
 
     def __call__(self, scene) -> None:
         for functor in self.geometries:
             table = scene.contacts[functor.table]
+            fused = self.passes.get(functor.table)
+            if fused is not None and fused(scene, table):
+                continue
             geom = functor(scene.bodies, table, scene.dt)
             if geom is None:
                 continue
@@ -65,15 +72,20 @@ class InteractionLoop:
             self.law(scene, table, geom)
 
 
-def build_pipeline(scene, *, skin: float, timestepper: str = "fixed", safety: float = 0.8, boundary_engines=()):
-    """The list of engines one step runs, for this scene."""
+def build_pipeline(scene, *, skin: float, timestepper: str = "fixed", safety: float = 0.8, boundary_engines=(),
+                   kernels: str = "auto"):
+    """The list of engines one step runs, for this scene.
+
+    ``kernels``: ``numpy`` (the reference functors), ``compiled`` (the compiled sphere–sphere
+    pass, bit-identical) or ``auto`` (compiled when Numba imports; :func:`refdem.compiled.use_compiled`)."""
     has_boxes = not scene.bodies.is_sphere.all()
     scene.contacts.setdefault("sphere_sphere", ContactTable("sphere_sphere"))
     geometries = [SphereSphereGeometry()]
     if has_boxes:
         scene.contacts.setdefault("box_sphere", ContactTable("box_sphere"))
         geometries.append(BoxSphereGeometry())
-    engines = [ForceResetter(), Collider(scene, skin), contact_loop(scene, geometries)]
+    engines = [ForceResetter(), Collider(scene, skin), contact_loop(scene, geometries, kernels=kernels,
+                                                                  stiffness_sums=timestepper == "global_stiffness")]
     if timestepper == "global_stiffness":
         engines.append(GlobalStiffnessTimeStepper(safety=safety, default_dt=scene.dt))
     elif timestepper != "fixed":
@@ -83,12 +95,24 @@ def build_pipeline(scene, *, skin: float, timestepper: str = "fixed", safety: fl
     return engines
 
 
-def contact_loop(scene, geometries) -> InteractionLoop:
+def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool = False) -> InteractionLoop:
     """Cundall–Strack for plain frictional scenes; the cohesion-moment law (and its history fields)
-    only when some material has a rolling or cohesion block (YADE CohFrictMat, yade-facts §3.2)."""
+    only when some material has a rolling or cohesion block (YADE CohFrictMat, yade-facts §3.2).
+
+    With compiled kernels (``kernels``, see :func:`build_pipeline`) a plain frictional scene's
+    tables go through the compiled passes of :mod:`refdem.compiled.sphere_contacts`, which also
+    sum the time stepper's stiffnesses when ``stiffness_sums``."""
     moments = getattr(scene.materials, "moments", None)
     if moments is None:
-        return InteractionLoop(geometries, FrictionalPhysics(), CundallStrack())
+        from refdem.compiled import use_compiled
+
+        passes = []
+        if use_compiled(kernels):
+            from refdem.compiled.sphere_contacts import BoxContactPass, SphereContactPass
+
+            passes = [cls(stiffness_sums) for cls in (SphereContactPass, BoxContactPass)
+                      if cls.table in scene.contacts and scene.contacts[cls.table].fields == BASE_FIELDS]
+        return InteractionLoop(geometries, FrictionalPhysics(), CundallStrack(), passes=passes)
     from refdem.laws.cohesion_moment import CohesionMoment
     from refdem.physics_cohesive import MOMENT_FIELDS, CohesiveFrictionalPhysics
 

@@ -30,6 +30,9 @@ class StiffnessInput:
     step : the scene step it was computed in;  pairs : the table's ``id1`` array it refers to
     id1, id2 : (A,) body ids;  normal : (A,3);  kn, ks : (A,);  loaded : (A,) bool, ``|Fn| != 0``
     radius1, radius2 : (A,) refR1/refR2;  body1_3, body2_3 : (3A,) flat indices ``3 id + k``
+    sums : (K_t side 1, K_t side 2, K_r side 1, K_r side 2), each (N,3), when the law computed the
+        stiffness sums of its loaded contacts per body side, in contact order (the compiled passes
+        of :mod:`refdem.compiled.sphere_contacts`): the stepper then only adds them
     """
 
     step: int
@@ -44,6 +47,7 @@ class StiffnessInput:
     radius2: np.ndarray
     body1_3: np.ndarray | None = None
     body2_3: np.ndarray | None = None
+    sums: tuple | None = None
 
     def valid_for(self, scene, table) -> bool:
         return self.step == scene.step and self.pairs is table.id1
@@ -93,6 +97,13 @@ class GlobalStiffnessTimeStepper:
         kt = np.zeros((len(b), 3))
         kr = np.zeros((len(b), 3))
         for table in scene.contacts.values():
+            rec = getattr(table, "stiffness_input", None)
+            if rec is not None and rec.sums is not None and rec.valid_for(scene, table):
+                kt += rec.sums[0]  # the two side sums, added as the two bincounts below are
+                kt += rec.sums[1]
+                kr += rec.sums[2]
+                kr += rec.sums[3]
+                continue
             found = self._contacts(scene, table)
             if found is None:
                 continue

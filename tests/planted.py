@@ -37,6 +37,12 @@ BUGS = {
 
 
 def plant(monkeypatch, bug: str) -> None:
+    """Plant ``bug`` in refdem's NumPy reference functors, and run that path: the compiled contact
+    passes (refdem.compiled) are the same arithmetic, shown bit-identical to it in
+    tests/refdem/test_compiled.py, so a bug caught in the reference is caught in them too."""
+    if bug not in BUGS:
+        raise ValueError(f"unknown planted bug {bug!r} (known: {', '.join(BUGS)})")
+    monkeypatch.setenv("REFDEM_KERNELS", "numpy")
     if bug == "kn_x1.1":
         original = refdem.physics.frictional_contact_physics
 

@@ -192,6 +192,7 @@ PLANTED = {
 @pytest.mark.parametrize("bug", sorted(PLANTED))
 def test_tutorial_catches_planted_bug(bug, monkeypatch):
     module, attribute, replacement, failing_block = PLANTED[bug]
+    monkeypatch.setenv("REFDEM_KERNELS", "numpy")  # the bug is planted in the NumPy reference functors
     monkeypatch.setattr(module, attribute, replacement)
     with pytest.raises(BlockFailed) as info:
         run_tutorial(check_output=False)  # the hand checks, not the printed digits, must catch it

@@ -110,6 +110,7 @@ def test_energy_conservation_catches_wrong_kn_at_creation(ref_runner, monkeypatc
         return original(self, scene, table, geom)
 
     monkeypatch.setattr(law.CundallStrack, "__call__", drifting)
+    monkeypatch.setenv("REFDEM_KERNELS", "numpy")  # planted in the NumPy law, so run that path
     case, res = ref_runner("impact-head-on", CONSERVATION_OVERRIDES)
     bal = centred_balance(res, case.numerics.gravity)
     assert np.max(np.abs(bal["error"])) > 10 * 1e-6

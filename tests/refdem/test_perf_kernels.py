@@ -136,9 +136,10 @@ def small_scene(seed: int) -> Scene:
     return scene
 
 
-def run(seed: int, steps: int = 20):
+def run(seed: int, steps: int = 20, kernels: str = "numpy"):
     scene = small_scene(seed)
-    sim = Simulation(scene, build_pipeline(scene, skin=2e-4, timestepper="global_stiffness", safety=0.5))
+    sim = Simulation(scene, build_pipeline(scene, skin=2e-4, timestepper="global_stiffness", safety=0.5,
+                                           kernels=kernels))
     sim.run(steps)
     b = scene.bodies
     state = dict(pos=b.pos, vel=b.vel, angvel=b.angvel, ori=b.ori, force=b.force, torque=b.torque,
@@ -167,7 +168,8 @@ def test_time_stepper_takes_the_laws_record():
     """The law leaves its per-contact arrays for the time stepper of the same step, and the stepper
     recognises a record of another step or of replaced pairs as stale."""
     scene = small_scene(3)
-    sim = Simulation(scene, build_pipeline(scene, skin=2e-4, timestepper="global_stiffness", safety=0.5))
+    sim = Simulation(scene, build_pipeline(scene, skin=2e-4, timestepper="global_stiffness", safety=0.5,
+                                           kernels="numpy"))
     used = []
     original = timestep.GlobalStiffnessTimeStepper._contacts
 

@@ -1,0 +1,48 @@
+"""Compiled forms of refdem's hottest pass (Numba), bit-identical to the NumPy reference.
+
+The NumPy functors in :mod:`refdem.geometry`, :mod:`refdem.physics` and :mod:`refdem.laws` are
+the reference: readable, one array operation per formula. :class:`SphereContactPass` does the
+same arithmetic, term by term and in the same order, in one loop over the sphere–sphere pairs.
+Why a compiled pass at all is measured in docs/performance.md: at N = 4000 the NumPy step is
+bound by the memory traffic of its ≈ 50 per-contact temporaries, not by its operation count.
+
+Numba is optional: :func:`available` says whether it imports; without it refdem runs the NumPy
+path, with the same results. ``REFDEM_KERNELS=numpy`` in the environment forces that path.
+"""
+from __future__ import annotations
+
+import os
+
+#: the kernel choices of :func:`refdem.engines.build_pipeline`
+KERNEL_CHOICES = ("auto", "numpy", "compiled")
+
+
+def available() -> bool:
+    """True when Numba imports (the compiled pass can be used)."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def use_compiled(choice: str = "auto") -> bool:
+    """Whether a pipeline built with ``kernels=choice`` runs the compiled pass.
+
+    ``auto``: when Numba is there, unless ``REFDEM_KERNELS=numpy``; ``compiled``: always (an
+    ImportError names the missing package); ``numpy``: never.
+    """
+    if choice not in KERNEL_CHOICES:
+        raise ValueError(f"kernels={choice!r}: allowed {', '.join(KERNEL_CHOICES)}")
+    if choice == "numpy":
+        return False
+    if choice == "compiled":
+        if not available():
+            raise ImportError("kernels='compiled' needs the numba package (pip install numba)")
+        return True
+    env = os.environ.get("REFDEM_KERNELS", "auto")
+    if env not in KERNEL_CHOICES:
+        raise ValueError(f"REFDEM_KERNELS={env!r}: allowed {', '.join(KERNEL_CHOICES)}")
+    if env != "auto":
+        return use_compiled(env)
+    return available()

@@ -1,0 +1,307 @@
+"""The contacts of one step in compiled loops (Numba): one loop per contact table.
+
+Per potential pair, in table order, exactly what the NumPy reference does in three functors:
+
+1. geometry — sphere–sphere (:class:`refdem.geometry.SphereSphereGeometry`, yade-facts §1.1) or
+   box–sphere with unrotated boxes and the sphere centre outside (:class:`refdem.geometry.BoxSphereGeometry`,
+   §1.3); then what every ScGeom shares (§1.5): plane rotation of the old normal, shear increment;
+2. physics of a new contact (:func:`refdem.physics.frictional_contact_physics`, yade-facts §2.1);
+3. the law (:class:`refdem.laws.CundallStrack`, seed Eq. 1–3): end a contact with ``un < 0``,
+   ``Fn = kn un n``, rotate and increment ``Fs``, Mohr–Coulomb radial return, force and torque sums;
+   and, for the global-stiffness time step, each body's stiffness sums (:mod:`refdem.timestep`).
+
+Every product and sum is written in the reference's order (its einsum order for dot products,
+``(a0 b0 + a2 b2) + a1 b1``; sums per body side in contact order, as ``bincount`` adds them; Numba
+compiles without fast-math, so no fused multiply-adds): the results are bit-identical
+(``tests/refdem/test_compiled.py``). What the two tables share (items 2, 3 and the plane rotation)
+is one compiled function each, called from both loops.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from refdem.timestep import StiffnessInput
+
+_jit = numba.njit(cache=True, fastmath=False, boundscheck=False, error_model="numpy")
+
+#: the geometry a loop computes
+SPHERE_SPHERE, BOX_SPHERE = 0, 1
+
+
+@_jit
+def _contact_loop(kind, pos, vel, angvel, radius, half_size, material, young, stiffness_ratio,
+                  tan_phi_table, id1, id2, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp,
+                  dt, f_side1, f_side2, t_side1, t_side2, kt_side1, kt_side2, kr_side1, kr_side2,
+                  out_idx, out_normal, out_kn, out_ks, out_loaded, out_r1, out_r2, slip):
+    """Geometry (``kind``), new-contact physics and law of every pair of one table.
+
+    Updates the history arrays and ``real`` in place; adds each contact's force, torque and (when
+    ``kt_side1`` has rows) stiffness to the per-side sums (N,3); writes the kept contacts to
+    ``out_*`` in table order and the dissipation of each sliding one to ``slip``.
+    Returns (contacts kept, sliding contacts). One function for both tables, so that the law and
+    the plane rotation are written once (helper calls per contact would cost more than the step).
+    """
+    stiffness_sums = kt_side1.shape[0] > 0
+    half_dt = 0.5 * dt
+    kept = 0
+    sliding = 0
+    for p in range(id1.shape[0]):
+        i = id1[p]
+        j = id2[p]
+        is_new = not real[p]
+        wa0, wa1, wa2 = angvel[j, 0], angvel[j, 1], angvel[j, 2]
+        wb0, wb1, wb2 = angvel[i, 0], angvel[i, 1], angvel[i, 2]
+        if kind == SPHERE_SPHERE:  # yade-facts §1.1
+            d0 = pos[j, 0] - pos[i, 0]
+            d1 = pos[j, 1] - pos[i, 1]
+            d2 = pos[j, 2] - pos[i, 2]
+            dist = math.sqrt((d0 * d0 + d2 * d2) + d1 * d1)
+            r1 = radius[i]
+            r2 = radius[j]
+            un = r1 + r2 - dist
+            if is_new and not un >= 0.0:
+                continue  # not (yet) a contact
+            n0, n1, n2 = d0 / dist, d1 / dist, d2 / dist
+            arm1 = r1 - 0.5 * un  # contact point x1 + (r1 - un/2) n; torque arms r_i - un/2
+            arm2 = r2 - 0.5 * un
+            c0, c1, c2 = pos[i, 0] + arm1 * n0, pos[i, 1] + arm1 * n1, pos[i, 2] + arm1 * n2
+            # relative velocity, anti-ratcheting (§1.5): alpha (v2 - v1) - w2 x (r2 n) - w1 x (r1 n)
+            reach = r1 + r2
+            alpha = reach / (reach - un)
+            a0, a1, a2 = r2 * n0, r2 * n1, r2 * n2
+            b0, b1, b2 = r1 * n0, r1 * n1, r1 * n2
+            v0 = (alpha * (vel[j, 0] - vel[i, 0]) - (wa1 * a2 - wa2 * a1)) - (wb1 * b2 - wb2 * b1)
+            v1 = (alpha * (vel[j, 1] - vel[i, 1]) - (wa2 * a0 - wa0 * a2)) - (wb2 * b0 - wb0 * b2)
+            v2 = (alpha * (vel[j, 2] - vel[i, 2]) - (wa0 * a1 - wa1 * a0)) - (wb0 * b1 - wb1 * b0)
+        else:  # box i (unrotated), sphere j with its centre outside (yade-facts §1.3)
+            r1 = r2 = radius[j]
+            x0, x1, x2 = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
+            e0, e1, e2 = half_size[i, 0], half_size[i, 1], half_size[i, 2]
+            k0 = min(max(x0, -e0), e0)  # closest box point, relative to the box centre
+            k1 = min(max(x1, -e1), e1)
+            k2 = min(max(x2, -e2), e2)
+            s0, s1, s2 = k0 - x0, k1 - x1, k2 - x2  # sphere centre -> that point
+            gap = math.sqrt((s0 * s0 + s2 * s2) + s1 * s1)
+            un = r2 - gap
+            if is_new and not un >= 0.0:
+                continue
+            n0, n1, n2 = -s0 / gap, -s1 / gap, -s2 / gap
+            arm1 = arm2 = r2 - 0.5 * un
+            # contact point 0.5 ((x_box + closest) + (x_sphere - R n))
+            c0 = 0.5 * ((pos[i, 0] + k0) + (pos[j, 0] - r2 * n0))
+            c1 = 0.5 * ((pos[i, 1] + k1) + (pos[j, 1] - r2 * n1))
+            c2 = 0.5 * ((pos[i, 2] + k2) + (pos[j, 2] - r2 * n2))
+            # material points at the contact point: (v2 + w2 x (c - x2)) - (v1 + w1 x (c - x1))
+            a0, a1, a2 = c0 - pos[j, 0], c1 - pos[j, 1], c2 - pos[j, 2]
+            b0, b1, b2 = c0 - pos[i, 0], c1 - pos[i, 1], c2 - pos[i, 2]
+            v0 = (vel[j, 0] + (wa1 * a2 - wa2 * a1)) - (vel[i, 0] + (wb1 * b2 - wb2 * b1))
+            v1 = (vel[j, 1] + (wa2 * a0 - wa0 * a2)) - (vel[i, 1] + (wb2 * b0 - wb0 * b2))
+            v2 = (vel[j, 2] + (wa0 * a1 - wa1 * a0)) - (vel[i, 2] + (wb0 * b1 - wb1 * b0))
+        # --- what every ScGeom shares (§1.5): plane rotation axes, shear increment ---
+        if is_new:
+            o0 = o1 = o2 = t0 = t1 = t2 = 0.0
+        else:  # n_old x n ; (dt/2 n_old.(w1 + w2)) n_old
+            m0, m1, m2 = h_normal[p, 0], h_normal[p, 1], h_normal[p, 2]
+            o0, o1, o2 = m1 * n2 - m2 * n1, m2 * n0 - m0 * n2, m0 * n1 - m1 * n0
+            s = half_dt * ((m0 * (wb0 + wa0) + m2 * (wb2 + wa2)) + m1 * (wb1 + wa1))
+            t0, t1, t2 = s * m0, s * m1, s * m2
+        vn = (n0 * v0 + n2 * v2) + n1 * v1
+        u0, u1, u2 = (v0 - vn * n0) * dt, (v1 - vn * n1) * dt, (v2 - vn * n2) * dt
+        # --- physics of a new contact (yade-facts §2.1) ---
+        if is_new:
+            ma, mb = material[i], material[j]
+            kna = young[ma] * r1
+            knb = young[mb] * r2
+            h_kn[p] = 2.0 * kna * knb / (kna + knb)
+            ksa = kna * stiffness_ratio[ma]
+            ksb = knb * stiffness_ratio[mb]
+            h_ks[p] = 2.0 * ksa * ksb / (ksa + ksb)
+            h_tan[p] = tan_phi_table[ma, mb]
+            h_shear[p, 0] = h_shear[p, 1] = h_shear[p, 2] = 0.0
+            real[p] = True
+        # --- law (seed Eq. 1-3) ---
+        if un < 0.0:  # the contact ends: a potential pair again, with a fresh history
+            real[p] = False
+            h_kn[p] = h_ks[p] = h_tan[p] = h_un[p] = 0.0
+            for k in range(3):
+                h_normal[p, k] = h_shear[p, k] = h_fn[p, k] = h_cp[p, k] = 0.0
+            continue
+        kn, ks, tan_phi = h_kn[p], h_ks[p], h_tan[p]
+        knun = kn * un
+        fn0, fn1, fn2 = knun * n0, knun * n1, knun * n2  # Eq. 1
+        e0, e1, e2 = h_shear[p, 0], h_shear[p, 1], h_shear[p, 2]  # Eq. 2: F -= F x o; F -= F x t; F -= ks dUs
+        g0 = e0 - (e1 * o2 - e2 * o1)
+        g1 = e1 - (e2 * o0 - e0 * o2)
+        g2 = e2 - (e0 * o1 - e1 * o0)
+        fs0 = (g0 - (g1 * t2 - g2 * t1)) - ks * u0
+        fs1 = (g1 - (g2 * t0 - g0 * t2)) - ks * u1
+        fs2 = (g2 - (g0 * t1 - g1 * t0)) - ks * u2
+        fs_sq = (fs0 * fs0 + fs2 * fs2) + fs1 * fs1
+        fn_sq = (fn0 * fn0 + fn2 * fn2) + fn1 * fn1
+        max_sq = fn_sq * (tan_phi * tan_phi)
+        if fs_sq > max_sq:  # Eq. 3, radial return; dissipation ((F_trial - F)/ks) . F
+            ratio = math.sqrt(max_sq) / math.sqrt(fs_sq)
+            q0, q1, q2 = ratio * fs0, ratio * fs1, ratio * fs2
+            y0, y1, y2 = (fs0 - q0) / ks, (fs1 - q1) / ks, (fs2 - q2) / ks
+            slip[sliding] = (y0 * q0 + y2 * q2) + y1 * q1
+            sliding += 1
+            fs0, fs1, fs2 = q0, q1, q2
+        h_normal[p, 0], h_normal[p, 1], h_normal[p, 2] = n0, n1, n2
+        h_un[p] = un
+        h_fn[p, 0], h_fn[p, 1], h_fn[p, 2] = fn0, fn1, fn2
+        h_shear[p, 0], h_shear[p, 1], h_shear[p, 2] = fs0, fs1, fs2
+        h_cp[p, 0], h_cp[p, 1], h_cp[p, 2] = c0, c1, c2
+        f0, f1, f2 = -fn0 - fs0, -fn1 - fs1, -fn2 - fs2  # on body 1
+        f_side1[i, 0] += f0
+        f_side1[i, 1] += f1
+        f_side1[i, 2] += f2
+        f_side2[j, 0] += -f0
+        f_side2[j, 1] += -f1
+        f_side2[j, 2] += -f2
+        x0, x1, x2 = n1 * f2 - n2 * f1, n2 * f0 - n0 * f2, n0 * f1 - n1 * f0  # n x f, times the arms
+        t_side1[i, 0] += arm1 * x0
+        t_side1[i, 1] += arm1 * x1
+        t_side1[i, 2] += arm1 * x2
+        t_side2[j, 0] += arm2 * x0
+        t_side2[j, 1] += arm2 * x1
+        t_side2[j, 2] += arm2 * x2
+        loaded = fn_sq != 0.0
+        if loaded and stiffness_sums:  # refdem.timestep: K_t and K_r of both bodies
+            a0, a1, a2 = n0 * n0, n1 * n1, n2 * n2
+            dk = kn - ks
+            n2_sum = (a0 + a1) + a2
+            b0, b1, b2 = (n2_sum - a0) * ks, (n2_sum - a1) * ks, (n2_sum - a2) * ks
+            z0, z1, z2 = a0 * dk + ks, a1 * dk + ks, a2 * dk + ks
+            kt_side1[i, 0] += z0
+            kt_side1[i, 1] += z1
+            kt_side1[i, 2] += z2
+            kt_side2[j, 0] += z0
+            kt_side2[j, 1] += z1
+            kt_side2[j, 2] += z2
+            rr1, rr2 = r1 * r1, r2 * r2
+            kr_side1[i, 0] += rr1 * b0
+            kr_side1[i, 1] += rr1 * b1
+            kr_side1[i, 2] += rr1 * b2
+            kr_side2[j, 0] += rr2 * b0
+            kr_side2[j, 1] += rr2 * b1
+            kr_side2[j, 2] += rr2 * b2
+        out_idx[kept] = p
+        out_normal[kept, 0], out_normal[kept, 1], out_normal[kept, 2] = n0, n1, n2
+        out_kn[kept] = kn
+        out_ks[kept] = ks
+        out_loaded[kept] = loaded
+        out_r1[kept] = r1
+        out_r2[kept] = r2
+        kept += 1
+    return kept, sliding
+
+
+@_jit
+def _box_sphere_inside(pos, half_size, radius, id1, id2):
+    """True when some sphere centre of the pairs is inside its box (the reference path handles that)."""
+    for p in range(id1.shape[0]):
+        b = id1[p]
+        s = id2[p]
+        inside = True
+        for k in range(3):
+            x = pos[s, k] - pos[b, k]
+            if x < -half_size[b, k] or x > half_size[b, k]:
+                inside = False
+        if inside:
+            return True
+    return False
+
+
+@_jit
+def _add_sums(out, side1, side2):
+    """out += side1; out += side2 (the two bincounts of the reference, in its order)."""
+    for b in range(out.shape[0]):
+        for k in range(3):
+            out[b, k] = out[b, k] + side1[b, k]
+    for b in range(out.shape[0]):
+        for k in range(3):
+            out[b, k] = out[b, k] + side2[b, k]
+
+
+HISTORY = ("normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force", "contact_point")
+
+
+class _CompiledPass:
+    """A table's geometry, physics and law in :func:`_contact_loop`; the record and sums it leaves."""
+
+    table = ""
+    kind = SPHERE_SPHERE
+
+    def __init__(self, stiffness_sums: bool = False):
+        #: compute the per-body stiffness sums of the global-stiffness time step in the same loop
+        self.stiffness_sums = bool(stiffness_sums)
+
+    def declines(self, scene, table) -> bool:
+        """True when this step needs the reference functors (the geometry is not one the loop has)."""
+        return False
+
+    def __call__(self, scene, table) -> bool:
+        """Run the pass; False when it declines this step (then nothing was changed)."""
+        n_pairs = len(table)
+        if n_pairs == 0:
+            return True
+        if self.declines(scene, table):
+            return False
+        b, m, h = scene.bodies, scene.materials, table.history
+        phi = np.asarray(m.friction_angle, float)
+        tan_phi_table = np.tan(np.minimum(phi[:, None], phi[None, :]))  # tan(min(phi1, phi2)), §2.1
+        n = len(b)
+        sums = [np.zeros((n, 3)) for _ in range(4)]  # force and torque, body sides 1 and 2
+        side = (n, 3) if self.stiffness_sums else (0, 3)
+        stiffness = [np.zeros(side) for _ in range(4)]  # K_t and K_r, body sides 1 and 2
+        record = (np.empty(n_pairs, np.int64), np.empty((n_pairs, 3)), np.empty(n_pairs), np.empty(n_pairs),
+                  np.empty(n_pairs, bool), np.empty(n_pairs), np.empty(n_pairs))
+        slip = np.empty(n_pairs)
+        kept, sliding = _contact_loop(
+            self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, b.material,
+            np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table,
+            table.id1, table.id2, table.real, *(h[name] for name in HISTORY), float(scene.dt),
+            *sums, *stiffness, *record, slip)
+        if sliding:
+            scene.energy["friction_dissipation"] = (scene.energy.get("friction_dissipation", 0.0)
+                                                    + float(slip[:sliding].sum()))
+        if kept == 0:
+            return True
+        _add_sums(b.force, sums[0], sums[1])
+        _add_sums(b.torque, sums[2], sums[3])
+        idx, normal, kn, ks, loaded, r1, r2 = (a[:kept] for a in record)
+        table.stiffness_input = StiffnessInput(
+            step=scene.step, pairs=table.id1, id1=table.id1.take(idx), id2=table.id2.take(idx),
+            normal=normal, kn=kn, ks=ks, loaded=loaded, radius1=r1, radius2=r2,
+            sums=tuple(stiffness) if self.stiffness_sums else None)
+        return True
+
+
+class SphereContactPass(_CompiledPass):
+    """Geometry, physics and Cundall–Strack law of the ``sphere_sphere`` table in one compiled loop.
+
+    A drop-in for ``SphereSphereGeometry`` + ``FrictionalPhysics`` + ``CundallStrack`` on that
+    table, for scenes whose contacts carry only the frictional history (no rolling or cohesion
+    fields); :func:`refdem.engines.contact_loop` chooses it.
+    """
+
+    table = "sphere_sphere"
+    kind = SPHERE_SPHERE
+
+
+class BoxContactPass(_CompiledPass):
+    """The same for the ``box_sphere`` table, when every box has the identity orientation (walls)
+    and no sphere centre is inside a box; otherwise that step runs the reference functors."""
+
+    table = "box_sphere"
+    kind = BOX_SPHERE
+
+    def declines(self, scene, table) -> bool:
+        b = scene.bodies
+        q = b.ori[b.box_ids]
+        if not (np.all(q[:, 0] == 1.0) and not q[:, 1:].any()):
+            return True
+        return bool(_box_sphere_inside(b.pos, b.half_size, b.radius, table.id1, table.id2))
