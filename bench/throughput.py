@@ -63,11 +63,18 @@ def _child_env() -> dict:
     return env
 
 
-def run_refdem(n: int, steps: int, cache_dir, work: Path, timeout_s: float) -> dict:
-    out = work / f"refdem-{n}.json"
+#: the refdem variants of the bench: engine name -> refdem kernels (refdem.compiled)
+REFDEM_VARIANTS = {"refdem": "auto", "refdem-numpy": "numpy"}
+
+
+def run_refdem(n: int, steps: int, cache_dir, work: Path, timeout_s: float, engine: str = "refdem") -> dict:
+    """One refdem variant (:data:`REFDEM_VARIANTS`): ``refdem`` runs the compiled contact passes
+    when Numba is installed, ``refdem-numpy`` always the NumPy reference path."""
+    out = work / f"{engine}-{n}.json"
+    env = dict(_child_env(), REFDEM_KERNELS=REFDEM_VARIANTS[engine])
     subprocess.run([sys.executable, "-m", "bench.refdem_steps", str(n), str(steps), str(cache_dir), str(out)],
-                   check=True, env=_child_env(), timeout=timeout_s, cwd=REPO, stdin=subprocess.DEVNULL)
-    return json.loads(out.read_text())
+                   check=True, env=env, timeout=timeout_s, cwd=REPO, stdin=subprocess.DEVNULL)
+    return dict(json.loads(out.read_text()), engine=engine)
 
 
 def run_yade(n: int, steps: int, cache_dir, work: Path, timeout_s: float) -> dict:
@@ -115,7 +122,7 @@ def scaling_exponent(ns, ms) -> float:
 
 
 def run_bench(sizes=DEFAULT_SIZES, steps: int = 200, out_dir="reports/latest", *, cache_dir=None,
-              engines=("refdem", "yade"), colliders: bool = True, progress: bool = True,
+              engines=("refdem", "refdem-numpy", "yade"), colliders: bool = True, progress: bool = True,
               timeout_s: float = 3600.0) -> dict:
     """Run the benchmark and write ``<out_dir>/bench/{bench.json, bench.md, throughput.png}``."""
     from bench.colliders import MAX_SEARCH_S, collider_rows
@@ -135,8 +142,11 @@ def run_bench(sizes=DEFAULT_SIZES, steps: int = 200, out_dir="reports/latest", *
         for engine in engines:
             if progress:
                 print(f"bench: N = {n}: {steps} steps on {engine}", flush=True)
-            runner = run_refdem if engine == "refdem" else run_yade
-            row = summarise(runner(n, steps, cache_dir, work, timeout_s), n)
+            if engine in REFDEM_VARIANTS:
+                raw = run_refdem(n, steps, cache_dir, work, timeout_s, engine)
+            else:
+                raw = run_yade(n, steps, cache_dir, work, timeout_s)
+            row = summarise(raw, n)
             rows.append(row)
             ref = row if engine == "refdem" else ref
         if colliders:
@@ -151,7 +161,7 @@ def run_bench(sizes=DEFAULT_SIZES, steps: int = 200, out_dir="reports/latest", *
                     slow.add(row["method"])
                 collider_table.append(row)
     result = {"sizes": list(sizes), "steps": steps, "rows": rows, "colliders": collider_table,
-              "ratios": ratios(rows), "scaling": {e: scaling_exponent([r["n"] for r in rows if r["engine"] == e],
+              "ratios": ratios(rows), "ratios_numpy": ratios(rows, "refdem-numpy"), "scaling": {e: scaling_exponent([r["n"] for r in rows if r["engine"] == e],
                                                                       [r["ms_per_step"] for r in rows if r["engine"] == e])
                                                   for e in engines},
               "machine": machine_info()}
@@ -161,11 +171,11 @@ def run_bench(sizes=DEFAULT_SIZES, steps: int = 200, out_dir="reports/latest", *
     return result
 
 
-def ratios(rows) -> dict:
-    """N -> refdem/YADE ratio of particle-steps/s (only where both engines ran)."""
+def ratios(rows, engine: str = "refdem") -> dict:
+    """N -> ``engine``/YADE ratio of particle-steps/s (only where both ran)."""
     by = {(r["engine"], r["n"]): r for r in rows}
-    return {str(n): by[("refdem", n)]["particle_steps_per_s"] / by[("yade", n)]["particle_steps_per_s"]
-            for (e, n) in by if e == "refdem" and ("yade", n) in by}
+    return {str(n): by[(engine, n)]["particle_steps_per_s"] / by[("yade", n)]["particle_steps_per_s"]
+            for (e, n) in by if e == engine and ("yade", n) in by}
 
 
 def machine_info() -> dict:
@@ -197,8 +207,11 @@ def markdown(result: dict) -> str:
         lines.append(f"| {r['n']} | {r['engine']} | {r['contacts']:.0f} | {r['ms_per_step']:.2f} "
                      f"({r['wall_ms_per_step']:.2f}) | {r['particle_steps_per_s']:.3g} | "
                      f"{r['contact_steps_per_s']:.3g} | {r['peak_rss_mb']:.0f} | {r['bytes_per_particle']:.0f} |")
-    lines += ["", "refdem / YADE particle-steps/s: " + (", ".join(
+    kernels = {r["engine"]: r.get("kernels") for r in rows if r["engine"] in REFDEM_VARIANTS}
+    lines += ["", f"refdem / YADE particle-steps/s (refdem kernels: {kernels.get('refdem', '?')}): " + (", ".join(
         f"N = {n}: **{v:.2f}**" for n, v in result["ratios"].items()) or "(YADE not run)"), "",
+        "refdem-numpy (the NumPy reference path) / YADE: " + (", ".join(
+            f"N = {n}: {v:.2f}" for n, v in result.get("ratios_numpy", {}).items()) or "(not run)"), "",
         "Scaling exponent b of cost ~ N^b: " + ", ".join(
             f"{e} {b:.2f}" for e, b in result["scaling"].items() if not math.isnan(b)), ""]
     if result["colliders"]:
@@ -221,7 +234,7 @@ def plot(result: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
-    for engine, style in (("refdem", "o-"), ("yade", "s--")):
+    for engine, style in (("refdem", "o-"), ("refdem-numpy", "^:"), ("yade", "s--")):
         rs = [r for r in result["rows"] if r["engine"] == engine]
         if not rs:
             continue

@@ -122,11 +122,12 @@ def cmd_bench(args) -> int:
     from bench.throughput import run_bench
 
     sizes = [int(x) for x in args.sizes.split(",") if x.strip()]
-    engines = ("refdem",) if args.no_yade else ("refdem", "yade")
+    engines = ("refdem", "refdem-numpy") + (() if args.no_yade else ("yade",))
     result = run_bench(sizes, args.steps, args.out, cache_dir=args.cache, engines=engines,
                        colliders=not args.no_colliders, progress=not args.quiet)
     for n, ratio in result["ratios"].items():
-        print(f"N = {n}: refdem / yade particle-steps/s = {ratio:.2f}")
+        print(f"N = {n}: refdem / yade particle-steps/s = {ratio:.2f} "
+              f"(NumPy reference path: {result['ratios_numpy'].get(n, float('nan')):.2f})")
     print(f"bench: {Path(args.out) / 'bench' / 'bench.md'}")
     return 0
 
