@@ -91,7 +91,9 @@ def build_pipeline(scene, *, skin: float, timestepper: str = "fixed", safety: fl
     elif timestepper != "fixed":
         raise ValueError(f"unknown time stepper {timestepper!r} (allowed: fixed, global_stiffness)")
     engines.extend(boundary_engines)
-    engines.append(NewtonIntegrator(scene))
+    from refdem.compiled import use_compiled
+
+    engines.append(NewtonIntegrator(scene, compiled=use_compiled(kernels)))
     return engines
 
 

@@ -70,8 +70,10 @@ class NewtonIntegrator:
     ``gravity != 0``): the choice is made once, when the pipeline is built.
     """
 
-    def __init__(self, scene):
+    def __init__(self, scene, compiled: bool = False):
         b = scene.bodies
+        #: velocities and positions by :func:`refdem.compiled.newton.advance_velocities` (same bits)
+        self.compiled = bool(compiled)
         self.damping = float(scene.damping)
         self.gravity = np.asarray(scene.gravity, dtype=float)
         self.has_gravity = bool(np.any(self.gravity != 0.0))
@@ -86,6 +88,9 @@ class NewtonIntegrator:
             scene.energy.setdefault(key, 0.0)
 
     def __call__(self, scene) -> None:
+        if self.compiled:
+            self._compiled_step(scene)
+            return
         b, dt = scene.bodies, scene.dt
         m = repeat3(b.mass)  # (N,3), the broadcast of mass[:, None] written out
         gravity = np.where(self.free_t, self.gravity, 0.0) if self.has_gravity else None
@@ -114,6 +119,24 @@ class NewtonIntegrator:
         b.angvel += dt * alpha
 
         b.pos += dt * b.vel
+        advance_orientations(b.ori, b.angvel, dt)
+
+    def _compiled_step(self, scene) -> None:
+        """The same step with the per-DOF loop compiled; the sums and the orientations as above."""
+        from refdem.compiled.newton import advance_velocities
+
+        b, dt = scene.bodies, scene.dt
+        self._boundary_work(scene)  # reads the velocities before the update, as above
+        works = [np.empty(b.vel.shape) for _ in range(3)]
+        advance_velocities(b.force, b.torque, b.mass, b.inertia, self.free_t, self.free_r, self.gravity,
+                           self.has_gravity, self.damp_gravity, self.damping, float(dt), b.vel, b.angvel,
+                           b.pos, *works)
+        if self.damping > 0.0:
+            scene.energy["damping_dissipation"] += float(np.sum(works[0])) * dt
+        if self.has_gravity:
+            scene.energy["gravity_work"] += float(np.sum(works[1])) * dt
+        if self.damping > 0.0:
+            scene.energy["damping_dissipation"] += float(np.sum(works[2]) * dt)
         advance_orientations(b.ori, b.angvel, dt)
 
     def _boundary_work(self, scene) -> None:

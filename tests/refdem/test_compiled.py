@@ -1,9 +1,10 @@
-"""The compiled contact passes (refdem.compiled) give the same bits as the NumPy reference functors.
+"""The compiled passes (refdem.compiled) give the same bits as the NumPy reference functors.
 
 Whole runs with both kernel choices on scenes that exercise every branch of the compiled loop:
 sphere–sphere and box–sphere contacts that start, slide and end, spinning bodies, damping,
 gravity, the global-stiffness time step (whose stiffness sums the loop computes), and the steps
-the box pass must leave to the reference (a rotated box, a sphere centre inside a box).
+the box pass must leave to the reference (a rotated box, a sphere centre inside a box); and
+Newton's compiled update with and without damping, gravity damped or not, blocked DOFs.
 """
 from __future__ import annotations
 
@@ -12,13 +13,15 @@ import pytest
 
 from refdem import compiled
 from refdem.engines import InteractionLoop, Simulation, build_pipeline
+from refdem.integrator import NewtonIntegrator
 from refdem.scene import MaterialTable, Scene
 
 pytest.importorskip("numba")
 from refdem.compiled import sphere_contacts  # noqa: E402
 
 
-def scene_of(seed: int, *, tilted: bool, centre_inside: bool, materials: int = 1) -> Scene:
+def scene_of(seed: int, *, tilted: bool, centre_inside: bool, materials: int = 1, damping: float = 0.2,
+             damp_gravity: bool = True, blocked_spheres: bool = False) -> Scene:
     """125 jittered, overlapping, spinning spheres above a floor box and beside a wall box."""
     from refdem import quaternion
 
@@ -36,6 +39,9 @@ def scene_of(seed: int, *, tilted: bool, centre_inside: bool, materials: int = 1
     if materials > 1:
         material[: n : 2] = 1
         material[-1] = 1
+    blocked = np.vstack((np.zeros((n, 6), bool), np.ones((2, 6), bool)))
+    if blocked_spheres:  # a few spheres held in z and about x, y (as in the 2D biaxial test)
+        blocked[: n : 7, 2:5] = True
     return Scene.from_arrays(
         pos=np.vstack((pos, [[6e-3, 6e-3, -2.05e-3], [-1.97e-3, 6e-3, 6e-3]])),
         radius=np.concatenate((radius, [0.0, 0.0])), material=material, materials=mats,
@@ -43,8 +49,7 @@ def scene_of(seed: int, *, tilted: bool, centre_inside: bool, materials: int = 1
         vel=np.vstack((r.standard_normal((n, 3)) * 0.05, np.zeros((2, 3)))),
         angvel=np.vstack((r.standard_normal((n, 3)) * 20.0, np.zeros((2, 3)))),
         ori=np.vstack((np.tile([1.0, 0, 0, 0], (n, 1)), floor_q, [1.0, 0, 0, 0])),
-        blocked=np.vstack((np.zeros((n, 6), bool), np.ones((2, 6), bool))),
-        gravity=(0.0, 0.0, -9.81), damping=0.2,
+        blocked=blocked, gravity=(0.0, 0.0, -9.81), damping=damping, damp_gravity=damp_gravity,
     )
 
 
@@ -84,20 +89,24 @@ def run(kernels: str, steps: int = 120, **scene_kw):
         state[name + ".real"] = table.real
         state[name + ".id1"] = table.id1
         state.update({f"{name}.{k}": v for k, v in table.history.items()})
+    seen["newton_compiled"] = sim.engine(NewtonIntegrator).compiled
     return state, {name: (p.done, p.declined) for name, p in loop.passes.items()}, seen
 
 
-@pytest.mark.parametrize("seed, tilted, inside, materials", [
-    (1, False, False, 1),  # both passes every step
-    (2, False, False, 2),  # two materials: the harmonic means and tan(min(phi1, phi2)) per pair
-    (3, True, False, 1),   # rotated floor: the box pass declines, the reference does those steps
-    (4, False, True, 1),   # a centre inside the floor: likewise
+@pytest.mark.parametrize("seed, tilted, inside, materials, newton", [
+    (1, False, False, 1, {}),  # both passes every step
+    (2, False, False, 2, {}),  # two materials: the harmonic means and tan(min(phi1, phi2)) per pair
+    (3, True, False, 1, {}),   # rotated floor: the box pass declines, the reference does those steps
+    (4, False, True, 1, {}),   # a centre inside the floor: likewise
+    (5, False, False, 1, dict(damping=0.0, blocked_spheres=True)),  # Newton: no damping, blocked DOFs
+    (6, False, False, 1, dict(damp_gravity=False)),                # Newton: gravity added after damping
 ])
-def test_compiled_runs_are_bit_identical_to_the_numpy_path(seed, tilted, inside, materials):
-    kw = dict(seed=seed, tilted=tilted, centre_inside=inside, materials=materials)
+def test_compiled_runs_are_bit_identical_to_the_numpy_path(seed, tilted, inside, materials, newton):
+    kw = dict(seed=seed, tilted=tilted, centre_inside=inside, materials=materials, **newton)
     fast, used, seen = run("compiled", **kw)
-    plain, used_plain, _ = run("numpy", **kw)
-    assert not used_plain  # the reference run has no compiled pass at all
+    plain, used_plain, seen_plain = run("numpy", **kw)
+    assert not used_plain and not seen_plain["newton_compiled"]  # the reference run compiles nothing
+    assert seen["newton_compiled"]
     assert fast.keys() == plain.keys()
     for key in fast:
         assert np.array_equal(fast[key], plain[key]), key
@@ -112,7 +121,9 @@ def test_compiled_runs_are_bit_identical_to_the_numpy_path(seed, tilted, inside,
         assert (done, declined) == (120, 0)
     assert seen["sphere_contacts"] > 50 and seen["box_contacts"] > 5
     assert seen["ended"] > 0  # contacts ended (the erase branch)
-    assert dict(fast["energy"].tolist())["friction_dissipation"] > 0.0  # sliding (the radial return)
+    energy = dict(fast["energy"].tolist())
+    assert energy["friction_dissipation"] > 0.0  # sliding (the radial return)
+    assert energy["gravity_work"] != 0.0 and (energy["damping_dissipation"] > 0.0) == (kw.get("damping", 0.2) > 0)
 
 
 def test_kernel_choice():
