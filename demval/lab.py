@@ -306,5 +306,28 @@ def resolve_loading(case, packing_path) -> ResolvedRun:
     return resolved_lab(case, state, contacts, rest)
 
 
+def refit_moment_contacts(resolved: ResolvedRun) -> None:
+    """Give the restart contacts of ``resolved`` the rolling and twist physics of its own materials.
+
+    In place: kr, ktw, max_roll, max_twist and moment_law of every contact (C,) from its frozen ks
+    and the radii, as YADE's Ip2 computes them when a contact is created (yade-facts §2.2; a
+    box-sphere contact takes the sphere's radius for both). For a packing prepared with other
+    rolling values than the loading's (a loading-only override, :mod:`demval.sweep`); a no-op
+    without restart contacts or without a moment law.
+    """
+    from refdem.physics_cohesive import rotational_physics
+
+    c, st = resolved.contacts, resolved.state
+    moments = getattr(resolved.materials, "moments", None)
+    if not c or moments is None:
+        return
+    id1, id2 = np.asarray(c["id1"]), np.asarray(c["id2"])
+    r2 = st["radius"][id2]
+    r1 = np.where(np.asarray(c["kind"]).astype(str) == "box_sphere", r2, st["radius"][id1])
+    mat = st["material"]
+    (c["kr"], c["ktw"], c["max_roll"], c["max_twist"], c["moment_law"]) = rotational_physics(
+        moments, mat[id1], mat[id2], r1, r2, np.asarray(c["ks"], float))
+
+
 def is_lab(case) -> bool:
     return case.kind in ("triaxial", "biaxial", "shear")

@@ -29,7 +29,13 @@ file ends ``ok`` or ``unstable`` is finished and is not redone, one that ended o
 Laboratory cases prepare their packing once per distinct packing (the overrides of ``sample``,
 ``seed`` and ``materials`` change it; the others do not) with the case's own numerics, in
 ``<out>/packings/``; every run loads from it, so a sweep of the loading settings compares runs from
-the very same initial state.
+the very same initial state. A run may mark some of its rolling overrides *loading-only*
+(:attr:`SweepRun.loading_only`, keys of :data:`LOADING_ONLY`): its packing is then prepared
+without them, with the base case's rolling values, and shared with every run of the same seed that
+differs only in those; the loading runs with them, the restart contacts refitted to the run's
+rolling stiffnesses and caps (:func:`demval.lab.refit_moment_contacts`). That is a paired design:
+the variants of one seed start from one packing, so that packing-to-packing scatter does not
+swamp a small effect.
 
 Runs go to a Dask ``distributed`` cluster: a ``LocalCluster`` of one single-threaded worker
 process per core by default, or the scheduler at ``--scheduler ADDRESS``. The summary table
@@ -60,6 +66,10 @@ DERIVED = ("I", "N")
 AXES = (*SET_ALIASES, *DERIVED)
 #: override keys that change a laboratory packing (everything else only changes the loading)
 PACKING_KEYS = ("sample", "seed", "materials", "kind")
+#: the material keys a run may apply to its loading only (:attr:`SweepRun.loading_only`): the
+#: rolling and twist stiffnesses and caps, which :func:`demval.lab.refit_moment_contacts` gives the
+#: restart contacts (a changed ks or kn would need the contacts' stiffnesses refitted as well)
+LOADING_ONLY = re.compile(r"^materials\.[^.=]+\.rolling\.(alpha_kr|alpha_ktw|eta_roll|eta_twist)=")
 
 
 class SweepError(ValueError):
@@ -231,15 +241,32 @@ def point_overrides(case, point: dict) -> list[str]:
 @dataclass(frozen=True)
 class SweepRun:
     """One grid point of one case: ``case`` (name or path), its axes ``point`` and the ``overrides``
-    they expand to (base ``--set`` first). Its key names its directory."""
+    they expand to (base ``--set`` first). Its key names its directory.
+
+    ``loading_only``: those of ``overrides`` that apply to the loading only (keys of
+    :data:`LOADING_ONLY`; laboratory cases): the packing is prepared without them.
+    """
 
     case: str
     point: dict = field(hash=False)
     overrides: tuple[str, ...]
+    loading_only: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        for o in self.loading_only:
+            if o not in self.overrides:
+                raise SweepError(f"{self.case}: loading-only override {o!r} is not one of the run's overrides")
+            if not LOADING_ONLY.match(o):
+                raise SweepError(f"{self.case}: {o!r} cannot apply to the loading only (allowed: "
+                                 "materials.NAME.rolling.alpha_kr, alpha_ktw, eta_roll, eta_twist)")
 
     def key(self) -> str:
-        """12 hex digits of sha256 of the case name and the override list."""
-        text = json.dumps({"case": str(self.case), "overrides": list(self.overrides)}, separators=(",", ":"))
+        """12 hex digits of sha256 of the case name and the override list (and the loading-only
+        marks, when there are any: a run with its own packing and a paired one differ)."""
+        d = {"case": str(self.case), "overrides": list(self.overrides)}
+        if self.loading_only:
+            d["loading_only"] = list(self.loading_only)
+        text = json.dumps(d, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:12]
 
     def directory(self, out: Path) -> Path:
@@ -247,9 +274,16 @@ class SweepRun:
 
     def packing_overrides(self) -> tuple[str, ...]:
         """The overrides the packing may depend on: PACKING_KEYS and every stage override (only the
-        preparation stages' reach the packing: :func:`packing_group` tells runs apart by the key)."""
-        return tuple(o for o in self.overrides
-                     if o.split("=", 1)[0].split(".")[0].split("[")[0] in (*PACKING_KEYS, "stages"))
+        preparation stages' reach the packing: :func:`packing_group` tells runs apart by the key),
+        less the loading-only ones."""
+        marked = list(self.loading_only)  # the last occurrence of each (a base --set may say the same)
+        keep = []
+        for o in reversed(self.overrides):
+            if o in marked:
+                marked.remove(o)
+            elif o.split("=", 1)[0].split(".")[0].split("[")[0] in (*PACKING_KEYS, "stages"):
+                keep.append(o)
+        return tuple(reversed(keep))
 
     def packing_group(self) -> str:
         """Runs with the same group share one packing (the packing file's key; "" for a non-lab case)."""
@@ -257,14 +291,20 @@ class SweepRun:
 
         case = load_case(self.case, list(self.packing_overrides()))
         if not is_lab(case):
+            if self.loading_only:
+                raise SweepError(f"{self.case}: loading-only overrides need a laboratory case (a packing), "
+                                 f"not kind {case.kind!r}")
             return ""
         return packing_key(case)
 
 
-def plan(case_name: str, grid: dict[str, list], base: Sequence[str] = (), reference: dict | None = None) -> list[SweepRun]:
+def plan(case_name: str, grid: dict[str, list], base: Sequence[str] = (), reference: dict | None = None,
+         loading_only: Sequence[str] = ()) -> list[SweepRun]:
     """The runs of a grid (validated: every point's case is loaded once here).
 
     ``reference``: an extra point (axis -> value) added when the grid does not contain it.
+    ``loading_only``: axes (``--set`` key paths of :data:`LOADING_ONLY`) whose overrides apply to
+    the loading only (:attr:`SweepRun.loading_only`).
     """
     points = grid_points(grid)
     if reference and reference not in points:
@@ -272,9 +312,11 @@ def plan(case_name: str, grid: dict[str, list], base: Sequence[str] = (), refere
     runs = []
     base_case = load_case(case_name, list(base))
     for point in points:
-        overrides = (*base, *point_overrides(base_case, point))
+        own = point_overrides(base_case, point)
+        overrides = (*base, *own)
         load_case(case_name, list(overrides))  # a bad value fails now, naming the override
-        runs.append(SweepRun(str(case_name), dict(point), tuple(overrides)))
+        marked = tuple(o for o in own if o.split("=", 1)[0] in loading_only)
+        runs.append(SweepRun(str(case_name), dict(point), tuple(overrides), marked))
     return runs
 
 
@@ -320,24 +362,39 @@ def prepare(run: SweepRun, out: Path) -> str | None:
     return str(prepare_packing(case, Path(out) / "packings", progress=False))
 
 
+def resolved_run(run: SweepRun, packing: str | None = None):
+    """The :class:`demval.resolve.ResolvedRun` of ``run``: the loading stages from ``packing`` for a
+    laboratory case, with the restart contacts refitted to the run's rolling physics when it has
+    loading-only overrides (the packing was made with the base values); else the whole case."""
+    from demval.lab import refit_moment_contacts, resolve_loading
+    from demval.resolve import resolve
+
+    case = load_case(run.case, list(run.overrides))
+    if not packing:
+        if run.loading_only:
+            raise SweepError(f"{run.case}: a run with loading-only overrides needs its packing")
+        return resolve(case)
+    resolved = resolve_loading(case, packing)
+    if run.loading_only:
+        refit_moment_contacts(resolved)
+    return resolved
+
+
 def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -> dict:
     """Run one engine on one grid point (skipped when its results file exists with a status of
     :data:`FINAL_STATUSES`, else run again and the file replaced); the summary row."""
     from demval.engines import run_engine
-    from demval.lab import resolve_loading
-    from demval.resolve import resolve
     from demval.results import read_results
 
     out = Path(out)
-    case = load_case(run.case, list(run.overrides))
     directory = run.directory(out)
     directory.mkdir(parents=True, exist_ok=True)
-    (directory / "point.json").write_text(json.dumps({"case": run.case, "point": run.point, "overrides": list(run.overrides)}, indent=1))
+    (directory / "point.json").write_text(json.dumps({"case": run.case, "point": run.point, "overrides": list(run.overrides),
+                                                      "loading_only": list(run.loading_only)}, indent=1))
     path = result_file(run, out, engine)
     reused = finished_status(path) in FINAL_STATUSES
     if not reused:
-        resolved = resolve_loading(case, packing) if packing else resolve(case)
-        path = run_engine(engine, resolved, directory, progress=False)
+        path = run_engine(engine, resolved_run(run, packing), directory, progress=False)
     res = read_results(path)
     return dict(key=run.key(), engine=engine, **{f"axis:{k}": v for k, v in run.point.items()},
                 status=res.status, message=str(res.attrs.get("message", "")), steps=int(res.attrs["steps"]),

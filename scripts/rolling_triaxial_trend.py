@@ -6,7 +6,7 @@ sand (incremental form). Each seed's packing is prepared once on refdem, with th
 variant's rolling block, and every variant of that seed is loaded from that very packing on both
 engines (a paired design: packings of different seeds differ in peak q by far more than the
 variants do). The packing's contacts get the variant's rotational stiffnesses and caps
-(:func:`refit_moment_contacts`, what YADE's Ip2 computes when the job creates them)::
+(:func:`demval.lab.refit_moment_contacts`, what YADE's Ip2 computes when the job creates them)::
 
     PYTHONPATH=. python3 scripts/rolling_triaxial_trend.py --seeds 1 2 3 --strain 0.02 --out /tmp/trend
 
@@ -27,9 +27,8 @@ import numpy as np
 
 from demval.case import Case, load_case
 from demval.engines import run_engine
-from demval.lab import prepare_packing, resolve_loading
+from demval.lab import prepare_packing, refit_moment_contacts, resolve_loading
 from demval.results import read_results
-from refdem.physics_cohesive import rotational_physics
 
 VARIANTS = {  # label -> rolling block on the sand
     "alpha_kr=0.5, eta_roll=0.1": dict(alpha_kr=0.5, eta_roll=0.1),
@@ -45,20 +44,6 @@ def variant_case(seed: int, rolling: dict, strain: float) -> Case:
     d["materials"]["sand"]["rolling"] = dict(rolling, form="incremental")
     d["stages"][-1]["stop"]["axial_strain"] = strain
     return Case.from_dict(d)
-
-
-def refit_moment_contacts(resolved) -> None:
-    """Give the restart contacts of ``resolved`` the kr, ktw, max_roll, max_twist, moment_law of
-    its own materials (in place), from their ks and radii (box-sphere: both the sphere's)."""
-    c, st = resolved.contacts, resolved.state
-    if not c:
-        return
-    id1, id2 = np.asarray(c["id1"]), np.asarray(c["id2"])
-    r2 = st["radius"][id2]
-    r1 = np.where(np.asarray(c["kind"]).astype(str) == "box_sphere", r2, st["radius"][id1])
-    mat = st["material"]
-    (c["kr"], c["ktw"], c["max_roll"], c["max_twist"], c["moment_law"]) = rotational_physics(
-        resolved.materials.moments, mat[id1], mat[id2], r1, r2, np.asarray(c["ks"], float))
 
 
 def main() -> None:

@@ -152,6 +152,79 @@ def test_a_failing_run_is_a_row_not_a_crash(tmp_path, client, monkeypatch):
         run_sweep(runs, tmp_path, ("nosuchengine",), client=client, progress=False)
 
 
+# --- loading-only rolling overrides (a paired design) ---------------------------------------------------
+CALIB = str(__import__("pathlib").Path(__file__).resolve().parents[1] / "cases" / "calibration" / "triaxial-calib.toml")
+ALPHA = "materials.sand.rolling.alpha_kr"
+#: 24 spheres compacted loosely and loaded for a few hundred steps: the physics, not the mechanics
+TINY = ("sample.count=24", "sample.box=[0.03538, 0.03538, 0.03538]", "seed=2", "stages[0].stop.unbalanced=0.2",
+        "stages[0].stop.stress_tolerance=0.1", "stages[1].stop.axial_strain=0.0002")
+
+
+def _kr_factor(contacts, radius) -> np.ndarray:
+    """kr / (r1 r2 ks) of the sphere-sphere contacts: the alpha_kr they were given (yade-facts §2.2;
+    the walls' material has no rolling block, so their contacts have kr = 0)."""
+    ss = np.asarray(contacts["kind"]).astype(str) == "sphere_sphere"
+    assert ss.sum() > 10 and np.all(np.asarray(contacts["kr"])[~ss] == 0.0)
+    id1, id2 = np.asarray(contacts["id1"])[ss], np.asarray(contacts["id2"])[ss]
+    return np.asarray(contacts["kr"])[ss] / (radius[id1] * radius[id2] * np.asarray(contacts["ks"])[ss])
+
+
+def test_loading_only_marks_are_checked_and_keep_the_keys_apart():
+    over = ("seed=1", f"{ALPHA}=2.0")
+    paired = SweepRun(CALIB, {}, over, (f"{ALPHA}=2.0",))
+    own = SweepRun(CALIB, {}, over)
+    assert paired.key() != own.key()
+    assert paired.packing_overrides() == ("seed=1",) and own.packing_overrides() == over
+    assert paired.packing_group() == SweepRun(CALIB, {}, ("seed=1",)).packing_group() != own.packing_group()
+    # a base --set of the same value keeps its place in the packing
+    dup = SweepRun(CALIB, {}, (f"{ALPHA}=2.0", "seed=1", f"{ALPHA}=2.0"), (f"{ALPHA}=2.0",))
+    assert dup.packing_overrides() == (f"{ALPHA}=2.0", "seed=1")
+    with pytest.raises(SweepError, match="cannot apply to the loading only.*alpha_kr, alpha_ktw"):
+        SweepRun(CALIB, {}, ("materials.sand.young=1e7",), ("materials.sand.young=1e7",))
+    with pytest.raises(SweepError, match="is not one of the run's overrides"):
+        SweepRun(CALIB, {}, (), (f"{ALPHA}=2.0",))
+
+
+def test_runs_differing_only_in_a_loading_only_alpha_kr_share_one_packing_and_get_their_own_kr(tmp_path, client):
+    """Two alpha_kr values from one packing (made with the case's alpha_kr = 0.3): one packing file;
+    the restart contacts of each run, and the contacts its refdem run ends with, carry its own kr
+    (without the refit the restart contacts would keep the packing's 0.3)."""
+    from demval.results import read_results
+    from demval.sweep import resolved_run
+
+    runs = plan(CALIB, {ALPHA: [0.3, 2.0]}, TINY, loading_only=(ALPHA,))
+    assert [r.loading_only for r in runs] == [(f"{ALPHA}=0.3",), (f"{ALPHA}=2.0",)]
+    rows = run_sweep(runs, tmp_path, ("ref",), client=client, progress=False)
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    (packing,) = (tmp_path / "packings").rglob("packing-*.h5")
+    state = read_results(packing)
+    assert _kr_factor(state.final["contacts"], np.asarray(state.final["bodies"]["radius"])) == pytest.approx(0.3, rel=1e-12)
+    for run, row, alpha in zip(runs, rows, (0.3, 2.0)):
+        resolved = resolved_run(run, str(packing))
+        c, radius = resolved.contacts, resolved.state["radius"]
+        np.testing.assert_allclose(_kr_factor(c, radius), alpha, rtol=1e-12)
+        ss = np.asarray(c["kind"]).astype(str) == "sphere_sphere"
+        np.testing.assert_allclose(c["max_roll"][ss], 0.1 * np.minimum(radius[c["id1"][ss]], radius[c["id2"][ss]]),
+                                   rtol=1e-12)   # eta_roll min(r1, r2)
+        fin = read_results(row["path"]).final
+        np.testing.assert_allclose(_kr_factor(fin["contacts"], np.asarray(fin["bodies"]["radius"])), alpha, rtol=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.yade
+def test_a_loading_only_alpha_kr_reaches_the_yade_run_too(tmp_path, client):
+    """YADE recreates the packing's contacts with its Ip2 from the job's materials: its run of a
+    paired alpha_kr = 2 ends with kr = 2 r1 r2 ks on every sphere-sphere contact, as refdem's."""
+    from demval.results import read_results
+
+    runs = plan(CALIB, {ALPHA: [2.0]}, TINY, loading_only=(ALPHA,))
+    rows = run_sweep(runs, tmp_path, ("ref", "yade"), client=client, progress=False)
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    for row in rows:
+        fin = read_results(row["path"]).final
+        np.testing.assert_allclose(_kr_factor(fin["contacts"], np.asarray(fin["bodies"]["radius"])), 2.0, rtol=1e-9)
+
+
 # --- errors, fronts, recommendations ------------------------------------------------------------------
 def _rows_with_curves(tmp_path):
     """Synthetic sweep: q = sin-like curve + error proportional to dt_factor * I; cost ~ 1/(dt I)."""
