@@ -18,10 +18,13 @@ linearly with Kn, Fig. 7 right, so that step is closed-form after one run: young
 then mu (peak and dilatancy, Fig. 8), then alpha_kr (peak and residual, Fig. 9), then eta_roll
 (peak, Fig. 10). Each step is a 1-D root search (``scipy.optimize.brentq``) of the ensemble mean
 of its metric over a fixed list of seeds, stopped as soon as the mean is within half the target's
-tolerance.
+tolerance; a parameter whose metric moves by less than the tolerance over its bounds is kept and
+reported not identifiable (:func:`metric_range`).
 
 Two loading protocols share each packing (the packing depends on the materials and the seed, not on
-the loading, :func:`demval.lab.packing_key`):
+the loading, :func:`demval.lab.packing_key`; the rolling parameters are loading-only overrides, so
+every alpha_kr and eta_roll of a seed loads that seed's packing made with the case's own rolling
+values, a paired design: :attr:`demval.sweep.SweepRun.loading_only`):
 
 * ``elastic`` — the loading stage to ``ELASTIC_STRAIN`` at ``ELASTIC_RATE``, recorded every
   ``ELASTIC_RECORD_EVERY`` steps: ``E_initial`` and ``poisson`` over the first 30 % of the rise of q;
@@ -45,10 +48,13 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from demval.case import load_case
-from demval.sweep import SweepRun, _split_values, _value
+from demval.sweep import LOADING_ONLY, SweepRun, _split_values, _value
 
 #: the calibrated contact parameters, in the seed's order
 PARAMETERS = ("stiffness_ratio", "young", "friction_deg", "alpha_kr", "eta_roll")
+#: the parameters that leave the packing alone: the friction is a loading-stage key, the rolling
+#: ones are loading-only overrides (:attr:`demval.sweep.SweepRun.loading_only`)
+LOADING_PARAMETERS = ("friction_deg", "alpha_kr", "eta_roll")
 #: macroscopic targets -> (metric of validation.metrics, protocol that measures it)
 TARGETS = {"poisson": ("poisson", "elastic"), "E": ("E_initial", "elastic"),
            "psi": ("psi", "rupture"), "phi_residual": ("phi_residual", "rupture"),
@@ -264,10 +270,17 @@ class Ensembles:
         self.journal = self.out / "evaluations.jsonl"
 
     def runs(self, params: Mapping[str, float], protocol: str) -> list[SweepRun]:
-        """One :class:`SweepRun` per seed (the overrides are validated against the case here)."""
-        over = (*self.base, *parameter_overrides(self.case, params), *protocol_overrides(self.case, protocol))
+        """One :class:`SweepRun` per seed (the overrides are validated against the case here).
+
+        The rolling parameters (``alpha_kr``, ``eta_roll``) apply to the loading only
+        (:data:`LOADING_PARAMETERS`): every parameter set that differs only in them loads the same
+        packing of a seed (prepared with the base case's rolling values), a paired design.
+        """
+        mine = parameter_overrides(self.case, params)
+        over = (*self.base, *mine, *protocol_overrides(self.case, protocol))
         load_case(self.case_name, list(over))  # a bad value fails now, naming the key
-        return [SweepRun(self.case_name, {**params, "protocol": protocol, "seed": seed}, (*over, f"seed={seed}"))
+        loading = tuple(o for o in mine if LOADING_ONLY.match(o))
+        return [SweepRun(self.case_name, {**params, "protocol": protocol, "seed": seed}, (*over, f"seed={seed}"), loading)
                 for seed in self.seeds]
 
     def evaluate_many(self, requests: Sequence[tuple[Mapping[str, float], str]],
@@ -335,8 +348,8 @@ FAMILIES = {
     "stiffness_ratio": Family("stiffness_ratio", (0.2, 0.5, 1.0), "elastic", ("poisson", "E_initial"), "Fig. 7 left"),
     "young": Family("young", (2.5e7, 5e7, 1e8), "elastic", ("E_initial", "poisson"), "Fig. 7 right"),
     "friction_deg": Family("friction_deg", (15.0, 25.0, 35.0), "rupture", ("phi_peak", "psi", "phi_residual"), "Fig. 8"),
-    "alpha_kr": Family("alpha_kr", (0.1, 0.3, 1.0), "rupture", ("phi_peak", "phi_residual", "psi"), "Fig. 9"),
-    "eta_roll": Family("eta_roll", (0.03, 0.1, 0.3), "rupture", ("phi_peak", "phi_residual", "psi"), "Fig. 10"),
+    "alpha_kr": Family("alpha_kr", (0.1, 0.3, 1.0, 3.0), "rupture", ("phi_peak", "phi_residual", "psi", "peak_q"), "Fig. 9"),
+    "eta_roll": Family("eta_roll", (0.03, 0.1, 0.3), "rupture", ("phi_peak", "phi_residual", "psi", "peak_q"), "Fig. 10"),
 }
 
 
@@ -383,6 +396,28 @@ def trend(x, y) -> dict:
     ss = float(((y[ok] - y[ok].mean()) ** 2).sum())
     return dict(slope=float(b), intercept=float(a), r2=float(1 - (resid @ resid) / ss) if ss > 0 else 1.0,
                 steps=[int(np.sign(d)) for d in np.diff(y[ok])])
+
+
+def paired_ratios(points: Sequence[Point], metric: str) -> dict:
+    """Per-seed ratios of ``metric`` at each point to the first point's, over the same seeds.
+
+    A family's points share their seeds, and with loading-only parameters their packings too, so
+    the ratio of one seed's values cancels that packing's own level (packings of different seeds
+    differ by more than a small effect). Returns ``ratio_means``, ``ratio_sds`` (ddof = 1),
+    ``ratio_min``, ``ratio_max`` (one per point) and ``rises`` (per point, on how many seeds the
+    value is above the first point's), NaN seeds left out.
+    """
+    v0 = np.asarray(points[0].values[metric], float)
+    out = dict(ratio_means=[], ratio_sds=[], ratio_min=[], ratio_max=[], rises=[])
+    for pt in points:
+        r = np.asarray(pt.values[metric], float) / v0
+        r = r[np.isfinite(r)]
+        out["ratio_means"].append(float(r.mean()) if len(r) else float("nan"))
+        out["ratio_sds"].append(float(r.std(ddof=1)) if len(r) > 1 else float("nan"))
+        out["ratio_min"].append(float(r.min()) if len(r) else float("nan"))
+        out["ratio_max"].append(float(r.max()) if len(r) else float("nan"))
+        out["rises"].append(int((r > 1.0).sum()))
+    return out
 
 
 def mean_curves(paths: Sequence, n: int = 60) -> dict:
@@ -438,7 +473,8 @@ def run_study(case, out, *, families: Sequence[Family] | None = None, seeds: Seq
             for m in fam.metrics:
                 t = trend(fam.values, [pt.mean[m] for pt in pts])
                 trends.append(dict(family=fam.parameter, engine=engine, metric=m, values=list(fam.values),
-                                   means=[pt.mean[m] for pt in pts], spreads=[pt.std[m] for pt in pts], **t))
+                                   means=[pt.mean[m] for pt in pts], spreads=[pt.std[m] for pt in pts], **t,
+                                   n_seeds=len(pts[0].seeds), **paired_ratios(pts, m)))
     dest = Path(report or out) / "calibration"
     dest.mkdir(parents=True, exist_ok=True)
     pd.DataFrame(rows).to_csv(dest / "study.csv", index=False)
@@ -514,6 +550,19 @@ def write_study_md(path: Path, fams, trends, ens: Ensembles, engines) -> Path:
                 continue
             cells = " | ".join(f"{_fmt(m)} ± {_fmt(s)}" for m, s in zip(t["means"], t["spreads"]))
             lines.append(f"| {t['engine']} | {t['metric']} | {cells} | {_fmt(t['slope'])} | {_fmt(t['r2'])} |")
+        v0 = fam.values[0]
+        lines += ["", f"Paired per-seed ratios to {fam.parameter}={v0:g} (same seeds"
+                  + (", same packings" if fam.parameter in LOADING_PARAMETERS else "")
+                  + "): mean ± sd (min–max), and on how many seeds the value is higher:", "",
+                  "| engine | metric | " + " | ".join(f"{fam.parameter}={v:g}" for v in fam.values[1:]) + " |",
+                  "|---|---|" + "---|" * (len(fam.values) - 1)]
+        for t in trends:
+            if t["family"] != fam.parameter:
+                continue
+            cells = " | ".join(f"{_fmt(m)} ± {_fmt(s)} ({_fmt(lo)}–{_fmt(hi)}), {k}/{t['n_seeds']} up"
+                               for m, s, lo, hi, k in list(zip(t["ratio_means"], t["ratio_sds"], t["ratio_min"],
+                                                               t["ratio_max"], t["rises"]))[1:])
+            lines.append(f"| {t['engine']} | {t['metric']} | {cells} |")
         lines.append("")
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -689,8 +738,11 @@ def search_1d(f: Callable[[float], float], x0: float, bounds: tuple, *, rising: 
 
     Starts at ``x0``; stops as soon as |f| <= tolerance / 2. The bracket is [x0, the bound on the
     side the trend (``rising``) points to]; when f keeps its sign at that bound the target is out
-    of reach and the bound is returned (``reached = False``). At most ``max_evaluations`` calls of
-    ``f`` (the best one is returned). Returns ``dict(x, f, evaluations=[(x, f), ...], reached)``.
+    of reach and the bound is returned (``reached = False``), unless f moves by less than
+    ``tolerance`` between x0 and the bound: then the bound is no better than x0 by any measure
+    the target can resolve, and x0 is kept (``flat = True``). At most ``max_evaluations`` calls
+    of ``f`` (the best one is returned). Returns ``dict(x, f, evaluations=[(x, f), ...], reached,
+    flat)``.
     """
     from scipy.optimize import brentq
 
@@ -711,8 +763,8 @@ def search_1d(f: Callable[[float], float], x0: float, bounds: tuple, *, rising: 
     def best() -> float:
         return min(seen, key=lambda x: abs(seen[x]) if math.isfinite(seen[x]) else math.inf)
 
-    def result(x, reached):
-        return dict(x=x, f=seen[x], evaluations=list(seen.items()), reached=reached)
+    def result(x, reached, flat=False):
+        return dict(x=x, f=seen[x], evaluations=list(seen.items()), reached=reached, flat=flat)
 
     try:
         u0 = fwd(x0)
@@ -722,6 +774,8 @@ def search_1d(f: Callable[[float], float], x0: float, bounds: tuple, *, rising: 
         end = fwd(bounds[0] if below else bounds[1])
         fe = g(end)
         if not (math.isfinite(f0) and math.isfinite(fe)) or np.sign(f0) == np.sign(fe):
+            if math.isfinite(f0) and math.isfinite(fe) and abs(fe - f0) < tolerance:
+                return result(_round(back(u0)), False, flat=True)
             return result(best(), False)
         lo, hi = sorted((u0, end))
         brentq(g, lo, hi, xtol=1e-4 * abs(hi - lo), maxiter=max_evaluations)
@@ -747,8 +801,9 @@ def run_fit(spec: FitSpec, ens: Ensembles, *, engine: str = "ref", check_yade: b
     params = {k: v for k, v in spec.start.items() if math.isfinite(v)}
     steps, t0 = [], time.time()
     sims0 = ens.simulations
+    ranges: dict[str, dict] = {}   # parameter -> its metric over the bounds (checked in pass 1)
     for npass in range(1, max_passes + 1):
-        steps += _fit_pass(spec, ens, params, engine, npass)
+        steps += _fit_pass(spec, ens, params, engine, npass, ranges)
         achieved = _achieved(spec, ens, params, engine)
         if all(v["within"] for v in achieved.values()):
             break
@@ -760,10 +815,12 @@ def run_fit(spec: FitSpec, ens: Ensembles, *, engine: str = "ref", check_yade: b
         if name in params:
             rel = abs(params[name] - true) / abs(true)
             allowed = spec.recovery.get(name)
-            recovered[name] = dict(truth=true, fitted=params[name], rel_error=rel,
-                                   allowed=allowed, within=None if allowed is None else bool(rel <= allowed))
+            held = name in ranges and not ranges[name]["identifiable"]
+            recovered[name] = dict(truth=true, fitted=params[name], rel_error=rel, allowed=allowed,
+                                   identifiable=not held,
+                                   within=None if allowed is None or held else bool(rel <= allowed))
     return dict(case=ens.case.name, seeds=ens.seeds, parameters=params, passes=npass, steps=steps, achieved=achieved,
-                recovered=recovered, simulations=ens.simulations - sims0, reused=ens.reused,
+                recovered=recovered, ranges=ranges, simulations=ens.simulations - sims0, reused=ens.reused,
                 engine_wall_time_s=ens.wall_time_s, elapsed_s=time.time() - t0, source=spec.source)
 
 
@@ -779,9 +836,38 @@ def _achieved(spec: FitSpec, ens: Ensembles, params: Mapping[str, float], engine
     return out
 
 
-def _fit_pass(spec: FitSpec, ens: Ensembles, params: dict, engine: str, npass: int) -> list[dict]:
-    """One pass of the seed's order; updates ``params`` in place; the steps' records."""
+def metric_range(ens: Ensembles, params: Mapping[str, float], parameter: str, target: Target,
+                 bounds: tuple, engine: str = "ref") -> dict:
+    """The ensemble mean of ``target``'s metric at both bounds of ``parameter`` (the others at
+    ``params``): is the parameter identifiable from that target on this ensemble?
+
+    It is when the mean moves by at least the target's tolerance over the bounds; else no value
+    inside them can be told apart from another at this sample size, and a search would only chase
+    the scatter (to a bound). Returns ``dict(bounds, at_lo, at_hi, std_lo, std_hi, change,
+    tolerance, identifiable)`` (the bounds rounded as the searches round them, so the search
+    finds those runs finished).
+    """
+    metric, protocol = TARGETS[target.name]
+    lo, hi = _round(bounds[0]), _round(bounds[1])
+    a, b = ens.evaluate_many([({**params, parameter: lo}, protocol), ({**params, parameter: hi}, protocol)], (engine,))
+    change = b.mean[metric] - a.mean[metric]
+    return dict(bounds=[lo, hi], at_lo=a.mean[metric], at_hi=b.mean[metric], std_lo=a.std[metric],
+                std_hi=b.std[metric], change=change, tolerance=target.tolerance,
+                identifiable=bool(math.isfinite(change) and abs(change) >= target.tolerance))
+
+
+def _fit_pass(spec: FitSpec, ens: Ensembles, params: dict, engine: str, npass: int,
+              ranges: dict | None = None) -> list[dict]:
+    """One pass of the seed's order; updates ``params`` in place; the steps' records.
+
+    Before its first search a parameter's metric is measured at both bounds
+    (:func:`metric_range`, recorded in ``ranges`` with the pass); a parameter it does not tell
+    apart keeps its value and its step says "not identifiable at this sample size". That verdict
+    is measured again in a later pass (the other parameters have moved since: a larger rolling cap,
+    say, gives alpha_kr more to act on); an identifiable one is not re-measured.
+    """
     steps = []
+    ranges = {} if ranges is None else ranges
 
     def mean_of(target: str, p: Mapping[str, float], eng: str = engine) -> float:
         metric, protocol = TARGETS[target]
@@ -792,6 +878,22 @@ def _fit_pass(spec: FitSpec, ens: Ensembles, params: dict, engine: str, npass: i
             continue
         tgt = spec.targets[step.target]
         n0 = ens.simulations
+        last = ranges.get(step.parameter)
+        if step.parameter != "young" and (last is None or (not last["identifiable"] and last["passno"] < npass)):
+            ranges[step.parameter] = {**metric_range(ens, params, step.parameter, tgt, spec.bounds[step.parameter],
+                                                     engine), "passno": npass}
+        span = ranges.get(step.parameter)
+        if span is not None and not span["identifiable"]:
+            miss = mean_of(step.target, params) - tgt.value
+            steps.append(dict(passno=npass, parameter=step.parameter, target=step.target, value=params[step.parameter],
+                              miss=miss, reached=abs(miss) <= tgt.tolerance, simulations=ens.simulations - n0,
+                              evaluations=[dict(x=x, miss=m - tgt.value) for x, m in zip(span["bounds"], (span["at_lo"], span["at_hi"]))],
+                              identifiable=False,
+                              note=(f"not identifiable at this sample size: {step.target} moves by {span['change']:+.3g} "
+                                    f"over {step.parameter} = {span['bounds'][0]:g}..{span['bounds'][1]:g} "
+                                    f"({span['at_lo']:.4g} ± {span['std_lo']:.2g} to {span['at_hi']:.4g} ± {span['std_hi']:.2g}), "
+                                    f"less than the tolerance {tgt.tolerance:.3g}; kept at {params[step.parameter]:.4g}")))
+            continue
         if step.parameter == "young":
             # E ∝ Kn (seed Fig. 7 right): young <- young E_t / E, repeated while outside tol / 2
             evals = []
@@ -812,9 +914,15 @@ def _fit_pass(spec: FitSpec, ens: Ensembles, params: dict, engine: str, npass: i
             found = search_1d(f, params[step.parameter], spec.bounds[step.parameter], rising=step.rising,
                               log=step.log, tolerance=tgt.tolerance, max_evaluations=spec.max_evaluations)
             params[step.parameter] = found["x"]
+        note = ""
+        if found.get("flat"):
+            (xs, fs), (xb, fb) = found["evaluations"][:2]
+            note = (f"target out of reach towards the bound, and {step.target} moves by only {fb - fs:+.3g} from "
+                    f"{step.parameter} = {xs:.4g} to the bound {xb:.4g} (less than the tolerance {tgt.tolerance:.3g}): "
+                    f"kept at {xs:.4g}")
         steps.append(dict(passno=npass, parameter=step.parameter, target=step.target, value=found["x"],
                           miss=found["f"], reached=found["reached"], simulations=ens.simulations - n0,
-                          evaluations=[dict(x=x, miss=m) for x, m in found["evaluations"]]))
+                          evaluations=[dict(x=x, miss=m) for x, m in found["evaluations"]], identifiable=True, note=note))
     return steps
 
 
@@ -831,6 +939,16 @@ def write_fit_report(result: dict, dest: Path) -> tuple[Path, Path]:
         ev = "; ".join(f"{e['x']:.4g}: {e['miss']:+.3g}" for e in s["evaluations"])
         lines.append(f"| {s['passno']} | {s['parameter']} | {s['target']} | {s['value']:.4g} | {s['miss']:+.3g} | "
                      f"{'yes' if s['reached'] else 'no'} | {s['simulations']} | {ev} |")
+    notes = [s for s in result["steps"] if s.get("note")]
+    lines += [""] + [f"* pass {s['passno']}, {s['parameter']}: {s['note']}" for s in notes] if notes else []
+    if result.get("ranges"):
+        lines += ["", "## Each parameter's target over its bounds (before its first search; a flat one again in a later pass)", "",
+                  "| parameter | pass | bounds | mean at lo ± std | mean at hi ± std | change | tolerance | identifiable |",
+                  "|---|---|---|---|---|---|---|---|"]
+        lines += [f"| {n} | {r['passno']} | {r['bounds'][0]:g}..{r['bounds'][1]:g} | {r['at_lo']:.4g} ± {r['std_lo']:.2g} | "
+                  f"{r['at_hi']:.4g} ± {r['std_hi']:.2g} | {r['change']:+.3g} | {r['tolerance']:.3g} | "
+                  f"{'yes' if r['identifiable'] else 'no: not identifiable at this sample size'} |"
+                  for n, r in result["ranges"].items()]
     for eng, vals in result["achieved"].items():
         lines += ["", f"## Achieved on {eng}", "", "| target | value | tolerance | mean ± std | within |", "|---|---|---|---|---|"]
         lines += [f"| {n} | {v['target']:.4g} | {v['tolerance']:.3g} | {v['mean']:.4g} ± {v['std']:.2g} | "
@@ -839,7 +957,8 @@ def write_fit_report(result: dict, dest: Path) -> tuple[Path, Path]:
         lines += ["", "## Recovery of the parameters that produced the targets", "",
                   "| parameter | truth | fitted | relative error | allowed | within |", "|---|---|---|---|---|---|"]
         lines += [f"| {n} | {v['truth']:.4g} | {v['fitted']:.4g} | {v['rel_error']:.3f} | "
-                  f"{'–' if v['allowed'] is None else v['allowed']} | {'–' if v['within'] is None else ('yes' if v['within'] else 'NO')} |"
+                  f"{'–' if v['allowed'] is None else v['allowed']} | "
+                  f"{'not identifiable (kept at the start)' if not v.get('identifiable', True) else '–' if v['within'] is None else ('yes' if v['within'] else 'NO')} |"
                   for n, v in result["recovered"].items()]
     (dest / "fit.md").write_text("\n".join(lines) + "\n")
     return dest / "fit.json", dest / "fit.md"

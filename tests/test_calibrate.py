@@ -267,3 +267,89 @@ def test_the_report_links_the_calibration_pages_when_present(tmp_path):
     cal.run_study(CASE, tmp_path / "study", families=fams, report=tmp_path, ensembles=ens)
     (calib,) = [e for e in _extras(tmp_path) if e[0].startswith("Calibration")]
     assert "calibration/study.md" in calib[1] and calib[2] == ["calibration/study_young.png"]
+
+
+# ------------------------------------------------------------------------------------------------
+# the rolling parameters on shared packings, flat metrics, paired ratios
+def test_rolling_parameters_share_the_packing_of_a_seed_and_the_others_do_not(tmp_path):
+    """alpha_kr and eta_roll are loading-only overrides: a seed's runs that differ only in them
+    share one packing (made with the case's rolling values); young changes the packing."""
+    ens = ensembles(tmp_path)
+    p = cal.base_parameters(ens.case)
+    a = ens.runs(p, "rupture")
+    b = ens.runs({**p, "alpha_kr": 2.0, "eta_roll": 0.4}, "rupture")
+    c = ens.runs({**p, "young": 1e8}, "rupture")
+    assert all(r.loading_only == ("materials.sand.rolling.alpha_kr=2.0", "materials.sand.rolling.eta_roll=0.4") for r in b)
+    assert [r.packing_group() for r in a] == [r.packing_group() for r in b]
+    assert len({r.packing_group() for r in a}) == 3                          # one packing per seed
+    assert all(x.packing_group() != y.packing_group() for x, y in zip(a, c))
+    assert len({r.key() for r in a + b}) == 6                                # one run per set and seed
+
+
+def read_nearly_flat(path) -> dict:
+    """The synthetic material with a residual angle almost blind to alpha_kr (0.05 deg per unit of
+    ln alpha_kr: 0.28 deg over the bounds 0.02..5, below the 0.5 deg tolerance)."""
+    d = json.loads(Path(path).read_text())
+    akr = d["params"].get("alpha_kr", 0.3)
+    m = synthetic_material({**d["params"], "alpha_kr": 0.3}, d["seed"])
+    m["phi_residual"] += FLAT_SLOPE * math.log(akr / 0.3)
+    return m
+
+
+FLAT_SLOPE = 0.05
+
+
+def test_a_parameter_whose_target_is_flat_keeps_its_start_value_and_says_so(tmp_path):
+    """The residual angle moves by less than its tolerance over alpha_kr's bounds: the alpha_kr
+    step keeps the start value (not a bound, where a search would drift), in every pass, with the
+    numbers; the other parameters are still fitted."""
+    spec = truth_spec(tmp_path)
+    ens = cal.Ensembles(CASE, tmp_path / "fit", runner=FakeRunner(tmp_path / "fit"), reader=read_nearly_flat)
+    result = cal.run_fit(spec, ens)
+    assert result["parameters"]["alpha_kr"] == START["alpha_kr"]
+    rng = result["ranges"]["alpha_kr"]
+    assert rng["bounds"] == list(cal.DEFAULT_BOUNDS["alpha_kr"]) and not rng["identifiable"]
+    assert rng["change"] == pytest.approx(FLAT_SLOPE * math.log(5.0 / 0.02), rel=1e-9)
+    assert all(result["ranges"][n]["identifiable"] for n in ("stiffness_ratio", "friction_deg", "eta_roll"))
+    steps = [s for s in result["steps"] if s["parameter"] == "alpha_kr"]
+    assert steps and all(not s["identifiable"] and s["value"] == START["alpha_kr"] for s in steps)
+    assert "not identifiable at this sample size: phi_residual moves by +0.276" in steps[0]["note"]
+    assert result["recovered"]["alpha_kr"]["identifiable"] is False and result["recovered"]["alpha_kr"]["within"] is None
+    assert result["recovered"]["friction_deg"]["within"]
+    _, md = cal.write_fit_report(result, tmp_path / "report")
+    text = md.read_text()
+    assert "no: not identifiable at this sample size" in text and "not identifiable (kept at the start)" in text
+
+
+def test_paired_ratios_are_per_seed():
+    pts = [cal.Point({}, "rupture", "ref", [1, 2, 3], {"q": np.array(v, float)})
+           for v in ([10.0, 20.0, 30.0], [11.0, 21.0, 29.0], [5.0, np.nan, 60.0])]
+    r = cal.paired_ratios(pts, "q")
+    assert r["ratio_means"][0] == 1.0 and r["ratio_sds"][0] == 0.0 and r["rises"] == [0, 2, 1]
+    assert r["ratio_means"][1] == pytest.approx(np.mean([1.1, 1.05, 29 / 30]), rel=1e-12)
+    assert r["ratio_sds"][1] == pytest.approx(np.std([1.1, 1.05, 29 / 30], ddof=1), rel=1e-12)
+    assert (r["ratio_min"][2], r["ratio_max"][2]) == (0.5, 2.0)
+
+
+def test_the_study_tables_give_the_paired_ratios(tmp_path):
+    """E ∝ Kn on every seed of the synthetic material: the paired ratio is exactly 2 with no spread."""
+    fams = cal.study_families(cal.parse_params(["young=2.5e7,5e7"]))
+    ens = ensembles(tmp_path / "study", seeds=(1, 2))
+    result = cal.run_study(CASE, tmp_path / "study", families=fams, ensembles=ens)
+    (t,) = [t for t in result["trends"] if t["metric"] == "E_initial"]
+    assert t["ratio_means"] == pytest.approx([1.0, 2.0], rel=1e-12) and t["ratio_sds"][1] == pytest.approx(0.0, abs=1e-12)
+    assert t["rises"] == [0, 2] and t["n_seeds"] == 2
+    md = (tmp_path / "study" / "calibration" / "study.md").read_text()
+    assert "Paired per-seed ratios to young=2.5e+07" in md and "| ref | E_initial | 2 ± 0 (2–2), 2/2 up |" in md
+
+
+def test_search_1d_keeps_the_start_when_the_bound_is_out_of_reach_and_no_better():
+    """Out of reach, and f moves by less than the tolerance between the start and the bound: the
+    start is kept (the bound would be a guess the target cannot tell from the start)."""
+    f = lambda x: -3.9 + 0.02 * math.log(x)   # noqa: E731  (0.03 from 1 to 5, tolerance 2)
+    out = cal.search_1d(f, 1.0, (0.02, 5.0), rising=True, log=True, tolerance=2.0, max_evaluations=4)
+    assert out["x"] == 1.0 and out["flat"] and not out["reached"]
+    assert [x for x, _ in out["evaluations"]] == [1.0, 5.0]
+    steep = cal.search_1d(lambda x: -3.9 + 2.0 * math.log(x), 1.0, (0.02, 5.0), rising=True, log=True,
+                          tolerance=2.0, max_evaluations=4)   # 3.2 from 1 to 5: the bound is better
+    assert steep["x"] == 5.0 and not steep["flat"]
