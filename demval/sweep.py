@@ -492,6 +492,11 @@ BUNDLED = {
         grid={"dt_factor": [0.2, 0.4, 0.8], "I": [2.5e-4, 1e-3, 4e-3], "damping": [0.2, 0.05]},
         window=0.0025,  # the deterministic window of a 200-sphere sample (validation.pareto)
     ),
+    "shear-small": dict(
+        base=("stages[2].stop.shear_strain=0.01",),
+        grid={"dt_factor": [0.2, 0.5, 0.8], "I": [3.2e-5, 1.3e-4, 5.2e-4], "damping": [0.2, 0.05]},
+        window=0.005,  # inside the ≈ 0.6 % u/h where the engines agree step for step on this sample
+    ),
 }
 
 
