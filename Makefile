@@ -16,7 +16,9 @@ test: setup
 	$(DEMVAL) check --subset fast --quiet
 	$(VENV)/bin/python -m pytest -q -p no:cacheprovider
 
+# every bundled case on both engines, with the throughput page (refdem beside yade -j1) linked in
 report: setup
+	$(DEMVAL) bench --sizes 1000,4000 --steps 200 --out reports/latest --quiet
 	$(DEMVAL) report --out reports/latest
 
 baseline: setup
