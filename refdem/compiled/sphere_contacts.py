@@ -27,6 +27,15 @@ from refdem.timestep import StiffnessInput
 
 _jit = numba.njit(cache=True, fastmath=False, boundscheck=False, error_model="numpy")
 
+
+@_jit
+def _add_row(a, i, x0, x1, x2):
+    """a[i] += (x0, x1, x2) for an (N,3) array."""
+    a[i, 0] += x0
+    a[i, 1] += x1
+    a[i, 2] += x2
+
+
 #: the geometry a loop computes
 SPHERE_SPHERE, BOX_SPHERE = 0, 1
 
@@ -155,19 +164,11 @@ def _contact_loop(kind, pos, vel, angvel, radius, half_size, material, young, st
         h_shear[p, 0], h_shear[p, 1], h_shear[p, 2] = fs0, fs1, fs2
         h_cp[p, 0], h_cp[p, 1], h_cp[p, 2] = c0, c1, c2
         f0, f1, f2 = -fn0 - fs0, -fn1 - fs1, -fn2 - fs2  # on body 1
-        f_side1[i, 0] += f0
-        f_side1[i, 1] += f1
-        f_side1[i, 2] += f2
-        f_side2[j, 0] += -f0
-        f_side2[j, 1] += -f1
-        f_side2[j, 2] += -f2
+        _add_row(f_side1, i, f0, f1, f2)
+        _add_row(f_side2, j, -f0, -f1, -f2)
         x0, x1, x2 = n1 * f2 - n2 * f1, n2 * f0 - n0 * f2, n0 * f1 - n1 * f0  # n x f, times the arms
-        t_side1[i, 0] += arm1 * x0
-        t_side1[i, 1] += arm1 * x1
-        t_side1[i, 2] += arm1 * x2
-        t_side2[j, 0] += arm2 * x0
-        t_side2[j, 1] += arm2 * x1
-        t_side2[j, 2] += arm2 * x2
+        _add_row(t_side1, i, arm1 * x0, arm1 * x1, arm1 * x2)
+        _add_row(t_side2, j, arm2 * x0, arm2 * x1, arm2 * x2)
         loaded = fn_sq != 0.0
         if loaded and stiffness_sums:  # refdem.timestep: K_t and K_r of both bodies
             a0, a1, a2 = n0 * n0, n1 * n1, n2 * n2
@@ -175,19 +176,11 @@ def _contact_loop(kind, pos, vel, angvel, radius, half_size, material, young, st
             n2_sum = (a0 + a1) + a2
             b0, b1, b2 = (n2_sum - a0) * ks, (n2_sum - a1) * ks, (n2_sum - a2) * ks
             z0, z1, z2 = a0 * dk + ks, a1 * dk + ks, a2 * dk + ks
-            kt_side1[i, 0] += z0
-            kt_side1[i, 1] += z1
-            kt_side1[i, 2] += z2
-            kt_side2[j, 0] += z0
-            kt_side2[j, 1] += z1
-            kt_side2[j, 2] += z2
+            _add_row(kt_side1, i, z0, z1, z2)
+            _add_row(kt_side2, j, z0, z1, z2)
             rr1, rr2 = r1 * r1, r2 * r2
-            kr_side1[i, 0] += rr1 * b0
-            kr_side1[i, 1] += rr1 * b1
-            kr_side1[i, 2] += rr1 * b2
-            kr_side2[j, 0] += rr2 * b0
-            kr_side2[j, 1] += rr2 * b1
-            kr_side2[j, 2] += rr2 * b2
+            _add_row(kr_side1, i, rr1 * b0, rr1 * b1, rr1 * b2)
+            _add_row(kr_side2, j, rr2 * b0, rr2 * b1, rr2 * b2)
         out_idx[kept] = p
         out_normal[kept, 0], out_normal[kept, 1], out_normal[kept, 2] = n0, n1, n2
         out_kn[kept] = kn
