@@ -128,9 +128,9 @@ def run_bench(sizes=DEFAULT_SIZES, steps: int = 200, out_dir="reports/latest", *
     from bench.colliders import MAX_SEARCH_S, collider_rows
     from bench.refdem_steps import loading_simulation
 
-    out = Path(out_dir) / "bench"
+    out = Path(out_dir).resolve() / "bench"  # absolute: the engine processes run in other folders
     out.mkdir(parents=True, exist_ok=True)
-    cache_dir = Path(cache_dir) if cache_dir else out / "packings"
+    cache_dir = Path(cache_dir).resolve() if cache_dir else out / "packings"
     work = out / "runs"
     work.mkdir(parents=True, exist_ok=True)
     rows, collider_table, slow = [], [], set()

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from bench.throughput import markdown, ratios, scaling_exponent, summarise
 
 
@@ -42,3 +44,16 @@ def test_page_names_both_refdem_paths():
     assert "(refdem kernels: compiled): N = 1000: **0.80**, N = 4000: **2.00**" in page
     assert "refdem-numpy (the NumPy reference path) / YADE: N = 1000: 0.27, N = 4000: 0.80" in page
     assert page.count("| 4000 | refdem-numpy |") == 1
+
+
+@pytest.mark.yade
+def test_bench_runs_from_a_relative_output_folder(tmp_path, monkeypatch):
+    """``make report`` passes ``--out reports/latest``: the engine processes run in other folders,
+    so every path handed to them must still point at the files (a relative one did not)."""
+    from bench.throughput import run_bench
+
+    monkeypatch.chdir(tmp_path)
+    result = run_bench(sizes=(40,), steps=5, out_dir="rel", colliders=False, progress=False)
+    assert {r["engine"] for r in result["rows"]} == {"refdem", "refdem-numpy", "yade"}
+    assert all(r["contacts"] > 0 for r in result["rows"])
+    assert (tmp_path / "rel" / "bench" / "bench.md").is_file() and (tmp_path / "rel" / "bench" / "throughput.png").is_file()
