@@ -119,20 +119,14 @@ def plant(monkeypatch, bug: str) -> None:
                     np.minimum(cm.shear_cohesion[mat1], cm.shear_cohesion[mat2]) * r)
 
         monkeypatch.setattr(refdem.physics_cohesive, "adhesions", wrong)
-    elif bug == "shear_strength_no_friction":
+    elif bug in ("shear_strength_no_friction", "cohesion_never_breaks"):
+        # a cohesive contact is created with one history flag set wrong
+        field, value = ("disables_friction", 1.0) if bug == "shear_strength_no_friction" else ("fragile", 0.0)
         original = refdem.physics_cohesive.CohesiveFrictionalPhysics._set_cohesion
 
         def wrong(self, scene, table, geom, sel):
             original(self, scene, table, geom, sel)
-            table.history["disables_friction"][geom.idx[sel]] = 1.0
-
-        monkeypatch.setattr(refdem.physics_cohesive.CohesiveFrictionalPhysics, "_set_cohesion", wrong)
-    elif bug == "cohesion_never_breaks":
-        original = refdem.physics_cohesive.CohesiveFrictionalPhysics._set_cohesion
-
-        def wrong(self, scene, table, geom, sel):
-            original(self, scene, table, geom, sel)
-            table.history["fragile"][geom.idx[sel]] = 0.0
+            table.history[field][geom.idx[sel]] = value
 
         monkeypatch.setattr(refdem.physics_cohesive.CohesiveFrictionalPhysics, "_set_cohesion", wrong)
     elif bug == "gsts_no_moment_stiffness":
