@@ -1,9 +1,20 @@
-"""Planted bugs: each analytic test is shown to fail when one formula of refdem is wrong."""
+"""Planted bugs: each analytic test is shown to fail when one formula of refdem is wrong.
+
+Most bugs live in refdem (its NumPy functors); ``resolve_ks_ratio_x1.1`` lives in the case ->
+engine translation both engines share (demval/resolve.py), so it reaches YADE's job too and only
+a check against the case's own numbers (an analytic answer) can see it.
+"""
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
+import demval.lab
+import demval.resolve
+import demval.shearbox
 import refdem.geometry.sphere_sphere
+import refdem.recorders
 import refdem.integrator
 import refdem.laws.cundall_strack
 import refdem.laws.cohesion_moment
@@ -33,6 +44,9 @@ BUGS = {
     "shear_strength_no_friction": "cohesive shear strength a_s without the friction term",
     "cohesion_never_breaks": "fragile cohesion kept after the shear strength is exceeded",
     "gsts_no_moment_stiffness": "global-stiffness step ignoring kr and ktw",
+    "shear_rotation_flipped": "old shear force rotated the wrong way (F + F x o, F + F x t)",
+    "time_one_dt_ahead": "the time series recorded one step ahead (t + dt)",
+    "resolve_ks_ratio_x1.1": "Ks/Kn x 1.1 in the case -> engine material table (both engines)",
 }
 
 
@@ -80,6 +94,32 @@ def plant(monkeypatch, bug: str) -> None:
         monkeypatch.setattr(refdem.laws.cundall_strack, "torque_arms", lambda r1, r2, un: (r1, r2))
     elif bug == "no_shear_rotation":
         monkeypatch.setattr(refdem.laws.cundall_strack, "rotate", lambda v, o, t: v)
+    elif bug == "shear_rotation_flipped":
+        def flipped(vectors, orthonormal_axis, twist_axis):
+            vectors = vectors + np.cross(vectors, orthonormal_axis)
+            return vectors + np.cross(vectors, twist_axis)
+
+        monkeypatch.setattr(refdem.laws.cundall_strack, "rotate", flipped)
+    elif bug == "time_one_dt_ahead":
+        original = refdem.recorders.Recorder.__call__
+
+        def wrong(self, scene):
+            fresh = self.last_step != scene.step
+            out = original(self, scene)
+            if fresh:
+                self.rows["time"][-1] += scene.dt
+            return out
+
+        monkeypatch.setattr(refdem.recorders.Recorder, "__call__", wrong)
+    elif bug == "resolve_ks_ratio_x1.1":
+        original = demval.resolve.material_table
+
+        def wrong(case):
+            table = original(case)
+            return dataclasses.replace(table, stiffness_ratio=1.1 * table.stiffness_ratio)
+
+        for module in (demval.resolve, demval.lab, demval.shearbox):  # every importer of the translation
+            monkeypatch.setattr(module, "material_table", wrong)
     elif bug == "gsts_sqrt2":
         monkeypatch.setattr(refdem.timestep, "GSTS_FACTOR", np.sqrt(2.0))
     elif bug == "damping_sign_flipped":

@@ -44,6 +44,54 @@ def oblique_sliding_rebound(mu: float, e: float, v_n: float, v_t: float, radius:
     return 1.0 - mu * (1.0 + e) * v_n / v_t, 2.5 * mu * (1.0 + e) * v_n / radius
 
 
+#: a solid sphere's I / (m R^2)
+SOLID_SPHERE_INERTIA = 0.4
+
+
+def tangential_frequency_ratio(stiffness_ratio: float, inertia_factor: float = SOLID_SPHERE_INERTIA) -> float:
+    """omega_t / omega_n of a sphere on a fixed wall with linear springs kn, ks = kappa kn.
+
+    Contact point tangential displacement u, normal z, tangent x, spin about y, arm R:
+      m dv/dt = -ks u,   I dw/dt = R ks u,   du/dt = v - R w
+      =>  d2u/dt2 = -ks u (1/m + R^2/I) = -ks u / m_t,   m_t = m / (1 + m R^2/I)  (= 2m/7, solid)
+    so omega_t = sqrt(ks/m_t) and omega_n = sqrt(kn/m) (m* = m on a wall):
+      r = omega_t/omega_n = sqrt(kappa (1 + 1/inertia_factor))  (= sqrt(7 kappa/2)).
+    r = 1 at kappa = 2/7: equal tangential and normal periods.
+    """
+    return float(np.sqrt(stiffness_ratio * (1.0 + 1.0 / inertia_factor)))
+
+
+def oblique_stick_rebound(stiffness_ratio: float, mu: float, v_n: float, v_t: float,
+                          inertia_factor: float = SOLID_SPHERE_INERTIA) -> tuple[float, float]:
+    """Sphere (no initial spin) hitting a fixed wall whose contact point sticks throughout.
+
+    With r = omega_t/omega_n (:func:`tangential_frequency_ratio`) and the contact lasting
+    t_c = pi/omega_n, the stick solution is u = v_t/omega_t sin(omega_t t), hence
+      du/dt(t_c) = v_t cos(pi r),   Delta(du/dt) = -v_t (1 - cos(pi r)),
+    and with m Delta v = -ks int u dt = m_t Delta(du/dt), I Delta w = -R m_t Delta(du/dt):
+      v_t'/v_t  = 1 - m_t/m (1 - cos(pi r)),             m_t/m = 1/(1 + 1/inertia_factor) (= 2/7)
+      w' R/v_t  = m_t R^2/I (1 - cos(pi r))              (= 5/7 (1 - cos(pi r)))
+    Returns (v_t'/v_t, w' R / v_t).
+
+    The contact must not slip: ks |u(t)| <= mu kn un(t), un = v_n/omega_n sin(omega_n t), i.e.
+    kappa v_t |sin(r theta)| / (r sin theta) <= mu v_n for theta in (0, pi). For a non-integer r the
+    left side diverges at theta -> pi (u is not 0 when un returns to 0): the contact slips at the
+    end of the impact, and this is only the mu -> infinity limit, so it is refused. For an integer
+    r = 1, 2, 3 ... (kappa = 2 r^2/7 for a solid sphere) |sin(r theta)/(r sin theta)| <= 1, with
+    equality at theta -> 0: the contact sticks throughout iff v_t <= mu v_n / kappa. r = 1 gives
+    v_t' = 3/7 v_t, w' R = 10/7 v_t (the contact point's velocity reverses); r = 2 gives v_t' = v_t,
+    w' = 0.
+    """
+    r = tangential_frequency_ratio(stiffness_ratio, inertia_factor)
+    if abs(r - round(r)) > 1e-9:
+        raise ValueError(f"omega_t/omega_n = {r:.6g} is not an integer: the contact slips at the end of the impact")
+    if v_t > mu * v_n / stiffness_ratio:
+        raise ValueError(f"v_t = {v_t:g} > mu v_n / kappa = {mu * v_n / stiffness_ratio:g}: the contact slips")
+    mass_share = 1.0 / (1.0 + 1.0 / inertia_factor)
+    change = 1.0 - np.cos(np.pi * r)
+    return 1.0 - mass_share * change, mass_share / inertia_factor * change
+
+
 def incline_acceleration(theta: float, mu: float, g: float = 9.81) -> tuple[float, str]:
     """Acceleration of a solid sphere released on a slope theta: rolling 5/7 g sin(theta) when
     tan(theta) <= 7/2 mu, sliding g (sin(theta) - mu cos(theta)) otherwise."""
@@ -62,6 +110,34 @@ def incline_acceleration_resisted(theta: float, mu: float, eta: float, g: float 
     if 2.0 / 7.0 * np.tan(theta) + 5.0 / 7.0 * eta <= mu:
         return 5.0 / 7.0 * g * (np.sin(theta) - eta * np.cos(theta)), "rolling"
     return g * (np.sin(theta) - mu * np.cos(theta)), "sliding"
+
+
+def rotating_pair_forces(d0, w, r1: float, r2: float, kn: float, ks: float, t_geometry, t_shear):
+    """Force on body 2 of a sticking contact between two spheres driven at constant velocities,
+    their relative velocity w perpendicular to their initial centre offset d0 (no spin).
+
+    The offset d = d0 + w t turns by phi = atan(|w| t/|d0|) about n0 x w, so
+    dphi/dt = Omega cos^2(phi) with Omega = |w|/|d0|, and L = |d| = |d0|/cos(phi). The relative
+    tangential velocity at the contact with the anti-ratcheting factor alpha = (r1 + r2)/L
+    (yade-facts §1.5) is alpha |w| cos(phi) = (r1 + r2) Omega cos^2(phi) along t = w's part normal
+    to n, i.e. (r1 + r2) dphi/dt: the contact point rolls the arc (r1 + r2) phi. An objective
+    shear law carries the force with the turning pair, so on body 2
+      Fn = kn un n,  un = r1 + r2 - L,     Fs = -ks (r1 + r2) phi t     (no part along n).
+    (Without alpha the arc would be L phi; with the shear force not turned, Fs would keep its
+    direction and gain a part -|Fs| sin(phi) along n.)
+
+    t_geometry : times of the positions the force was computed from; t_shear : times up to which
+    the shear displacement is accumulated (both arrays of the records). Returns records x 3.
+    """
+    d0, w = np.asarray(d0, float), np.asarray(w, float)
+    t_geometry, t_shear = np.asarray(t_geometry, float), np.asarray(t_shear, float)
+    d = d0 + t_geometry[:, None] * w
+    length = np.linalg.norm(d, axis=1)
+    n = d / length[:, None]
+    tangent = w - (n @ w)[:, None] * n
+    tangent /= np.linalg.norm(tangent, axis=1)[:, None]
+    phi = np.arctan(np.linalg.norm(w) * t_shear / np.linalg.norm(d0))
+    return (kn * (r1 + r2 - length))[:, None] * n - (ks * (r1 + r2) * phi)[:, None] * tangent
 
 
 # --- measurements -------------------------------------------------------------------------------
@@ -115,8 +191,7 @@ def _mu(case):
 def head_on_errors(case, res) -> dict[str, float]:
     """Two free spheres moving along the line of centres (x): duration, peak overlap, restitution."""
     b1, b2 = case.bodies[0], case.bodies[1]
-    E1, E2 = case.materials[b1.material].young, case.materials[b2.material].young
-    kn = _harmonic(E1 * b1.radius, E2 * b2.radius)
+    kn, _, _ = contact_stiffness(case, 0, 1)
     m_eff = effective_mass(_sphere_mass(case, 0), _sphere_mass(case, 1))
     lam = case.numerics.damping
     v_in = np.subtract(b1.velocity, b2.velocity)[0]
@@ -131,15 +206,75 @@ def head_on_errors(case, res) -> dict[str, float]:
     )
 
 
-def oblique_errors(case, res) -> dict[str, float]:
-    """A sphere hitting a horizontal box top (normal z) in gross sliding, no gravity, undamped."""
+def _rebound(case, res):
+    """Incoming (v_n, v_t) of the sphere hitting the box top (normal z, tangent x) and its final
+    velocity and spin."""
     sphere = case.bodies[0]
-    v_n, v_t = -sphere.velocity[2], sphere.velocity[0]
-    ratio, spin = oblique_sliding_rebound(_mu(case), 1.0, v_n, v_t, sphere.radius)
     vel, w = res.bodies["vel"][-1, 0], res.bodies["angvel"][-1, 0]
     if vel[2] <= 0:
         raise ValueError("the sphere has not rebounded by the end of the run")
+    return -sphere.velocity[2], sphere.velocity[0], vel, w
+
+
+def oblique_errors(case, res) -> dict[str, float]:
+    """A sphere hitting a horizontal box top (normal z) in gross sliding, no gravity, undamped."""
+    v_n, v_t, vel, w = _rebound(case, res)
+    ratio, spin = oblique_sliding_rebound(_mu(case), 1.0, v_n, v_t, case.bodies[0].radius)
     return dict(tangential=abs(vel[0] / v_t / ratio - 1), spin=abs(w[1] / spin - 1), normal=abs(vel[2] / v_n - 1))
+
+
+def wall_stiffness_ratio(case) -> float:
+    """ks/kn of the contact of the sphere (body 0) with the box (body 1), :func:`contact_stiffness`."""
+    kn, ks, _ = contact_stiffness(case, 0, 1)
+    return ks / kn
+
+
+def oblique_stick_errors(case, res) -> dict[str, float]:
+    """A sphere hitting a horizontal box top (normal z) whose contact sticks throughout
+    (:func:`oblique_stick_rebound`), no gravity, undamped. The spin error is in units of v_t/R
+    (the expected spin is 0 at omega_t = 2 omega_n)."""
+    v_n, v_t, vel, w = _rebound(case, res)
+    ratio, spin = oblique_stick_rebound(wall_stiffness_ratio(case), _mu(case), v_n, v_t)
+    radius = case.bodies[0].radius
+    return dict(tangential=abs(vel[0] / v_t / ratio - 1), spin=abs(w[1] * radius / v_t - spin),
+                normal=abs(vel[2] / v_n - 1))
+
+
+def contact_stiffness(case, i: int, j: int) -> tuple[float, float, float]:
+    """kn, ks, tan(phi) a case's material block implies for the contact of bodies i and j:
+    harmonic means of E R and E R Ks/Kn, tan(min phi) (yade-facts §2.1), with R each sphere's own
+    radius, or the sphere's radius on both sides of a box contact (§1.3)."""
+    bodies = [case.bodies[i], case.bodies[j]]
+    spheres = [b for b in bodies if b.shape == "sphere"]
+    radii = [b.radius if b.shape == "sphere" else spheres[0].radius for b in bodies]
+    mats = [case.materials[b.material] for b in bodies]
+    kn = _harmonic(mats[0].young * radii[0], mats[1].young * radii[1])
+    ks = _harmonic(mats[0].young * radii[0] * mats[0].stiffness_ratio, mats[1].young * radii[1] * mats[1].stiffness_ratio)
+    return float(kn), float(ks), float(np.tan(np.radians(min(m.friction_deg for m in mats))))
+
+
+def rotating_pair_errors(case, res) -> dict[str, float]:
+    """Two blocked spheres driven across their line of centres (:func:`rotating_pair_forces`):
+    the recorded force on body 2 against the closed form, relative to its largest value, for the
+    normal part and the shear part (records from step 1; the force of step k is computed from the
+    positions of record k-1 with the shear displacement accumulated up to step k)."""
+    a, b = case.bodies
+    kn, ks, tan_phi = contact_stiffness(case, 0, 1)
+    time = np.asarray(res.series["time"])
+    expected = rotating_pair_forces(np.subtract(b.center, a.center), np.subtract(b.velocity, a.velocity),
+                                    a.radius, b.radius, kn, ks, time[:-1], time[1:])
+    pos = res.bodies["pos"]
+    n = pos[:-1, 1] - pos[:-1, 0]
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    got = res.bodies["force"][1:, 1]
+    normal_exp = np.einsum("ij,ij->i", expected, n)
+    shear_exp = expected - normal_exp[:, None] * n
+    if np.any(np.linalg.norm(shear_exp, axis=1) > tan_phi * normal_exp):
+        raise ValueError("the closed form slides: |Fs| > tan(phi) |Fn| somewhere (raise the friction angle)")
+    normal_got = np.einsum("ij,ij->i", got, n)
+    shear_got = got - normal_got[:, None] * n
+    return dict(normal=float(np.max(np.abs(normal_got - normal_exp)) / np.max(np.abs(normal_exp))),
+                shear=float(np.max(np.linalg.norm(shear_got - shear_exp, axis=1)) / np.max(np.linalg.norm(shear_exp, axis=1))))
 
 
 def _rolling_strength(case):
@@ -193,7 +328,14 @@ def reference_for(case):
     if _is_free_sphere(a) and b.shape == "box" and b.blocked == "xyzXYZ":
         tilted = float(np.linalg.norm(b.orientation[1:])) > 0
         if not g.any() and not tilted and case.numerics.damping == 0 and a.velocity[2] < 0 and not any(a.angular_velocity):
-            return "oblique impact in gross sliding", oblique_errors
+            v_n, v_t = -a.velocity[2], a.velocity[0]
+            if v_t > 3.5 * _mu(case) * 2.0 * v_n:  # e = 1 undamped
+                return "oblique impact in gross sliding", oblique_errors
+            try:
+                oblique_stick_rebound(wall_stiffness_ratio(case), _mu(case), v_n, v_t)
+            except ValueError:
+                return None  # partial slip: no closed form here
+            return "oblique impact in the stick regime", oblique_stick_errors
         if g.any() and tilted and not any(a.velocity) and not any(a.angular_velocity):
             rolls = [case.materials[x.material].rolling for x in bodies]
             if any(case.materials[x.material].cohesion is not None for x in bodies):

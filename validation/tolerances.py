@@ -1,7 +1,9 @@
 """Every tolerance of the comparisons and the ensemble plan of the bundled cases, in one place.
 
-Each tolerance says why it has its value; tests/test_tolerances_planted.py shows that each one
-catches a planted bug of refdem (tests/planted.py), i.e. that none is too loose to catch anything.
+Each tolerance says why it has its value, and a test shows that it catches a planted bug
+(tests/planted.py), i.e. that none is too loose to catch anything: every ``ANALYTIC`` entry in
+tests/test_tolerances_planted.py, ``EXACT`` in tests/crossengine/test_contact_law_matrix.py,
+``WINDOW`` in tests/lab/test_shared_state.py, ``BASELINE`` in tests/test_baseline.py.
 """
 from __future__ import annotations
 
@@ -42,14 +44,17 @@ ANALYTIC = {
                                       "1e-6 undamped); kn x1.1 shifts the duration by 5 %"),
     "oblique impact in gross sliding": Tolerance(1e-3, "leapfrog error at dt = t_c/1467 is "
                                                        "1.8e-4; friction +2 deg changes the spin by 11 %"),
-    "sphere on an incline with rolling resistance": Tolerance(1e-3, "measured 7.5e-5 over the bundled "
-                                                                   "0.1 s (both engines), 1.2e-4 over 0.03 s; "
-                                                                   "the moment cap at R/2 is off by ~50 %"),
+    "oblique impact in the stick regime": Tolerance(1e-3, "measured 3.5e-4 (Ks/Kn = 2/7) and 2.4e-5 "
+                                                         "(8/7) on both engines at dt = t_c/1467: the "
+                                                         "closed form takes the arm R, the contact's is "
+                                                         "R - un/2 (un/R <= 4.7e-4); ks x 1.1 moves "
+                                                         "v_t' by 5.8e-3 (2/7) and the spin by 1.6e-2 v_t/R (8/7)"),
     "sphere on an incline": Tolerance(1e-3, "the fitted acceleration's error with records every 10 "
                                             "steps is ~1e-5 (rolling) .. 1e-4 (sliding)"),
-    "sphere on an incline with rolling resistance": Tolerance(1e-3, "the fitted acceleration's error "
-                                                                    "is 7.5e-5 on both engines (the friction arm is R - un/2, the cap's R); "
-                                                                    "the cap at R/2 moves it by > 10 %"),
+    "sphere on an incline with rolling resistance": Tolerance(1e-3, "measured 7.5e-5 over the bundled "
+                                                                   "0.1 s (both engines; the friction arm "
+                                                                   "is R - un/2, the cap's R), 1.2e-4 over "
+                                                                   "0.03 s; the moment cap at R/2 is off by ~50 %"),
 }
 
 #: metrics of regression baselines (``demval check``): the fast subset runs only deterministic
