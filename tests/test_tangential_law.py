@@ -19,7 +19,8 @@ from demval.engines import run_engine
 from demval.resolve import resolve
 from demval.results import read_results
 from planted import plant
-from validation.analytic import contact_stiffness, oblique_stick_errors, reference_for, rotating_pair_errors
+from validation.analytic import (contact_stiffness, oblique_stick_errors, planar_shear_errors, reference_for,
+                                 rotating_pair_errors)
 from validation.tolerances import ANALYTIC
 
 CASES = Path(__file__).parent / "analytic_cases"
@@ -178,3 +179,26 @@ def test_time_check_catches_a_one_step_shift(tmp_path, monkeypatch):
     case, res = run(tmp_path, "ref", "oblique-box-sticking", TIME_OVERRIDES)
     with pytest.raises(AssertionError):
         assert_time_is_step_times_dt(case, res)
+
+
+# --- small-amplitude cyclic shear: no ratcheting --------------------------------------------------
+#: measured 1e-6 of the shear amplitude on both engines after 9.6 loops (10 000 steps)
+RATCHETING = 1e-4
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_cyclic_shear_does_not_ratchet(tmp_path, engine):
+    case, res = run(tmp_path, engine, "cyclic-shear")
+    errors = planar_shear_errors(case, res)
+    assert set(errors) == {"0-1", "1-2"}
+    assert max(errors.values()) <= RATCHETING, errors
+
+
+def test_cyclic_shear_catches_ratcheting(tmp_path, monkeypatch):
+    """Without the anti-ratcheting factor the loops leave a shear displacement that grows with
+    their number (measured, worst contact: 5.2e-3 of the amplitude after 5 000 steps, 9.9e-3
+    after 10 000)."""
+    plant(monkeypatch, "no_ratcheting_correction")
+    worst = [max(planar_shear_errors(*run(tmp_path / str(steps), "ref", "cyclic-shear", [f"run.steps={steps}"])).values())
+             for steps in (5000, 10000)]
+    assert worst[0] > 10 * RATCHETING and worst[1] > 1.5 * worst[0], worst

@@ -112,32 +112,48 @@ def incline_acceleration_resisted(theta: float, mu: float, eta: float, g: float 
     return g * (np.sin(theta) - mu * np.cos(theta)), "sliding"
 
 
+def sticking_contact_force(d_created, d_sheared, d_now, r1: float, r2: float, kn: float, ks: float, axis):
+    """Force on body 2 of a sticking sphere-sphere contact whose bodies move in the plane normal
+    to ``axis`` without spinning; d = x2 - x1 (records x 3 for ``d_sheared`` and ``d_now``).
+
+    Write d = L (cos(theta), sin(theta)) in that plane. The relative tangential velocity at the
+    contact with the anti-ratcheting factor alpha = (r1 + r2)/L (yade-facts §1.5) is
+    alpha L dtheta/dt t = (r1 + r2) dtheta/dt t, t = axis x n: an exact differential, so the shear
+    displacement of a contact that turns with the pair is (r1 + r2)(theta - theta_created) however
+    the bodies got there (a closed path leaves none: no ratcheting). Without alpha it would be
+    the integral of L dtheta, which a closed path with varying overlap does not return to 0. An
+    objective law carries the force with the turning normal, so
+      Fn = kn (r1 + r2 - |d_now|) n,   Fs = -ks (r1 + r2) (theta(d_sheared) - theta(d_created)) t,
+    n and t taken at d_now (the shear displacement can be a step ahead of the geometry).
+    Returns records x 3.
+    """
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    d_created = np.asarray(d_created, float)
+    d_sheared, d_now = np.atleast_2d(d_sheared), np.atleast_2d(d_now)
+    e1 = d_created / np.linalg.norm(d_created)
+    e2 = np.cross(axis, e1)
+    theta = np.arctan2(d_sheared @ e2, d_sheared @ e1)
+    length = np.linalg.norm(d_now, axis=1)
+    n = d_now / length[:, None]
+    tangent = np.cross(axis, n)
+    return (kn * (r1 + r2 - length))[:, None] * n - (ks * (r1 + r2) * theta)[:, None] * tangent
+
+
 def rotating_pair_forces(d0, w, r1: float, r2: float, kn: float, ks: float, t_geometry, t_shear):
     """Force on body 2 of a sticking contact between two spheres driven at constant velocities,
     their relative velocity w perpendicular to their initial centre offset d0 (no spin).
 
-    The offset d = d0 + w t turns by phi = atan(|w| t/|d0|) about n0 x w, so
-    dphi/dt = Omega cos^2(phi) with Omega = |w|/|d0|, and L = |d| = |d0|/cos(phi). The relative
-    tangential velocity at the contact with the anti-ratcheting factor alpha = (r1 + r2)/L
-    (yade-facts §1.5) is alpha |w| cos(phi) = (r1 + r2) Omega cos^2(phi) along t = w's part normal
-    to n, i.e. (r1 + r2) dphi/dt: the contact point rolls the arc (r1 + r2) phi. An objective
-    shear law carries the force with the turning pair, so on body 2
-      Fn = kn un n,  un = r1 + r2 - L,     Fs = -ks (r1 + r2) phi t     (no part along n).
-    (Without alpha the arc would be L phi; with the shear force not turned, Fs would keep its
-    direction and gain a part -|Fs| sin(phi) along n.)
+    The offset d = d0 + w t turns by phi = atan(|w| t/|d0|) about d0 x w while the contact point
+    rolls the arc (r1 + r2) phi (:func:`sticking_contact_force`): Fn = kn un n, un = r1 + r2 - |d|,
+    Fs = -ks (r1 + r2) phi t on body 2, no part along n. (With the shear force not turned, Fs
+    would keep its direction and gain a part -|Fs| sin(phi) along n.)
 
     t_geometry : times of the positions the force was computed from; t_shear : times up to which
     the shear displacement is accumulated (both arrays of the records). Returns records x 3.
     """
     d0, w = np.asarray(d0, float), np.asarray(w, float)
-    t_geometry, t_shear = np.asarray(t_geometry, float), np.asarray(t_shear, float)
-    d = d0 + t_geometry[:, None] * w
-    length = np.linalg.norm(d, axis=1)
-    n = d / length[:, None]
-    tangent = w - (n @ w)[:, None] * n
-    tangent /= np.linalg.norm(tangent, axis=1)[:, None]
-    phi = np.arctan(np.linalg.norm(w) * t_shear / np.linalg.norm(d0))
-    return (kn * (r1 + r2 - length))[:, None] * n - (ks * (r1 + r2) * phi)[:, None] * tangent
+    at = lambda t: d0 + np.asarray(t, float)[:, None] * w
+    return sticking_contact_force(d0, at(t_shear), at(t_geometry), r1, r2, kn, ks, np.cross(d0, w))
 
 
 # --- measurements -------------------------------------------------------------------------------
@@ -275,6 +291,39 @@ def rotating_pair_errors(case, res) -> dict[str, float]:
     shear_got = got - normal_got[:, None] * n
     return dict(normal=float(np.max(np.abs(normal_got - normal_exp)) / np.max(np.abs(normal_exp))),
                 shear=float(np.max(np.linalg.norm(shear_got - shear_exp, axis=1)) / np.max(np.linalg.norm(shear_exp, axis=1))))
+
+
+def planar_shear_errors(case, res, axis=(0.0, 0.0, 1.0)) -> dict[str, float]:
+    """Final shear force of every sphere-sphere contact against :func:`sticking_contact_force`,
+    for spheres that do not spin and move in the plane normal to ``axis``, touching from the start
+    (contacts created by the first step), recorded every step.
+
+    The final contacts are those of the last step N, computed from the positions x^(N-1) (the
+    record before last); the shear displacement of step k uses the stored velocity v^(k-3/2), i.e.
+    x^(k-2) -> x^(k-1), and the first step the initial velocity: the contact's reference is
+    x^(-1) = x^0 - v^0 dt (yade-facts §1.5). Each error is relative to ks (r1 + r2) max|theta|
+    over the run, by contact "id1-id2".
+    """
+    axis = np.asarray(axis, float)
+    pos = res.bodies["pos"]
+    dt = float(np.asarray(res.series["dt"])[-1])
+    created = np.array([b.center for b in case.bodies]) - dt * np.array([b.velocity for b in case.bodies])
+    fin = res.final["contacts"]
+    errors = {}
+    for c, (i, j) in enumerate(zip(np.asarray(fin["id1"]), np.asarray(fin["id2"]))):
+        i, j = int(i), int(j)
+        r1, r2 = case.bodies[i].radius, case.bodies[j].radius
+        kn, ks, tan_phi = contact_stiffness(case, i, j)
+        d = pos[:-1, j] - pos[:-1, i]
+        expected = sticking_contact_force(created[j] - created[i], d, d, r1, r2, kn, ks, axis)
+        n = d / np.linalg.norm(d, axis=1)[:, None]
+        normal = np.einsum("ij,ij->i", expected, n)
+        shear = expected - normal[:, None] * n
+        scale = np.linalg.norm(shear, axis=1)
+        if np.any(scale > tan_phi * normal):
+            raise ValueError(f"contact {i}-{j}: the closed form slides (|Fs| > tan(phi) |Fn|): no stick answer")
+        errors[f"{i}-{j}"] = float(np.linalg.norm(np.asarray(fin["shear_force"][c]) - shear[-1]) / scale.max())
+    return errors
 
 
 def _rolling_strength(case):
