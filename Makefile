@@ -11,8 +11,10 @@ $(STAMP): pyproject.toml scripts/setup.sh
 
 setup: $(STAMP)
 
-# the regression check first (its drift table), then the suite, whose summary line closes the run
+# the tools first (yade, headless Chromium: missing ones fail unless DEMVAL_NO_YADE=1 /
+# DEMVAL_NO_BROWSER=1), the regression check (its drift table), then the suite, whose summary closes the run
 test: setup
+	$(VENV)/bin/python tests/engines.py
 	$(DEMVAL) check --subset fast --quiet
 	$(VENV)/bin/python -m pytest -q -p no:cacheprovider
 

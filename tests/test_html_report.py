@@ -9,9 +9,9 @@ from report_fixture import small_plan, small_report
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 DRIVER = shutil.which("chromedriver")
-pytestmark = pytest.mark.skipif(
+pytestmark = [pytest.mark.browser, pytest.mark.skipif(
     not (CHROMIUM and DRIVER),
-    reason="headless Chromium is not installed (apt-get install -y chromium chromium-driver; scripts/setup.sh does it)")
+    reason="headless Chromium is not installed (apt-get install -y chromium chromium-driver; scripts/setup.sh does it)")]
 
 
 @pytest.fixture(scope="module")
