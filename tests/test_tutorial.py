@@ -123,7 +123,7 @@ def test_tutorial_covers_the_contact_and_the_results_file():
     sources = "\n".join(b.source for b in python_blocks(TUTORIAL.read_text()))
     for needed in (
         "refdem.Scene.from_arrays(", "refdem.MaterialTable(", "refdem.build_pipeline(scene",
-        'scene.contacts["sphere_sphere"]', "refdem.Simulation(scene, engines)", ".run(1000)",
+        'scene.contacts["sphere_sphere"]', "refdem.Simulation(scene, engines)", "sim.step()",
         "scene.energy", "load_case(", "resolve(case)", "run_resolved(", "read_results(",
     ):
         assert needed in sources, needed
