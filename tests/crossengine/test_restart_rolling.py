@@ -57,9 +57,8 @@ def worst(cont, full, n) -> dict[str, float]:
     return out
 
 
-#: in the default suite: the total form both ways; the other rows are slow (~5 s each)
-DEFAULT = ("total form",)
-LABELS = [label if label in DEFAULT else pytest.param(label, marks=pytest.mark.slow) for label in CASES]
+#: every row in the default suite: 2-5 s each, 27 s for all on 2 busy cores (measured)
+LABELS = list(CASES)
 
 
 @pytest.mark.parametrize("first, second", [("ref", "yade"), ("yade", "ref")])
@@ -92,7 +91,7 @@ def test_final_states_of_both_engines_hold_the_same_moment_history(tmp_path):
         assert np.max(np.abs(a - b)) <= TOLERANCE * max(np.max(np.abs(b)), 1e-300), (key, a, b)
 
 
-@pytest.mark.parametrize("drop", [pytest.param("moment_bending", marks=pytest.mark.slow), "ori1_0"])
+@pytest.mark.parametrize("drop", ["moment_bending", "ori1_0"])
 def test_restart_without_the_moment_history_is_detectably_wrong(tmp_path, drop):
     """Control: a YADE restart into refdem with one moment field reset (incremental form: the
     moments; total form: the reference orientations) breaks the agreement."""

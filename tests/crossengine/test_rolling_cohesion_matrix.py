@@ -98,7 +98,7 @@ def test_engines_agree_with_moments_and_cohesion(tmp_path, row):
     assert max(diff.values()) <= TOLERANCE, diff
 
 
-@pytest.mark.slow  # ~65 s for the seven rows; the agreement rows stay in the default suite
+# the seven planted rows: 17 s on 2 busy cores (measured), so in the default suite
 @pytest.mark.parametrize("row", list(ROWS))
 def test_planted_bug_breaks_moment_agreement(tmp_path, monkeypatch, row):
     spec, bug = ROWS[row]

@@ -78,7 +78,6 @@ def test_first_percent_of_shear_agrees_between_engines(packing, tmp_path):
         assert window_error(ref, yade, key)[0] <= TOLERANCE, key
 
 
-@pytest.mark.slow
 def test_window_catches_a_wrong_first_tilt(packing, tmp_path, monkeypatch):
     """Planted in refdem: the first tilt with YADE's later rule dX/(2D) instead of dX/D (measured:
     T/N then differs by 0.28 relative in the window)."""
