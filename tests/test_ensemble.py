@@ -64,3 +64,28 @@ def test_ensemble_rule_catches_a_shift_of_the_mean_and_passes_chance():
         shift10 += not judge(ensemble(1.10 * 16700), yade, yade_b)["passed"]
         shift15 += not judge(ensemble(1.15 * 16700), yade, yade_b)["passed"]
     assert same >= 190 and shift15 >= 190 and shift10 >= 120, (same, shift10, shift15)
+
+
+def test_ensembles_of_two_are_shown_not_judged():
+    """At n = 2 the Welch limit for equal scatter s is 6.6 s (it cannot fail on a plausible bug);
+    at n = 5, 2.0 s: a 5 s shift fails there and is only shown at n = 2
+    (validation.tolerances.ENSEMBLE_MIN_MEMBERS)."""
+    from validation.compare import ensemble_checks
+    from validation.ensemble import Summary
+    from validation.metrics import metric_table
+    from validation.tolerances import ENSEMBLE_MIN_MEMBERS
+
+    s = lambda n: Summary(0.0, 0.0, n, 1.0)  # noqa: E731
+    assert judge(s(2), s(2), s(2))["noise_floor"] == pytest.approx(6.627, rel=1e-3)
+    assert judge(s(5), s(5), s(5))["noise_floor"] == pytest.approx(1.977, rel=1e-3)
+    assert ENSEMBLE_MIN_MEMBERS == 3
+    names = [m.name for m in metric_table("triaxial")]
+
+    def members(mean, n):
+        offsets = np.linspace(-1.0, 1.0, n) / np.std(np.linspace(-1.0, 1.0, n), ddof=1)  # sd exactly 1
+        return [{k: 100.0 + mean + x for k in names} for x in offsets]
+
+    small = ensemble_checks("triaxial", {"ref": members(5.0, 2), "yade": members(0.0, 2), "yade_b": members(0.0, 2)})
+    assert all(c.passed is None and "cannot fail" in c.detail for c in small)
+    five = ensemble_checks("triaxial", {"ref": members(5.0, 5), "yade": members(0.0, 5), "yade_b": members(0.0, 5)})
+    assert not any(c.passed for c in five)

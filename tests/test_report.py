@@ -133,7 +133,8 @@ def test_every_number_is_traceable_to_a_results_file(report, data):
             judged = {c.name: c for c in compare.ensemble_checks(row["kind"], per)}
             for cells in mrows:
                 c = judged[cells[0]]
-                assert (cells[4], cells[5], cells[6]) == (fmt(c.value), fmt(c.tolerance), "pass" if c.passed else "FAIL")
+                verdict = "not judged" if c.passed is None else ("pass" if c.passed else "FAIL")
+                assert (cells[4], cells[5], cells[6]) == (fmt(c.value), fmt(c.tolerance), verdict)
         else:
             m = {e: metrics(read_results(f)) for e, f in files.items()}
             for cells in mrows:
@@ -147,7 +148,8 @@ def test_the_small_cases_pass_on_both_engines(data):
     assert all(set(r["engines"]) == {"ref", "yade"} for r in data["rows"])
     ens = [r for r in data["rows"] if "ensemble_members" in r]
     assert ens and all(len(v) == 2 for r in ens for v in r["ensemble_members"].values())
-    assert any(c["kind"] == "ensemble" and c["passed"] for r in ens for c in r["checks"])
+    # two packings per ensemble: shown with their bands, not judged (validation.tolerances.ENSEMBLE_MIN_MEMBERS)
+    assert all(c["passed"] is None for r in ens for c in r["checks"] if c["kind"] == "ensemble")
 
 
 def test_a_second_build_comes_from_the_cache(report, tmp_path, monkeypatch):

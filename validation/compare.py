@@ -153,15 +153,20 @@ def ensemble_checks(kind: str, per_engine: dict[str, list[dict]]) -> list[Check]
     """Per metric: refdem vs YADE means against the YADE-vs-YADE noise floor.
 
     ``per_engine``: {"ref": [metrics per seed], "yade": [...], "yade_b": [...]}. A metric undefined
-    (NaN) for some members is judged on the others; with fewer than two on a side it is not judged.
+    (NaN) for some members is judged on the others; with fewer than
+    :data:`validation.tolerances.ENSEMBLE_MIN_MEMBERS` on a side it is shown, not judged.
     """
     out = []
     for m in metric_table(kind):
         vals = {e: np.array([r[m.name] for r in runs], float) for e, runs in per_engine.items()}
         vals = {e: v[np.isfinite(v)] for e, v in vals.items()}
-        if min(len(v) for v in vals.values()) < 2:
-            out.append(Check("ensemble", m.name, None, None, None, "undefined for most packings: not judged",
-                             values={e: (float(np.mean(v)) if len(v) else float("nan"), float("nan"), len(v))
+        n = min(len(v) for v in vals.values())
+        if n < tol.ENSEMBLE_MIN_MEMBERS:
+            why = ("undefined for most packings" if n < 2 else
+                   f"{n} packings per ensemble, fewer than {tol.ENSEMBLE_MIN_MEMBERS}: a limit that cannot fail")
+            out.append(Check("ensemble", m.name, None, None, None, f"{why}: not judged",
+                             values={e: (float(np.mean(v)) if len(v) else float("nan"),
+                                         summarize(v).half_width if len(v) >= 2 else float("nan"), len(v))
                                      for e, v in vals.items()}))
             continue
         s = {e: summarize(v) for e, v in vals.items()}

@@ -75,6 +75,13 @@ BASELINE = Tolerance(1e-6, "the subset's runs are deterministic: re-runs agree b
 #: gross errors only; finer judgement needs larger samples or more packings.
 ENSEMBLE_ALPHA = 0.01
 
+#: fewer members than this in an ensemble and its comparison is shown, not judged: with the
+#: scatter s of the packings, the limit of validation.ensemble.judge for equal ensembles of n is
+#: 6.6 s at n = 2 (Welch's dof 2.7), 3.2 s at n = 3, 2.0 s at n = 5 (tests/test_ensemble.py); at
+#: n = 2 a shift must exceed ~100 % of the bundled dense sample's peak q (s = 16 %) to fail: a
+#: limit that cannot fail.
+ENSEMBLE_MIN_MEMBERS = 3
+
 #: ensemble sizes (number of packings, seeds seed, seed+1, ...) of the bundled cases; the report
 #: also runs a second YADE ensemble (seeds + 1000) as the noise floor (validation/ensemble.py).
 #: Five seeds: issue 4's minimum; the report's budget (<= 20 min on 2 cores) leaves no more.
