@@ -202,3 +202,13 @@ def test_cyclic_shear_catches_ratcheting(tmp_path, monkeypatch):
     worst = [max(planar_shear_errors(*run(tmp_path / str(steps), "ref", "cyclic-shear", [f"run.steps={steps}"])).values())
              for steps in (5000, 10000)]
     assert worst[0] > 10 * RATCHETING and worst[1] > 1.5 * worst[0], worst
+
+
+@pytest.mark.yade
+def test_time_equality_between_engines_catches_a_one_step_shift(tmp_path, monkeypatch):
+    plant(monkeypatch, "time_one_dt_ahead")
+    case = load_case(CASES / "oblique-box-sticking.toml", TIME_OVERRIDES)
+    resolved = resolve(case)
+    ref, yade = (read_results(run_engine(e, resolved, tmp_path, progress=False)) for e in ("ref", "yade"))
+    with pytest.raises(AssertionError):
+        np.testing.assert_allclose(ref.series["time"].to_numpy(), yade.series["time"].to_numpy(), rtol=1e-14, atol=0)
