@@ -47,15 +47,32 @@ BUGS = {
     "shear_rotation_flipped": "old shear force rotated the wrong way (F + F x o, F + F x t)",
     "time_one_dt_ahead": "the time series recorded one step ahead (t + dt)",
     "resolve_ks_ratio_x1.1": "Ks/Kn x 1.1 in the case -> engine material table (both engines)",
+    "compiled_ks_x1.1": "shear stiffness 10 % too large in the compiled contact pass only",
 }
 
 
 def plant(monkeypatch, bug: str) -> None:
     """Plant ``bug`` in refdem's NumPy reference functors, and run that path: the compiled contact
     passes (refdem.compiled) are the same arithmetic, shown bit-identical to it in
-    tests/refdem/test_compiled.py, so a bug caught in the reference is caught in them too."""
+    tests/refdem/test_compiled.py, so a bug caught in the reference is caught in them too.
+    ``compiled_ks_x1.1`` is planted in the compiled pass itself (and runs that path)."""
     if bug not in BUGS:
         raise ValueError(f"unknown planted bug {bug!r} (known: {', '.join(BUGS)})")
+    if bug == "compiled_ks_x1.1":
+        # the compiled loop computes ks inline, harm(E_i R_i ratio_i): its ratio argument x 1.1 is ks x 1.1
+        import refdem.compiled.sphere_contacts as compiled
+
+        monkeypatch.setenv("REFDEM_KERNELS", "compiled")
+        original = compiled._contact_loop
+        ratio_arg = 8  # kind, pos, vel, angvel, radius, half_size, material, young, stiffness_ratio
+
+        def wrong(*args):
+            args = list(args)
+            args[ratio_arg] = 1.1 * args[ratio_arg]
+            return original(*args)
+
+        monkeypatch.setattr(compiled, "_contact_loop", wrong)
+        return
     monkeypatch.setenv("REFDEM_KERNELS", "numpy")
     if bug == "kn_x1.1":
         original = refdem.physics.frictional_contact_physics

@@ -55,7 +55,7 @@ def test_oblique_impact_in_the_stick_regime(tmp_path, engine, ratio):
     assert max(errors.values()) <= STICK, errors
 
 
-@pytest.mark.parametrize("engine, bug", [("ref", "ks_x1.1"), ("ref", "resolve_ks_ratio_x1.1"),
+@pytest.mark.parametrize("engine, bug", [("ref", "ks_x1.1"), ("ref", "compiled_ks_x1.1"), ("ref", "resolve_ks_ratio_x1.1"),
                                          pytest.param("yade", "resolve_ks_ratio_x1.1", marks=pytest.mark.yade)])
 @pytest.mark.parametrize("ratio", ["2/7", "8/7"])
 def test_oblique_stick_catches_a_wrong_shear_stiffness(tmp_path, monkeypatch, engine, bug, ratio):
