@@ -6,7 +6,7 @@
     demval vtk RESULTS.h5 DIR [--every N]          ParaView files of a run
     demval ensemble CASE [--seeds N]               ensemble agreement of a laboratory case
     demval baseline update [--subset fast|ci]      regression baselines into reports/baselines/
-    demval check [--subset fast|ci]                rerun a subset; exit 1 with a table of what drifted
+    demval check [--subset fast|ci] [--junit FILE] rerun a subset; exit 1 with a table of what drifted
     demval bench [--sizes 1000,4000,16000] [--steps N]  throughput of refdem beside yade -j1
     demval sweep CASE [--grid AXIS=v1,v2 ...] [--engine ...] [--out DIR] [--scheduler ADDRESS]
                                                    run time against error over a grid (docs/sweep.md)
@@ -56,7 +56,7 @@ def cmd_report(args) -> int:
     from validation.report import build_report
 
     path = build_report(Path(args.out), engines=_engines(args.engine), progress=not args.quiet,
-                        jobs=args.jobs, fresh=args.fresh)
+                        jobs=args.jobs, fresh=args.fresh, junit=args.junit)
     print(f"report: {path.resolve()}")
     return 0
 
@@ -64,7 +64,8 @@ def cmd_report(args) -> int:
 def cmd_baseline(args) -> int:
     from validation.baseline import update_baselines
 
-    for path in update_baselines(args.subset, directory=args.dir, progress=not args.quiet, jobs=args.jobs):
+    for path in update_baselines(args.subset, directory=args.dir, progress=not args.quiet, jobs=args.jobs,
+                                 packings=args.packings):
         print(f"baseline: {path}")
     return 0
 
@@ -72,7 +73,7 @@ def cmd_baseline(args) -> int:
 def cmd_check(args) -> int:
     from validation.baseline import check_command
 
-    return check_command(args.subset, directory=args.dir, progress=not args.quiet, jobs=args.jobs)
+    return check_command(args.subset, directory=args.dir, progress=not args.quiet, jobs=args.jobs, junit=args.junit)
 
 
 def cmd_ensemble(args) -> int:
@@ -151,6 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--engine", choices=(*ENGINES, "both"), default="both")
     rep.add_argument("--jobs", type=int, default=2, help="engine runs at a time (default 2)")
     rep.add_argument("--fresh", action="store_true", help="ignore cached results files")
+    rep.add_argument("--junit", type=Path, metavar="FILE", help="also write every check's verdict as JUnit XML")
     rep.add_argument("--quiet", action="store_true")
     rep.set_defaults(func=cmd_report)
     bl = sub.add_parser("baseline", help="regression baselines (metrics of a subset of cases)")
@@ -158,12 +160,15 @@ def build_parser() -> argparse.ArgumentParser:
     bl.add_argument("--subset", choices=("fast", "ci"), default="ci")
     bl.add_argument("--dir", type=Path, default=None, help="baseline directory (default reports/baselines)")
     bl.add_argument("--jobs", type=int, default=2)
+    bl.add_argument("--packings", action="store_true",
+                    help="prepare the shipped packings of the laboratory windows afresh (reports/baselines/packings/)")
     bl.add_argument("--quiet", action="store_true")
     bl.set_defaults(func=cmd_baseline)
     ck = sub.add_parser("check", help="rerun a subset against the baselines; exit 1 when a metric drifted")
     ck.add_argument("--subset", choices=("fast", "ci"), default="ci")
     ck.add_argument("--dir", type=Path, default=None, help="baseline directory (default reports/baselines)")
     ck.add_argument("--jobs", type=int, default=2)
+    ck.add_argument("--junit", type=Path, metavar="FILE", help="also write the verdicts as JUnit XML (one test case per metric)")
     ck.add_argument("--quiet", action="store_true")
     ck.set_defaults(func=cmd_check)
     en = sub.add_parser("ensemble", help="a laboratory case over several seeds on both engines, with YADE's noise floor")

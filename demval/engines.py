@@ -30,15 +30,16 @@ def run_engine(engine: str, resolved, out_dir, *, progress: bool = True, threads
     raise ValueError(f"unknown engine {engine!r} (allowed: {', '.join(ENGINES)}, both)")
 
 
-def resolve_case(case, out_dir, *, restart=None, progress=True):
+def resolve_case(case, out_dir, *, restart=None, packing=None, progress=True):
     """The resolved run of a case: from a restart file, from its packing (laboratory tests, the
-    packing is prepared once on refdem and shared by both engines), or from its body list."""
+    packing is prepared once on refdem and shared by both engines, or given as ``packing``, a
+    packing file), or from its body list."""
     from demval.lab import is_lab, prepare_packing, resolve_loading
     from demval.resolve import resolve, resolve_restart
 
     if restart:
         return resolve_restart(case, restart)
     if is_lab(case):
-        packing = prepare_packing(case, out_dir, progress=progress)
+        packing = packing or prepare_packing(case, out_dir, progress=progress)
         return resolve_loading(case, packing)
     return resolve(case)

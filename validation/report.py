@@ -179,8 +179,9 @@ def verdict(row) -> bool:
 
 # --- the whole report -----------------------------------------------------------------------------
 def build_report(out: Path, plan=None, engines=("ref", "yade"), *, jobs: int = 2, progress: bool = True,
-                 fresh: bool = False) -> Path:
-    """Run the plan (default: every bundled case) and write the report; -> ``out/index.html``."""
+                 fresh: bool = False, junit=None) -> Path:
+    """Run the plan (default: every bundled case) and write the report; -> ``out/index.html``.
+    ``junit``: also write every check's verdict there as JUnit XML (validation/junit.py)."""
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -197,6 +198,10 @@ def build_report(out: Path, plan=None, engines=("ref", "yade"), *, jobs: int = 2
     by_case = plan_tasks(plan, runs, engines)
     done = run_tasks([t for ts in by_case.values() for t in ts], jobs=jobs, progress=progress)
     rows = [assemble(p, ts, done, out, img) for p, ts in by_case.items()]
+    if junit:
+        from validation.junit import write_report_junit
+
+        write_report_junit(junit, rows, verdict)
     budget = dict(jobs=jobs, wall_s=time.perf_counter() - t0, runs=sum(t.engine != "prepare" for t in done),
                   cached=sum(o.cached for o in done.values()),
                   run_s={e: sum(o.wall_s for t, o in done.items() if t.engine == e) for e in ("prepare", "ref", "yade")},

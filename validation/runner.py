@@ -40,6 +40,7 @@ class Task:
     seed: int
     engine: str  # "prepare", "ref" or "yade"
     root: str  # ROOT/<case label>
+    packing: str | None = None  # a laboratory run from this packing file instead of its own preparation
 
     @property
     def out_dir(self) -> Path:
@@ -112,7 +113,7 @@ def execute(task: Task, fresh: bool = False) -> Outcome:
         key = cache_key(case, task.engine)
         if not fresh and _cached(path, key):
             return Outcome(path=path, cached=True)
-        resolved = resolve_case(case, task.out_dir, progress=False)
+        resolved = resolve_case(case, task.out_dir, packing=task.packing, progress=False)
         path = run_engine(task.engine, resolved, task.out_dir, progress=False)
         path.with_name(path.name + ".key").write_text(json.dumps(key))
         return spent(path=path)
@@ -184,15 +185,18 @@ def run_tasks(tasks, *, jobs: int = 2, progress: bool = True, fresh: bool = Fals
 
 
 def case_tasks(name: str, root, *, overrides=(), seeds=(0,), engines=("ref", "yade"), noise_seeds=(),
-               packing: bool = True) -> list[Task]:
+               packing: bool = True, packing_file=None) -> list[Task]:
     """Tasks of one case: for each seed a preparation (``packing``: laboratory cases) and a run per
-    engine; for each of ``noise_seeds`` a preparation and a YADE run (the second YADE ensemble)."""
+    engine; for each of ``noise_seeds`` a preparation and a YADE run (the second YADE ensemble).
+    ``packing_file``: the runs load this packing and nothing is prepared."""
     root = str(root)
     ov = tuple(overrides)
+    shipped = None if packing_file is None else str(Path(packing_file).resolve())
+    packing = packing and shipped is None
     out = []
     for s in seeds:
         out += [Task(name, ov, int(s), "prepare", root)] if packing else []
-        out += [Task(name, ov, int(s), e, root) for e in engines]
+        out += [Task(name, ov, int(s), e, root, shipped) for e in engines]
     if "yade" in engines:
         for s in noise_seeds:
             out += [Task(name, ov, int(s), "prepare", root)] if packing else []

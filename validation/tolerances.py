@@ -55,10 +55,12 @@ ANALYTIC = {
 #: metrics of regression baselines (``demval check``): the fast subset runs only deterministic
 #: problems (elementary cases; laboratory runs inside the shared-state window), where a run is
 #: reproducible to round-off.
-BASELINE = Tolerance(1e-6, "the subset's runs are deterministic: re-runs agree bit for bit on one "
-                           "machine and to ~1e-12 across NumPy builds (the two engines agree to "
-                           "1e-11 on them); the damping sign flipped moves the damped impact's "
-                           "rebound velocity by >1e-4 of its scale (tests/test_baseline.py)")
+BASELINE = Tolerance(1e-6, "the subset's runs are deterministic and the windows start from shipped "
+                           "packings: re-runs agree bit for bit on one machine, and with NumPy's "
+                           "AVX-512 and AVX2 kernels switched off they move by <= 6.1e-11 of a metric's "
+                           "scale (the windows; elementary cases <= 2.9e-12), one ulp on every packing "
+                           "position by < 1e-7 (tests/test_baseline.py); ks x1.1 moves q at the end "
+                           "of the triaxial window by 4.7e-4, friction +1 deg on YADE by 0.14")
 
 #: significance of one ensemble comparison (validation.ensemble.judge, a Welch test against the
 #: scatter two YADE ensembles measure). With ~10 metrics per case and 3 ensemble cases a report
@@ -76,3 +78,18 @@ ENSEMBLE_ALPHA = 0.01
 ENSEMBLES = {"triaxial-dense": 5, "triaxial-loose": 5, "shear-small": 5}
 #: the second YADE ensemble's seeds start here past the first ensemble's
 NOISE_SEED_OFFSET = 1000
+
+#: the preparation check of ``demval check``: packings prepared afresh (their seeds' random clouds,
+#: compacted on this machine) against the ensemble of packings recorded with the baselines. The
+#: preparation is chaotic (the last bit of one machine's ``exp`` gives another packing), so it is
+#: judged statistically: the mean of the m fresh packings passes when it lies inside the two-sided
+#: prediction interval mean +- t(1 - alpha/2, n - 1) sd sqrt(1/m + 1/n) of the n recorded ones. At
+#: n = 16, m = 3 that is +-2.6 sd of one packing's scatter: compacting the 120-sphere triaxial
+#: window with friction 30 deg instead of 0 moves the mean of its 3 fresh packings' porosity by
+#: +4.8 sd and their coordination by -5.2 sd (measured; tests/test_baseline.py), while a false
+#: alarm needs a 1-in-1000 draw per metric.
+PREPARATION_ALPHA = 1e-3
+#: packings recorded per window case by ``demval baseline update`` (seeds seed .. seed + n - 1)
+PREPARATION_SEEDS = 16
+#: packings ``demval check`` prepares afresh per window case (seeds seed .. seed + m - 1)
+PREPARATION_CHECK_SEEDS = 3

@@ -1,0 +1,56 @@
+"""Bugs planted in a copy of the project's source, for the code a monkeypatch cannot reach: the
+compiled (Numba) contact pass and the runner script that runs inside ``yade``.
+
+``planted_copy(bug, dest)`` copies the packages, the bundled cases and the baselines to ``dest``
+and edits one formula there (each edit must match the source exactly the number of times it
+expects, so a refactor that moves the formula fails loudly instead of planting nothing);
+``run_python(copy, code)`` runs Python code against the copy.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+TOP = Path(__file__).resolve().parent.parent
+COPIED = ("demval", "refdem", "yadebridge", "validation", "bench", "cases", "reports/baselines")
+
+#: bug -> (file, [(old, new, occurrences)]), with what it breaks
+SOURCE_BUGS = {
+    "compiled_ks_x1.1": ("refdem/compiled/sphere_contacts.py",
+                         [("h_ks[p] = 2.0 * ksa * ksb / (ksa + ksb)",
+                           "h_ks[p] = 1.1 * (2.0 * ksa * ksb / (ksa + ksb))", 1)],
+                         "shear stiffness of new contacts 10 % too large, in the compiled pass only"),
+    "yade_friction_plus_1deg": ("yadebridge/runner_script.py",
+                                [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 1),
+                                 ('math.radians(stage["friction_deg"])', 'math.radians(stage["friction_deg"] + 1.0)', 2)],
+                                "YADE's friction angles (materials and stage changes) 1 degree too large"),
+}
+
+
+def planted_copy(bug: str, dest) -> Path:
+    """A copy of the project in ``dest`` with ``bug`` planted; -> ``dest``."""
+    if bug not in SOURCE_BUGS:
+        raise ValueError(f"unknown source bug {bug!r} (known: {', '.join(SOURCE_BUGS)})")
+    dest = Path(dest)
+    for name in COPIED:
+        shutil.copytree(TOP / name, dest / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    rel, edits, _ = SOURCE_BUGS[bug]
+    path = dest / rel
+    text = path.read_text()
+    for old, new, count in edits:
+        found = text.count(old)
+        if found != count:
+            raise AssertionError(f"{rel}: {old!r} occurs {found} times, expected {count}: update SOURCE_BUGS[{bug!r}]")
+        text = text.replace(old, new)
+    path.write_text(text)
+    return dest
+
+
+def run_python(copy, code: str, env: dict | None = None, timeout: float = 900) -> subprocess.CompletedProcess:
+    """Run ``code`` with the copy's packages first on the path (this interpreter, its site-packages)."""
+    environ = {**os.environ, **(env or {}), "PYTHONPATH": str(copy)}
+    return subprocess.run([sys.executable, "-c", code], cwd=copy, env=environ, capture_output=True, text=True,
+                          timeout=timeout, stdin=subprocess.DEVNULL)
