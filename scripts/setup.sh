@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
-# Idempotent set-up of a fresh Debian machine: system packages (yade, python3-venv), then .venv.
+# Idempotent set-up of a fresh Debian machine: system packages (yade, python3-venv), then .venv
+# with the exact versions of requirements.lock (the ones CI tested). DEMVAL_UNLOCKED=1 installs
+# the newest versions pyproject.toml allows instead (`make test UNLOCKED=1`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -32,5 +34,12 @@ if [ ! -x .venv/bin/python ]; then
   "$PYTHON" -m venv .venv
 fi
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null
-.venv/bin/python -m pip install -q -e ".[test]"
+if [ "${DEMVAL_UNLOCKED:-0}" = 1 ]; then
+  echo "setup: UNLOCKED: the newest versions pyproject.toml allows, not requirements.lock" >&2
+  .venv/bin/python -m pip install -q --upgrade --upgrade-strategy eager -e ".[test]"
+else
+  # hash-checked exact versions, then the project itself without touching them
+  .venv/bin/python -m pip install -q --require-hashes -r requirements.lock
+  .venv/bin/python -m pip install -q --no-deps -e .
+fi
 echo "setup: ok ($(.venv/bin/python --version), yade: $(command -v yade || echo missing))"

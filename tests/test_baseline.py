@@ -133,19 +133,12 @@ def test_a_roundoff_perturbation_of_the_packings_stays_inside_the_tolerance(tmp_
     assert _worst_ratio(rows, tmp_path / "b") < 0.1
 
 
-def _widest_simd() -> str:
-    """NPY_DISABLE_CPU_FEATURES that switches off the widest SIMD level NumPy uses here."""
-    simd = environment.numpy_simd()
-    if "X86_V4" in simd:
-        return " ".join(f for f in simd if f.startswith("AVX512_")) + " X86_V4"
-    if "X86_V3" in simd:
-        return "X86_V3"
-    pytest.skip(f"no x86-64-v3/v4 SIMD level to switch off here ({simd})")
-
-
 def test_the_baselines_hold_with_the_widest_simd_switched_off():
     """The stand-in for another CPU: `demval check` with NumPy's widest kernels disabled."""
-    env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": _widest_simd()}
+    off = environment.widest_simd_off()
+    if not off:
+        pytest.skip(f"NumPy runs no x86-64-v3/v4 SIMD level here ({environment.numpy_simd()})")
+    env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": off}
     out = subprocess.run([sys.executable, "-m", "demval.cli", "check", "--subset", "fast", "--quiet"],
                          env=env, capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL)
     assert out.returncode == 0, out.stderr[-3000:]

@@ -53,6 +53,16 @@ def numpy_simd() -> list[str]:
     return [name for name in __cpu_dispatch__ if __cpu_features__.get(name)]
 
 
+def widest_simd_off() -> str:
+    """The ``NPY_DISABLE_CPU_FEATURES`` value that switches off the widest SIMD level NumPy uses
+    here (x86-64-v4, i.e. AVX-512 with its extensions, else x86-64-v3, i.e. AVX2), or "" when it
+    runs on neither."""
+    simd = numpy_simd()
+    if "X86_V4" in simd:
+        return " ".join([f for f in simd if f.startswith("AVX512_")] + ["X86_V4"])
+    return "X86_V3" if "X86_V3" in simd else ""
+
+
 def _version(package: str) -> str:
     try:
         return importlib.metadata.version(package)
