@@ -34,12 +34,14 @@ def resolve_case(case, out_dir, *, restart=None, packing=None, progress=True):
     """The resolved run of a case: from a restart file, from its packing (laboratory tests, the
     packing is prepared once on refdem and shared by both engines, or given as ``packing``, a
     packing file), or from its body list."""
-    from demval.lab import is_lab, prepare_packing, resolve_loading
+    from demval.lab import has_preparation, is_lab, prepare_packing, resolve_loading, resolve_sample
     from demval.resolve import resolve, resolve_restart
 
     if restart:
         return resolve_restart(case, restart)
     if is_lab(case):
+        if packing is None and not has_preparation(case):
+            return resolve_sample(case)
         packing = packing or prepare_packing(case, out_dir, progress=progress)
         return resolve_loading(case, packing)
     return resolve(case)

@@ -135,12 +135,20 @@ def wall_boxes(size, thickness: float, planar: bool) -> tuple[np.ndarray, np.nda
 
 
 def initial_state(case) -> dict:
-    """Walls (ids 0-5) and a random cloud of spheres, as the body arrays of :mod:`demval.resolve`."""
+    """Walls (ids 0-5) and the spheres of the sample, as the body arrays of :mod:`demval.resolve`."""
+    return sample_state(case)[0]
+
+
+def sample_state(case) -> tuple[dict, dict | None]:
+    """The sample's body arrays and live contacts (None but for an ``.h5`` sample file): a random
+    cloud in six walls, or the spheres of ``sample.file`` (:func:`read_sample_file`)."""
     if case.kind == "shear":
         from demval.shearbox import shear_initial_state
 
-        return shear_initial_state(case)
+        return shear_initial_state(case), None
     sample = sample_of(case)
+    if _get(sample, "file"):
+        return read_sample_file(case)
     planar = case.kind == "biaxial"
     rng = np.random.default_rng(case.seed)
     size = list(map(float, _get(sample, "box")))
@@ -152,9 +160,14 @@ def initial_state(case) -> dict:
             f"{case.source or case.name}: sample.box {size} is too small for {len(radii)} spheres: solid fraction "
             f"{frac:.3f} > {MAX_CLOUD_FRACTION[case.kind]} (enlarge sample.box or reduce sample.count / sample.radius)"
         )
-    pos = random_cloud(radii, box, rng, planar=planar)
-    materials = material_table(case)
-    index = {name: i for i, name in enumerate(materials.names)}
+    return _walled_state(case, size, random_cloud(radii, box, rng, planar=planar), radii), None
+
+
+def _walled_state(case, size, pos: np.ndarray, radii: np.ndarray) -> dict:
+    """Six walls around [0, w] x [0, h] x [0, d] (ids 0-5), then the spheres at ``pos``."""
+    sample = sample_of(case)
+    planar = case.kind == "biaxial"
+    index = {name: i for i, name in enumerate(case.materials)}
     mat = index[_get(sample, "material")]
     wall_mat = index[_get(sample, "wall_material") or _get(sample, "material")]
     wc, wh = wall_boxes(size if not planar else size + [BIAXIAL_DEPTH], float(_get(sample, "wall_thickness", 0.01)), planar)
@@ -174,6 +187,153 @@ def initial_state(case) -> dict:
         material=np.concatenate((np.full(n_w, wall_mat), np.full(n_s, mat))).astype(np.int64),
         blocked=blocked,
     )
+
+
+# --- samples from files ------------------------------------------------------------------------------
+#: a sample file's spheres may overlap by this fraction of the smaller radius, and stand out of the
+#: walls by this fraction of their radius (a compacted packing overlaps by ~1 % of r)
+FILE_OVERLAP_TOL = 0.05
+HDF5_SUFFIXES = (".h5", ".hdf5")
+
+
+def sample_file_path(case) -> Path | None:
+    """``sample.file`` resolved against the case file's folder (the working directory for a case
+    that was not read from a file), or None."""
+    name = _get(sample_of(case), "file") if case.kind in MAX_CLOUD_FRACTION else None
+    if not name:
+        return None
+    path = Path(name).expanduser()
+    if not path.is_absolute():
+        path = (Path(case.source).parent if case.source else Path.cwd()) / path
+    return path
+
+
+def sample_file_sha256(case) -> str | None:
+    """SHA-256 of the sample file's bytes (None without one): what a packing or a cached result of
+    the case depends on besides the case itself."""
+    path = sample_file_path(case)
+    if path is None:
+        return None
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError as exc:
+        raise SampleError(f"{case.source or case.name}: sample.file = {path}: cannot be read ({exc.strerror or exc})") from None
+
+
+def read_sphere_text(path: Path, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (N, 3) and radii (N,) of a text file of ``x y z r`` rows (YADE's ``export.text``;
+    ``#`` starts a comment, blank lines are skipped). Raises :class:`SampleError` naming the line."""
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError:
+        raise SampleError(f"{where}: {path} is not a text file of x y z r rows (use a .h5 name for a packing file)") from None
+    except OSError as exc:
+        raise SampleError(f"{where}: {path} cannot be read ({exc.strerror or exc})") from None
+    rows = []
+    for number, line in enumerate(text.splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        fields = line.split()
+        if len(fields) != 4:
+            raise SampleError(f"{where}: {path} line {number}: {len(fields)} columns, expected 4 (x y z r in metres)")
+        try:
+            values = [float(x) for x in fields]
+        except ValueError:
+            raise SampleError(f"{where}: {path} line {number}: {line!r} is not four numbers (x y z r)") from None
+        if not all(np.isfinite(values)) or not values[3] > 0:
+            raise SampleError(f"{where}: {path} line {number}: {line!r}: every value must be finite and r > 0")
+        rows.append(values)
+    if not rows:
+        raise SampleError(f"{where}: {path} has no x y z r rows")
+    arr = np.array(rows)
+    return arr[:, :3].copy(), arr[:, 3].copy()
+
+
+def write_sphere_text(path, pos: np.ndarray, radius: np.ndarray) -> Path:
+    """Spheres as a text file of ``x y z r`` rows under YADE's ``#format x_y_z_r`` header (what
+    ``yade.export.text`` writes; :func:`read_sphere_text` reads it back bit for bit)."""
+    path = Path(path)
+    rows = "".join(f"{x!r} {y!r} {z!r} {r!r}\n" for (x, y, z), r in zip(np.asarray(pos, float).tolist(),
+                                                                      np.asarray(radius, float).tolist()))
+    path.write_text("#format x_y_z_r\n" + rows)
+    return path
+
+
+def read_sample_file(case) -> tuple[dict, dict | None]:
+    """The body arrays (and, from an ``.h5`` packing, the live contacts) of ``sample.file``,
+    checked: sphere count, overlaps and the walls (:data:`FILE_OVERLAP_TOL`), the plane of a
+    biaxial sample. The case's materials apply: ``sample.wall_material`` to the walls,
+    ``sample.material`` to the spheres."""
+    path = sample_file_path(case)
+    sample = sample_of(case)
+    where = f"{case.source or case.name}: sample.file"
+    if not path.is_file():
+        raise SampleError(f"{where} = {path}: no such file")
+    planar = case.kind == "biaxial"
+    if path.suffix.lower() in HDF5_SUFFIXES:
+        state, contacts = _packing_file_state(case, path, where)
+    else:
+        pos, radii = read_sphere_text(path, where)
+        size = list(map(float, _get(sample, "box")))
+        if planar and np.any(np.abs(pos[:, 2]) > 1e-9 * radii):
+            k = int(np.argmax(np.abs(pos[:, 2]) > 1e-9 * radii))
+            raise SampleError(f"{where} = {path}: sphere {k} has z = {pos[k, 2]:g}; a biaxial sample lies in z = 0")
+        hi = np.array(size + [0.0]) if planar else np.array(size)
+        lo_gap = pos - radii[:, None] * (1.0 - FILE_OVERLAP_TOL)
+        hi_gap = pos + radii[:, None] * (1.0 - FILE_OVERLAP_TOL)
+        axes = 2 if planar else 3
+        out = np.flatnonzero(np.any((lo_gap[:, :axes] < 0.0) | (hi_gap[:, :axes] > hi[:axes]), axis=1))
+        if len(out):
+            k = int(out[0])
+            raise SampleError(f"{where} = {path}: {len(out)} sphere(s) stand out of the walls of sample.box = {size} by more "
+                              f"than {FILE_OVERLAP_TOL:g} r (the first: sphere {k} at {pos[k].tolist()}, r = {radii[k]:g}); "
+                              "the walls bound [0, w] x [0, h] x [0, d]")
+        state, contacts = _walled_state(case, size, pos, radii), None
+    spheres = state["radius"] > 0
+    n = int(spheres.sum())
+    if n != _get(sample, "count"):
+        raise SampleError(f"{where} = {path} holds {n} spheres; sample.count = {_get(sample, 'count')} (make them agree)")
+    _check_overlaps(state["pos"][spheres], state["radius"][spheres], f"{where} = {path}")
+    return state, contacts
+
+
+def _check_overlaps(pos: np.ndarray, radii: np.ndarray, where: str) -> None:
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(pos).query_pairs(2.0 * float(radii.max()), output_type="ndarray")
+    if not len(pairs):
+        return
+    i, j = pairs[:, 0], pairs[:, 1]
+    overlap = radii[i] + radii[j] - np.linalg.norm(pos[i] - pos[j], axis=1)
+    bad = overlap > FILE_OVERLAP_TOL * np.minimum(radii[i], radii[j])
+    if bad.any():
+        k = int(np.argmax(overlap / np.minimum(radii[i], radii[j])))
+        raise SampleError(f"{where}: {int(bad.sum())} pair(s) of spheres overlap by more than {FILE_OVERLAP_TOL:g} of the "
+                          f"smaller radius (worst: spheres {i[k]} and {j[k]}, overlap {overlap[k]:.3g} m)")
+
+
+def _packing_file_state(case, path: Path, where: str) -> tuple[dict, dict | None]:
+    """Walls, spheres and contacts of a laboratory packing or results file, with the case's materials."""
+    from demval.results import read_results
+
+    try:
+        res = read_results(path)
+        state, contacts = restart_state(res)
+    except (OSError, KeyError, ValueError) as exc:
+        raise SampleError(f"{where} = {path}: not a readable demval packing or results file ({type(exc).__name__}: {exc})") from None
+    walls = np.flatnonzero(state["radius"] <= 0)
+    if not np.array_equal(walls, np.arange(len(WALL_NAMES))):
+        raise SampleError(f"{where} = {path}: not a laboratory packing (its bodies 0-5 must be the six walls, then spheres)")
+    planar = case.kind == "biaxial"
+    free = state["blocked"][len(WALL_NAMES):]
+    if planar != bool(np.all(free == blocked_mask("zXY"))):
+        raise SampleError(f"{where} = {path}: a {'3D' if planar else 'biaxial (2D)'} packing, the case is of kind {case.kind!r}")
+    index = {name: i for i, name in enumerate(case.materials)}
+    sample = sample_of(case)
+    material = np.full(len(state["pos"]), index[_get(sample, "material")], np.int64)
+    material[walls] = index[_get(sample, "wall_material") or _get(sample, "material")]
+    return {**state, "material": material}, contacts
 
 
 # --- the protocol --------------------------------------------------------------------------------------
@@ -263,11 +423,14 @@ def split_stages(case):
 
 
 def packing_key(case) -> str:
-    """Hash of everything the packing depends on: materials, sample, numerics, seed, preparation stages."""
+    """Hash of everything the packing depends on: materials, sample (and the bytes of its file),
+    numerics, seed, preparation stages."""
     d = case.to_dict()
     prep = [s for s in d.get("stages", []) if s.get("prepare")]
     key = {k: d.get(k) for k in ("kind", "seed", "materials", "sample", "numerics")}
     key["stages"] = prep
+    if sample_file_path(case) is not None:
+        key["sample_file_sha256"] = sample_file_sha256(case)
     return hashlib.sha256(json.dumps(key, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
@@ -285,14 +448,25 @@ def prepare_packing(case, out_dir, *, progress: bool = True) -> Path:
         except OSError:
             pass
     prep, _ = split_stages(case)
-    state = initial_state(case)
     if not prep:
         raise SampleError(f"{case.source or case.name}: no preparation stage (prepare = true) to build the packing")
-    path = run_resolved(resolved_lab(case, state, None, prep), path, progress=progress)
+    state, contacts = sample_state(case)
+    path = run_resolved(resolved_lab(case, state, contacts, prep), path, progress=progress)
     res = read_results(path)
     if res.status != "ok":
         raise SampleError(f"{case.name}: preparing the packing ended {res.status}: {res.attrs['message']}")
     return path
+
+
+def resolve_sample(case) -> ResolvedRun:
+    """The stages of a case without preparation stages, from its sample itself (a file, or the
+    random cloud)."""
+    state, contacts = sample_state(case)
+    return resolved_lab(case, state, contacts, stages_of(case))
+
+
+def has_preparation(case) -> bool:
+    return bool(split_stages(case)[0])
 
 
 def resolve_loading(case, packing_path) -> ResolvedRun:

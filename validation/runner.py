@@ -82,7 +82,13 @@ def code_fingerprint() -> str:
 
 
 def cache_key(case, engine: str) -> dict:
-    return {"case_sha256": case.sha256(), "engine": engine, "code": code_fingerprint()}
+    from demval.lab import sample_file_sha256
+
+    key = {"case_sha256": case.sha256(), "engine": engine, "code": code_fingerprint()}
+    sample_file = sample_file_sha256(case)
+    if sample_file is not None:  # a sample read from a file: its bytes too
+        key["sample_file_sha256"] = sample_file
+    return key
 
 
 def _cached(path: Path, key: dict) -> bool:
@@ -96,7 +102,7 @@ def _cached(path: Path, key: dict) -> bool:
 def execute(task: Task, fresh: bool = False) -> Outcome:
     """Run one task in this process (worker entry point); failures are returned, not raised."""
     from demval.engines import resolve_case, result_path, run_engine
-    from demval.lab import is_lab, prepare_packing
+    from demval.lab import has_preparation, is_lab, prepare_packing
 
     t0, c0 = time.perf_counter(), _cpu()
 
@@ -106,7 +112,7 @@ def execute(task: Task, fresh: bool = False) -> Outcome:
     try:
         case = task.load()
         if task.engine == "prepare":
-            if is_lab(case):
+            if is_lab(case) and has_preparation(case):
                 prepare_packing(case, task.out_dir, progress=False)
             return spent()
         path = result_path(task.out_dir, case.name, task.engine)

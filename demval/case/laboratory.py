@@ -89,15 +89,20 @@ class Sample(SizeDistribution):
     ----------
     count : int
         Number of spheres.
+    file : str or None
+        A packing to start from instead of a random cloud (path as written, relative to the case
+        file): a demval packing or results file (``.h5``/``.hdf5``: its final state, walls,
+        spheres and contacts) or a text file of ``x y z r`` rows (YADE's ``export.text``); read by
+        :func:`demval.lab.sample_state`. None: a random cloud.
     radius : float or None
         Mean radius [m]; radii are uniform in ``radius (1 -+ radius_spread)``.
     radius_spread : float or None
         Relative half-width of the radius distribution, 0 <= s < 1 (None with a sieve).
     sieve : tuple of (radius [m], volume fraction) or None
         Discrete size classes; the fractions are > 0 and sum to 1.
-    box : (3,) floats (triaxial) or (2,) floats (biaxial)
+    box : (3,) floats (triaxial), (2,) floats (biaxial), or None
         Initial inner size of the wall box [m]: (w, h, d) or (w, h); the biaxial depth is
-        :data:`BIAXIAL_DEPTH`.
+        :data:`BIAXIAL_DEPTH`. None for an ``.h5`` sample file, whose walls come with it.
     material, wall_material : str
         Keys of ``Case.materials`` for the spheres and the six walls.
     wall_thickness : float
@@ -111,11 +116,12 @@ class Sample(SizeDistribution):
     radius: float | None
     radius_spread: float | None
     sieve: tuple[tuple[float, float], ...] | None
-    box: tuple[float, ...]
+    box: tuple[float, ...] | None
     material: str
     wall_material: str
     wall_thickness: float
     disc_mass: bool
+    file: str | None = None
 
 
 @dataclass(frozen=True)
@@ -219,8 +225,35 @@ class Stage:
 # [sample]
 
 
+#: file name endings of a demval packing / results file as a sample file (anything else is text)
+HDF5_SUFFIXES = (".h5", ".hdf5")
+
+
+def _build_sample_file(v: dict, path: str) -> Sample:
+    """A sample read from a file: no size distribution; a wall box for a text file only."""
+    if v["radius_spread"] is not None:
+        where = join(path, "radius_spread")
+        raise Invalid(f"{where} is not used with {join(path, 'file')} (the file gives the radii; remove it)",
+                      where, join(path, "file"))
+    hdf5 = v["file"].lower().endswith(HDF5_SUFFIXES)
+    if hdf5 and v["box"] is not None:
+        where = join(path, "box")
+        raise Invalid(f"{where} is not used with the packing file {join(path, 'file')} = {show(v['file'])} (its "
+                      "walls come with it; remove sample.box)", where)
+    if not hdf5 and v["box"] is None:
+        where = join(path, "box")
+        raise Invalid(f"missing required key {where} (the wall box around the spheres of the text file "
+                      f"{join(path, 'file')} = {show(v['file'])})", where)
+    return Sample(**{**v, "wall_material": v["wall_material"] or v["material"]})
+
+
 def _build_sample(v: dict, path: str) -> Sample:
     """Size-distribution rules and the default wall material."""
+    if v["file"] is not None:
+        return _build_sample_file(v, path)
+    if v["box"] is None:
+        where = join(path, "box")
+        raise Invalid(f"missing required key {where} (the wall box the random cloud fills)", where)
     if v["sieve"] is not None:
         spread = v["radius_spread"]
         if spread not in (None, 0.0):
@@ -255,12 +288,21 @@ def _build_sample(v: dict, path: str) -> Sample:
 SAMPLE = Table(
     "sample",
     title="[sample]",
-    doc="The generated sample: a random cloud of `count` non-overlapping spheres inside the "
-        "wall box, with seed `seed`. Give exactly one of `radius` (with `radius_spread`) and "
-        "`sieve`.",
-    exactly_one=(("radius", "sieve"),),
+    doc="The sample: a random cloud of `count` non-overlapping spheres inside the wall box, "
+        "with seed `seed`, or spheres read from a file. Give exactly one of `radius` (with "
+        "`radius_spread`), `sieve` and `file`.",
+    exactly_one=(("radius", "sieve", "file"),),
     entries=(
-        Key("count", INT, check=Interval(2, 1_000_000), doc="Number of spheres."),
+        Key("count", INT, check=Interval(2, 1_000_000),
+            doc="Number of spheres (with `file`: the number the file holds, checked)."),
+        Key("file", STRING, default=None,
+            doc="Start from the spheres of a file instead of a random cloud (path relative to the "
+                "case file): a demval packing or results file (`.h5`, `.hdf5`: its final state, "
+                "walls, spheres and live contacts; no `box`) or a text file of `x y z r` rows in "
+                "metres (YADE's `export.text`, read as `ymport.text` does; `#` comments; `box` "
+                "gives the walls). The case's materials apply; preparation stages, if any, run "
+                "from this state. Spheres may not overlap by more than 5 % of the smaller radius "
+                "nor stand out of the walls by more than 5 % of their radius."),
         Key("radius", FLOAT, default=None, check=_POSITIVE, unit="m",
             doc="Mean radius: radii uniform in radius (1 - radius_spread) .. radius "
                 "(1 + radius_spread)."),
@@ -270,9 +312,10 @@ SAMPLE = Table(
         Key("sieve", Rows(2, "[radius, volume fraction]"), default=None, unit="m, -",
             doc="Size classes as [radius, volume fraction] rows, radius > 0, fraction > 0, the "
                 f"fractions summing to 1 within {fmt_number(SIEVE_SUM_TOL)}."),
-        Key("box", Vectors(3, 2), unit="m",
+        Key("box", Vectors(3, 2), default=None, unit="m",
             doc="Initial inner size of the wall box: [w, h, d] (triaxial) or [w, h] (biaxial, "
-                f"depth {BIAXIAL_DEPTH:g} m); every side must exceed the largest diameter."),
+                f"depth {BIAXIAL_DEPTH:g} m); every side must exceed the largest diameter. "
+                "Required, except with an `.h5` `file` (its walls come with it)."),
         Key("material", STRING, doc="Name of a `[materials.NAME]` table: the spheres."),
         Key("wall_material", STRING, default=None,
             doc="Name of a `[materials.NAME]` table: the six walls (default: `material`)."),
@@ -457,7 +500,7 @@ def check_sample_kind(case: "Case") -> None:
     """The box has one side per axis of the kind; disc masses only in 2D."""
     n = len(AXES[case.kind])
     box = case.sample.box
-    if len(box) != n:
+    if box is not None and len(box) != n:
         what = ("3 numbers [w, h, d]" if n == 3 else
                 f"2 numbers [w, h] (the depth is {BIAXIAL_DEPTH:g} m)")
         raise Invalid(f"sample.box = {show(list(box))} has the wrong length for kind "

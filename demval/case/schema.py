@@ -462,9 +462,9 @@ class Table:
     build : callable
         ``build(values: dict, path: str) -> object``: makes the result from the converted
         entries (and applies rules across entries, raising ``Invalid``). Default: the dict.
-    exactly_one : tuple of (str, str)
-        Pairs of keys of which exactly one must be given (``("dt", "dt_factor")``). A ``--set``
-        of one key of a pair removes the other.
+    exactly_one : tuple of (str, ...)
+        Groups of keys of which exactly one must be given (``("dt", "dt_factor")``). A ``--set``
+        of one key of a group removes the others.
     required : bool
         Whether the table must appear in its parent; if not, a missing table reads as ``{}``
         (or as None when ``nullable``).
@@ -480,7 +480,7 @@ class Table:
     name: str
     entries: tuple
     build: Callable[[dict, str], Any] = lambda values, path: values
-    exactly_one: tuple[tuple[str, str], ...] = ()
+    exactly_one: tuple[tuple[str, ...], ...] = ()
     required: bool = True
     nullable: bool = False
     title: str = ""
@@ -500,7 +500,7 @@ class Table:
         raise KeyError(name)
 
     def group_of(self, name: str) -> tuple[str, ...]:
-        """The exactly-one pair containing ``name`` (empty if none)."""
+        """The exactly-one group containing ``name`` (empty if none)."""
         return next((g for g in self.exactly_one if name in g), ())
 
     def unknown(self, key: str, path: str) -> Invalid:
@@ -515,7 +515,10 @@ class Table:
             given = [k for k in pair if k in raw]
             paths = [join(path, k) for k in pair]
             if len(given) != 1:
-                what = "both given" if given else "both missing"
+                if len(pair) == 2:
+                    what = "both given" if given else "both missing"
+                else:
+                    what = f"{' and '.join(given)} given" if given else "none given"
                 raise Invalid(f"exactly one of {' / '.join(paths)} is required ({what})", *paths)
         values = {}
         for e in self.entries:

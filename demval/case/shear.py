@@ -114,7 +114,7 @@ def _build_shear_sample(v: dict, path: str) -> ShearSample:
     """The size-distribution rules of the laboratory sample, plus the plate materials."""
     lab = {k: v[k] for k in ("count", "radius", "radius_spread", "sieve", "box", "material",
                              "wall_thickness")}
-    checked = _build_sample({**lab, "wall_material": None, "disc_mass": False}, path)
+    checked = _build_sample({**lab, "wall_material": None, "disc_mass": False, "file": None}, path)
     return ShearSample(
         count=checked.count, radius=checked.radius, radius_spread=checked.radius_spread,
         sieve=checked.sieve, box=tuple(checked.box), material=checked.material,

@@ -255,7 +255,7 @@ def test_top_level_keys_of_a_laboratory_case(tri, expect_error):
 
 def test_sample_unknown_key(tri, expect_error):
     tri["sample"]["radius_std"] = 0.1
-    expect_error(tri, "unknown key sample.radius_std (allowed: count, radius, radius_spread, "
+    expect_error(tri, "unknown key sample.radius_std (allowed: count, file, radius, radius_spread, "
                       "sieve, box, material, wall_material, wall_thickness, disc_mass)")
 
 
@@ -284,13 +284,13 @@ def test_count_must_be_an_integer(tri, expect_error):
 
 def test_radius_and_sieve_both_given(tri, expect_error):
     tri["sample"]["sieve"] = [[0.005, 1.0]]
-    expect_error(tri, "cases/x.toml: exactly one of sample.radius / sample.sieve is required "
-                      "(both given)")
+    expect_error(tri, "cases/x.toml: exactly one of sample.radius / sample.sieve / sample.file is "
+                      "required (radius and sieve given)")
 
 
 def test_radius_and_sieve_both_missing(tri, expect_error):
     del tri["sample"]["radius"]
-    expect_error(tri, "exactly one of sample.radius / sample.sieve is required (both missing)")
+    expect_error(tri, "exactly one of sample.radius / sample.sieve / sample.file is required (none given)")
 
 
 def _sieve(tri: dict, rows) -> dict:
