@@ -209,6 +209,9 @@ def derived_overrides(case, axis: str, value) -> list[str]:
     if axis == "N":
         if case.kind not in ("triaxial", "biaxial", "shear"):
             raise SweepError(f"axis N (sample count) needs a laboratory case, not kind {case.kind!r}")
+        if getattr(case.sample, "file", None):
+            raise SweepError(f"axis N (sample count) needs a generated sample; {case.name} reads its "
+                             f"{case.sample.count} spheres from sample.file = {case.sample.file!r}")
         n = int(value)
         if n < 2 or n != value:
             raise SweepError(f"axis N = {value!r}: a sample count is an integer >= 2")

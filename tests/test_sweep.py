@@ -304,3 +304,9 @@ def test_triaxial_sweep_loading_rate_dominates(tmp_path, client):
     table = pareto.analyse(rows, "triaxial", window=0.0025).set_index(["dt_factor", "I"])
     assert table.loc[(0.2, 4e-3), "error"] > 0.03
     assert table.loc[(0.4, 2.5e-4), "error"] < 0.01
+
+
+def test_sample_count_axis_refuses_a_sample_read_from_a_file():
+    case = load_case("triaxial-from-text")
+    with pytest.raises(SweepError, match="needs a generated sample.*sample.file = 'packings/triaxial-120.txt'"):
+        point_overrides(case, {"N": 200})
