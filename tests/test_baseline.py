@@ -213,3 +213,13 @@ def test_a_planted_preparation_bug_is_outside_the_ensemble(monkeypatch):
     entry = next(e for e in WINDOWS if e.label == "triaxial-window")
     drifts, _ = B.check(entries=(entry,), engines=("ref",), jobs=1, progress=False)
     assert {d.metric for d in drifts if d.engine == "prepare"} >= {"porosity", "coordination"}
+
+
+def test_without_yade_the_check_says_the_yade_baselines_were_not_compared(monkeypatch, capsys):
+    rows = {"x": {"engines": {"ref": {"metrics": {"a": {}}}}}}
+    monkeypatch.setattr(B, "check", lambda *a, **k: ([], rows))
+    assert B.check_command("fast", progress=False) == 0
+    assert "yade is not installed: the YADE baselines were NOT compared" in capsys.readouterr().err
+    rows["x"]["engines"]["yade"] = {"metrics": {"a": {}}}
+    B.check_command("fast", progress=False)
+    assert "NOT compared" not in capsys.readouterr().err
