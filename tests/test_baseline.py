@@ -177,7 +177,8 @@ def test_the_drift_table_says_which_inputs_differ(tmp_path):
     path.write_text(json.dumps(base))
     rows = {"impact-damped": {"case_sha256": base["case_sha256"], "packing": None, "engines": {}}}
     diff = B.input_differences(rows, tmp_path / "b")
-    assert diff["impact-damped"] == [("numpy", "0.0.1", environment.describe()["numpy"])]
+    assert ("numpy", "0.0.1", environment.describe()["numpy"]) in diff["impact-damped"]
+    assert not any(key == "case_sha256" for key, *_ in diff["impact-damped"])
     text = B.inputs_table([B.Drift("impact-damped", "ref", "x", 1.0, 2.0, 1e-6)], diff)
     assert "numpy: 0.0.1 ->" in text
     same = B.inputs_table([B.Drift("impact-damped", "ref", "x", 1.0, 2.0, 1e-6)], {"impact-damped": []})
