@@ -58,7 +58,7 @@ def test_missing_baseline_and_changed_case_are_reported(tmp_path, written):
 
 
 def test_check_command_exits_1_on_drift(monkeypatch, capsys):
-    rows = {"x": {"engines": {"ref": {"metrics": {"a": {}}}}}}
+    rows = {"x": {"engines": {"ref": {"metrics": {"a": {}}}, "yade": {"metrics": {"a": {}}}}}}
     monkeypatch.setattr(B, "check", lambda *a, **k: ([B.Drift("x", "ref", "a", 1.0, 2.0, 1e-6)], rows))
     assert B.check_command("fast", progress=False) == 1
     assert "x" in capsys.readouterr().err
@@ -217,10 +217,15 @@ def test_a_planted_preparation_bug_is_outside_the_ensemble(monkeypatch):
 
 
 def test_without_yade_the_check_says_the_yade_baselines_were_not_compared(monkeypatch, capsys):
-    rows = {"x": {"engines": {"ref": {"metrics": {"a": {}}}}}}
+    rows = {"impact-damped": {"engines": {"ref": {"metrics": {"a": {}}}}}}
     monkeypatch.setattr(B, "check", lambda *a, **k: ([], rows))
+    monkeypatch.delenv("DEMVAL_NO_YADE", raising=False)
+    assert B.check_command("fast", progress=False) == 1  # not a silent pass
+    err = capsys.readouterr().err
+    assert "yade is not installed: the YADE baselines were NOT compared (15 YADE metrics of 1 cases" in err
+    monkeypatch.setenv("DEMVAL_NO_YADE", "1")
+    assert B.check_command("fast", progress=False) == 0  # on purpose: said, not failed
+    assert capsys.readouterr().err.startswith("NOT COMPARED: yade is not installed")
+    rows["impact-damped"]["engines"]["yade"] = {"metrics": {"a": {}}}
     assert B.check_command("fast", progress=False) == 0
-    assert "yade is not installed: the YADE baselines were NOT compared" in capsys.readouterr().err
-    rows["x"]["engines"]["yade"] = {"metrics": {"a": {}}}
-    B.check_command("fast", progress=False)
     assert "NOT compared" not in capsys.readouterr().err

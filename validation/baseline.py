@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -440,7 +441,19 @@ def check(name: str = "ci", *, directory=None, progress: bool = True, jobs: int 
     return compare_to_baselines(rows, directory), rows
 
 
+def _yade_metrics_not_compared(rows: dict, directory=None) -> tuple[int, int]:
+    """(YADE metrics, cases) that the baselines hold and ``rows`` did not compare."""
+    metrics = cases = 0
+    for label in rows:
+        base = _read_baseline(Path(directory or BASELINE_DIR) / f"{label}.json") or {}
+        n = len(base.get("engines", {}).get("yade", {}).get("metrics", {}))
+        metrics, cases = metrics + n, cases + (n > 0)
+    return metrics, cases
+
+
 def check_command(name: str = "ci", *, directory=None, progress: bool = True, jobs: int = 2, junit=None) -> int:
+    """``demval check``: 0 when nothing drifted; 1 on a drift, or when the YADE baselines could not be
+    compared (no ``yade``) unless ``DEMVAL_NO_YADE=1`` says so on purpose."""
     drifts, rows = check(name, directory=directory, progress=progress, jobs=jobs)
     n = sum(len(v["metrics"]) for r in rows.values() for v in r["engines"].values())
     n_prep = sum(len(r.get("preparation", {})) for r in rows.values())
@@ -451,17 +464,23 @@ def check_command(name: str = "ci", *, directory=None, progress: bool = True, jo
         from validation.junit import write_check_junit
 
         write_check_junit(junit, name, rows, fatal, directory=directory)
-    if "yade" not in engines:
-        print(f"demval check ({name}): yade is not installed: the YADE baselines were NOT compared "
-              "(install the Debian package yade)", file=sys.stderr)
     if notes:
         print(drift_table(notes), file=sys.stderr)
+    code = 0
     if fatal:
         print(f"demval check ({name}): {len(fatal)} of {n + n_prep} metrics drifted (engines: {', '.join(engines)})",
               file=sys.stderr)
         print(drift_table(fatal), file=sys.stderr)
         print(inputs_table(fatal, input_differences(rows, directory)), file=sys.stderr)
-        return 1
-    print(f"demval check ({name}): {len(rows)} cases, {n} metrics within {tol.BASELINE.value:g} of the baselines, "
-          f"{n_prep} preparation metrics within their ensembles (engines: {', '.join(engines)})")
-    return 0
+        code = 1
+    else:
+        print(f"demval check ({name}): {len(rows)} cases, {n} metrics within {tol.BASELINE.value:g} of the baselines, "
+              f"{n_prep} preparation metrics within their ensembles (engines: {', '.join(engines)})")
+    if "yade" not in engines:
+        skipped, cases = _yade_metrics_not_compared(rows, directory)
+        opted_out = os.environ.get("DEMVAL_NO_YADE") == "1"
+        print(f"{'NOT COMPARED' if opted_out else 'demval check (' + name + ')'}: yade is not installed: the YADE "
+              f"baselines were NOT compared ({skipped} YADE metrics of {cases} cases; apt-get install -y yade"
+              f"{'' if opted_out else ', or DEMVAL_NO_YADE=1 to check refdem alone on purpose'})", file=sys.stderr)
+        code = code or (0 if opted_out else 1)
+    return code
