@@ -33,7 +33,7 @@ __all__ = ["Kind", "register_kind", "get_kind", "kind_names", "CORE_KEYS"]
 
 #: Top-level keys every kind has; a kind section may not reuse them.
 CORE_KEYS = ("name", "description", "kind", "seed", "materials", "bodies", "numerics", "run",
-             "monitors")
+             "monitors", "contact")
 
 
 @dataclass(frozen=True)

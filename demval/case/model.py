@@ -28,7 +28,7 @@ from .schema import (BOOL, DOFS, FLOAT, INT, STRING, STRING_OR_BOOL, VEC3, VEC4,
                      Each, Interval, Key, Pattern, Refused, Table, TableList, TableMap,
                      UnitQuaternion, index, join, show)
 
-__all__ = ["Material", "Rolling", "Cohesion", "Body", "Numerics", "RunSettings", "Monitors", "Case", "case_table",
+__all__ = ["Material", "Contact", "CONTACT", "CONTACT_MODELS", "Rolling", "Cohesion", "Body", "Numerics", "RunSettings", "Monitors", "Case", "case_table",
            "MATERIAL", "ROLLING", "COHESION", "BODY", "NUMERICS", "RUN", "MONITORS", "AUTO_RECORD_MAX_BODIES"]
 
 Vec3 = tuple[float, float, float]
@@ -49,21 +49,26 @@ class Material:
     ----------
     young : float
         Contact modulus E [Pa]; kn = harmonic mean of E_i R_i of the two bodies.
-    stiffness_ratio : float
-        Ks/Kn [-] (YADE's ``poisson``); ks = harmonic mean of E_i R_i ratio_i.
+    stiffness_ratio : float or None
+        Ks/Kn [-] (YADE's ``poisson`` reused by the linear law); ks = harmonic mean of E_i R_i
+        ratio_i. Linear law only (None with ``[contact] model = "hertz_mindlin"``).
     friction_deg : float
         Local friction angle [deg]; a contact uses tan(min(phi_1, phi_2)).
     density : float
         [kg/m^3].
+    poisson : float or None
+        The real Poisson's ratio [-], Hertz–Mindlin only (YADE ``FrictMat.poisson`` read by
+        ``Ip2_FrictMat_FrictMat_MindlinPhys``); None for the linear law.
     rolling, cohesion : Rolling, Cohesion or None
         The optional ``[materials.NAME.rolling]`` / ``[materials.NAME.cohesion]`` blocks; with
         either on some material the engines use the cohesion-moment law (YADE ``CohFrictMat``).
     """
 
     young: float
-    stiffness_ratio: float
+    stiffness_ratio: float | None
     friction_deg: float
     density: float
+    poisson: float | None = None
     rolling: Rolling | None = None
     cohesion: Cohesion | None = None
 
@@ -71,6 +76,32 @@ class Material:
     def friction_rad(self) -> float:
         """Friction angle in radians (YADE ``FrictMat.frictionAngle``)."""
         return math.radians(self.friction_deg)
+
+
+#: the contact models a case may choose (``[contact] model``); "linear" is the default
+CONTACT_MODELS = ("linear", "hertz_mindlin")
+
+
+@dataclass(frozen=True)
+class Contact:
+    """The case's contact law (``[contact]``): YADE's linear ``FrictPhys``/``CundallStrack`` (the
+    default) or ``MindlinPhys``/``Law2_ScGeom_MindlinPhys_Mindlin`` (refdem.laws.hertz_mindlin).
+
+    Viscous damping of the Hertz–Mindlin law, one family at most: the restitution coefficients
+    ``restitution`` / ``restitution_shear`` (YADE ``en`` / ``es``, converted to damping ratios by
+    Thornton et al. 2013 Eq. B6-B7) or the damping ratios ``beta_n`` / ``beta_s`` (YADE
+    ``betan`` / ``betas``); None = not given.
+    """
+
+    model: str = "linear"
+    restitution: float | None = None
+    restitution_shear: float | None = None
+    beta_n: float | None = None
+    beta_s: float | None = None
+
+    @property
+    def is_default(self) -> bool:
+        return self == Contact()
 
 
 @dataclass(frozen=True)
@@ -251,6 +282,7 @@ class Case:
     numerics: Numerics
     run: RunSettings
     monitors: Monitors
+    contact: Contact = Contact()
     sections: dict[str, Any] = field(default_factory=dict)
     source: Path | None = field(default=None, compare=False)
 
@@ -286,6 +318,8 @@ class Case:
         """
         d = _plain({f.name: getattr(self, f.name) for f in dataclasses.fields(self)
                     if f.name not in ("sections", "source")})
+        if self.contact.is_default:  # linear cases keep their dict (and hash) without [contact]
+            del d["contact"]
         d.update(_plain(self.sections))
         _drop_refused(d, case_table(self.kind))
         return d
@@ -413,14 +447,20 @@ MATERIAL = Table(
         Key("young", FLOAT, check=Interval(0, 1e13, lo_open=True), unit="Pa",
             doc="Contact modulus E: a contact's normal stiffness kn is the harmonic mean of "
                 "E_i R_i of its two bodies (YADE `FrictMat.young`, yade-facts §2.1)."),
-        Key("stiffness_ratio", FLOAT, check=Interval(0, 100, lo_open=True),
-            doc="Ks/Kn: ks is the harmonic mean of E_i R_i ratio_i (YADE `FrictMat.poisson`; "
-                "0 is refused because YADE then computes ks = 0/0 = NaN)."),
+        Key("stiffness_ratio", FLOAT, default=None, check=Interval(0, 100, lo_open=True),
+            doc="Ks/Kn of the linear law, required by it: ks is the harmonic mean of E_i R_i "
+                "ratio_i (YADE `FrictMat.poisson` reused; 0 is refused because YADE then computes "
+                'ks = 0/0 = NaN). Not allowed with `[contact] model = "hertz_mindlin"`.'),
         Key("friction_deg", FLOAT, check=Interval(0, 90, hi_open=True), unit="deg",
             doc="Local friction angle phi; a contact slides at |Fs| = |Fn| tan(min(phi_1, "
                 "phi_2)) (YADE `FrictMat.frictionAngle`, in radians there)."),
         Key("density", FLOAT, check=_positive(), unit="kg/m^3",
             doc="Mass density (sphere mass 4/3 pi R^3 rho, box mass 8 e_x e_y e_z rho)."),
+        Key("poisson", FLOAT, default=None, check=Interval(-1, 0.5, lo_open=True),
+            doc='The real Poisson\'s ratio nu, required by `[contact] model = "hertz_mindlin"` '
+                "and not allowed with the linear law (YADE `FrictMat.poisson` as "
+                "`Ip2_FrictMat_FrictMat_MindlinPhys` reads it: G = E / (2 (1 + nu)), "
+                "E* = 1 / ((1 - nu_1^2)/E_1 + (1 - nu_2^2)/E_2))."),
         ROLLING,
         COHESION,
     ),
@@ -564,6 +604,55 @@ MONITORS = Table(
     build=lambda values, path: Monitors(**values),
 )
 
+CONTACT = Table(
+    "contact",
+    title="[contact]",
+    required=False,
+    doc="The contact law of the whole case. `linear` (the default, and what a case without this "
+        "table runs): YADE `Ip2_FrictMat_FrictMat_FrictPhys` + `Law2_ScGeom_FrictPhys_CundallStrack`. "
+        "`hertz_mindlin`: YADE `Ip2_FrictMat_FrictMat_MindlinPhys` + `Law2_ScGeom_MindlinPhys_Mindlin` "
+        "(refdem.laws.hertz_mindlin): Fn = kno un^1.5, kno = 4/3 E* sqrt(R*), tangent ks = kso "
+        "sqrt(un), kso = 8 G* sqrt(R*), G* = 1 / ((2 - nu_1)/G_1 + (2 - nu_2)/G_2); materials give "
+        "`poisson` instead of `stiffness_ratio`. Viscous damping (Hertz-Mindlin only): give "
+        "`restitution` (and optionally `restitution_shear`) or `beta_n` (and optionally `beta_s`), "
+        "not keys of both families.",
+    entries=(
+        Key("model", STRING, default="linear", check=Choice(CONTACT_MODELS),
+            doc="The contact law."),
+        Key("restitution", FLOAT, default=None, check=Interval(0.05, 1),
+            doc="Normal coefficient of restitution e_n (YADE `en`): beta_n from Thornton et al. "
+                "(2013) Eq. B6-B7, the Hertz no-slip fit (0.05 <= e_n, where the fit is smooth)."),
+        Key("restitution_shear", FLOAT, default=None, check=Interval(0.05, 1),
+            doc="Shear coefficient of restitution e_s (YADE `es`), the same conversion to beta_s; "
+                "default e_n."),
+        Key("beta_n", FLOAT, default=None, check=Interval(0, 10),
+            doc="Normal viscous damping ratio: c_n = 2 beta_n sqrt(m kn) with the tangent kn and "
+                "the reduced mass m (the dynamic body's mass against a fixed one; YADE `betan`)."),
+        Key("beta_s", FLOAT, default=None, check=Interval(0, 10),
+            doc="Shear viscous damping ratio, c_s = 2 beta_s sqrt(m ks) (YADE `betas`); default "
+                "beta_n."),
+    ),
+    build=lambda values, path: _build_contact(values, path),
+)
+
+_DAMPING_FAMILIES = (("restitution", "restitution_shear"), ("beta_n", "beta_s"))
+
+
+def _build_contact(v: dict, path: str) -> Contact:
+    given = [k for family in _DAMPING_FAMILIES for k in family if v[k] is not None]
+    if v["model"] == "linear" and given:
+        where = join(path, given[0])
+        raise Invalid(f'{where} is not allowed with {join(path, "model")} = "linear" (viscous '
+                      f'damping belongs to model = "hertz_mindlin"; the linear law uses '
+                      f"numerics.damping)", where)
+    families = [f for f in _DAMPING_FAMILIES if any(v[k] is not None for k in f)]
+    if len(families) > 1:
+        paths = [join(path, k) for k in given]
+        raise Invalid(f"{' and '.join(paths)} mix the two damping families (allowed: "
+                      f"restitution / restitution_shear, or beta_n / beta_s)", *paths)
+    return Contact(**v)
+
+
 NAME_REGEX = r"^[a-z0-9][a-z0-9._-]{0,63}$"
 
 KIND_KEY = Key("kind", STRING, check=Choice(kind_names, verb="is not a known kind"),
@@ -584,6 +673,7 @@ _CORE_ENTRIES = (
     NUMERICS,
     RUN,
     MONITORS,
+    CONTACT,
 )
 assert tuple(e.name for e in _CORE_ENTRIES) == CORE_KEYS
 
@@ -610,6 +700,7 @@ def _build_case(v: dict, sections: tuple[Table, ...]) -> Case:
             raise Invalid(f"{where} = {show(body.material)} names no material "
                           f"(allowed: {', '.join(v['materials'])})", where)
     _check_moment_blocks(v["materials"])
+    _check_contact_materials(v["contact"], v["materials"])
     names = [s.name for s in sections]
     case = Case(**{k: v[k] for k in CORE_KEYS}, sections={n: v[n] for n in names})
     for check in get_kind(case.kind).checks:
@@ -626,6 +717,30 @@ def _check_moment_blocks(materials: dict) -> None:
             paths = [f"materials.{name}.{block}.{key}" for name in given]
             listing = ", ".join(f"{p} = {show(val)}" for p, val in zip(paths, given.values()))
             raise Invalid(f"{listing} differ (allowed: one {block}.{key} for the whole case)", *paths)
+
+
+#: material keys of each contact model: (required, refused)
+_MODEL_MATERIAL_KEYS = {"linear": ("stiffness_ratio", "poisson"), "hertz_mindlin": ("poisson", "stiffness_ratio")}
+
+
+def _check_contact_materials(contact: Contact, materials: dict) -> None:
+    """Each material gives the key its contact law needs and not the other law's; the Hertz–Mindlin
+    law has no rolling or cohesion block (YADE's MindlinPhys has its own moment options)."""
+    needed, refused = _MODEL_MATERIAL_KEYS[contact.model]
+    law = f'contact.model = "{contact.model}"'
+    for name, m in materials.items():
+        where = f"materials.{name}"
+        if getattr(m, refused) is not None:
+            raise Invalid(f"{where}.{refused} is not allowed with {law} (it needs {needed}: "
+                          f"allowed {MATERIAL.entry(needed).allowed()})", f"{where}.{refused}")
+        if getattr(m, needed) is None:
+            raise Invalid(f"missing required key {where}.{needed} (required by {law}; allowed "
+                          f"{MATERIAL.entry(needed).allowed()})", f"{where}.{needed}")
+        if contact.model != "linear":
+            for block in ("rolling", "cohesion"):
+                if getattr(m, block) is not None:
+                    raise Invalid(f"{where}.{block} is not allowed with {law} (contact moments and "
+                                  f"cohesion are linear-law blocks)", f"{where}.{block}")
 
 
 def read_case(raw: Any) -> Case:

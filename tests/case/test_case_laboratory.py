@@ -242,13 +242,13 @@ def test_missing_laboratory_tables(lab, expect_error, table, message):
 def test_laboratory_sections_are_unknown_for_dynamics(raw, expect_error):
     raw["sample"] = copy.deepcopy(TRIAXIAL["sample"])
     expect_error(raw, "unknown key sample (allowed: name, description, kind, seed, materials, "
-                      "bodies, numerics, run, monitors)")
+                      "bodies, numerics, run, monitors, contact)")
 
 
 def test_top_level_keys_of_a_laboratory_case(tri, expect_error):
     tri["colour"] = 1
     expect_error(tri, "unknown key colour (allowed: name, description, kind, seed, materials, "
-                      "bodies, numerics, run, monitors, sample, stages)")
+                      "bodies, numerics, run, monitors, contact, sample, stages)")
 
 
 # --- [sample] -------------------------------------------------------------------------------------

@@ -69,7 +69,7 @@ def test_load_file(case_file):
 def test_file_errors_name_the_file(case_file, tmp_path):
     (tmp_path / "cases" / "x.toml").write_text(TEXT.replace("young =", "youngs ="))
     assert load_error(case_file) == ("cases/x.toml: unknown key materials.glass.youngs "
-                                     "(allowed: young, stiffness_ratio, friction_deg, density, rolling, cohesion)")
+                                     "(allowed: young, stiffness_ratio, friction_deg, density, poisson, rolling, cohesion)")
 
 
 def test_invalid_toml(case_file, tmp_path):

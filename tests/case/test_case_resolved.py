@@ -166,7 +166,7 @@ def test_registered_kind_sections_and_checks(raw, test_kind, expect_error):
 def test_kind_sections_are_unknown_keys_for_other_kinds(raw, test_kind, expect_error):
     raw["loading"] = {"rate": 0.01}
     expect_error(raw, "unknown key loading (allowed: name, description, kind, seed, materials, "
-                      "bodies, numerics, run, monitors)")
+                      "bodies, numerics, run, monitors, contact)")
 
 
 def test_unknown_kind_lists_registered_kinds(raw, test_kind, expect_error):

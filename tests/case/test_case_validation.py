@@ -20,8 +20,8 @@ def test_base_case_is_valid(raw):
 # --- unknown keys, at every level -------------------------------------------------------------
 
 @pytest.mark.parametrize("path, allowed", [
-    ("colour", "name, description, kind, seed, materials, bodies, numerics, run, monitors"),
-    ("materials.glass.youngs", "young, stiffness_ratio, friction_deg, density, rolling, cohesion"),
+    ("colour", "name, description, kind, seed, materials, bodies, numerics, run, monitors, contact"),
+    ("materials.glass.youngs", "young, stiffness_ratio, friction_deg, density, poisson, rolling, cohesion"),
     ("bodies[1].mass", "shape, center, radius, half_size, orientation, velocity, "
                        "angular_velocity, material, fixed, blocked_dofs"),
     ("numerics.dampnig", "dt, dt_factor, timestepper, damping, damp_gravity, gravity, skin"),
