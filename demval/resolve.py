@@ -39,8 +39,13 @@ class ResolvedRun:
 
 
 def material_table(case) -> MaterialTable:
+    """The case's materials as arrays (a key the law does not use is NaN), with the settings of
+    its contact model when that is not the linear law (refdem.laws.CONTACT_MODELS)."""
+    from refdem.laws import CONTACT_MODELS
+
     names = tuple(case.materials)
     mats = [case.materials[n] for n in names]
+    model = CONTACT_MODELS[case.contact.model]
     return MaterialTable(
         names=names,
         young=np.array([m.young for m in mats], float),
@@ -48,6 +53,8 @@ def material_table(case) -> MaterialTable:
         friction_angle=np.radians([m.friction_deg for m in mats]),
         density=np.array([m.density for m in mats], float),
         moments=cohesive_materials(mats),  # None unless some material has rolling / cohesion
+        poisson=np.array([m.poisson for m in mats], float),
+        contact=None if model is None else model.from_contact(case.contact),
     )
 
 
@@ -91,6 +98,9 @@ def resolve(case, state: dict | None = None, contacts: dict | None = None) -> Re
     if case.kind != "dynamics":
         raise ValueError(f"{case.name}: a {case.kind} case is resolved by demval.engines.resolve_case (it needs its packing)")
     materials = material_table(case)
+    if contacts and materials.contact is not None:
+        raise RestartError(f"{case.name}: a restart of a {case.contact.model} case is not supported "
+                           "(restart contacts carry the linear law's history only)")
     state = initial_state(case, materials) if state is None else state
     num = case.numerics
     scene = build_scene(state, materials, 1.0, num)

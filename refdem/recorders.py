@@ -41,11 +41,17 @@ def elastic_energies(scene) -> tuple[float, float, int]:
         if len(idx) == 0:
             continue
         h = table.history
+        count += len(idx)
+        if "kno" in h:  # Hertz–Mindlin: 2/5 kno un^2.5 and the elastic shear spring
+            from refdem.laws.hertz_mindlin import elastic_energies as hertz_energies
+
+            normal, shear = hertz_energies(table, idx)
+            en, es = en + normal, es + shear
+            continue
         fn, fs = h["normal_force"][idx], h["shear_force"][idx]
         en += 0.5 * float(np.sum(np.einsum("ij,ij->i", fn, fn) / h["kn"][idx]))
         ks = h["ks"][idx]
         es += 0.5 * float(np.sum(np.einsum("ij,ij->i", fs, fs)[ks > 0] / ks[ks > 0]))
-        count += len(idx)
     return en, es, count
 
 
@@ -82,6 +88,8 @@ class Recorder:
             boundary_work=e.get("boundary_work", 0.0),
             n_contacts=count,
         )
+        if "viscous_dissipation" in e:  # a law with contact viscosity (refdem.laws.hertz_mindlin)
+            values["viscous_dissipation"] = e["viscous_dissipation"]
         if "rolling_dissipation" in e:  # the cohesion-moment law runs (refdem.laws.cohesion_moment)
             from refdem.laws.cohesion_moment import rolling_elastic_energy
 

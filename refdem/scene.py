@@ -96,6 +96,9 @@ class MaterialTable:
     friction_angle : [rad];  density : [kg/m3]
     moments : rolling / cohesion parameters (``refdem.physics_cohesive.CohesiveMaterials``,
         YADE CohFrictMat) when some material has them, else None (plain FrictMat)
+    poisson : the real Poisson's ratio [-] (NaN where not given; Hertz–Mindlin only)
+    contact : settings of the contact model when it is not the linear law (an entry of
+        ``refdem.laws.CONTACT_MODELS``, e.g. ``HertzMindlinSettings``), else None
     """
 
     names: tuple[str, ...]
@@ -104,6 +107,8 @@ class MaterialTable:
     friction_angle: np.ndarray
     density: np.ndarray
     moments: object = None
+    poisson: np.ndarray | None = None
+    contact: object = None
 
 
 @dataclass

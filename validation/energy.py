@@ -30,6 +30,8 @@ def balance(series) -> dict[str, np.ndarray]:
     s = series
     stored = s["kinetic_energy"] + s["elastic_energy_normal"] + s["elastic_energy_shear"]
     budget = stored + s["friction_dissipation"] + s["damping_dissipation"]
+    if "viscous_dissipation" in s:  # contact viscosity (Hertz–Mindlin damping)
+        budget = budget + s["viscous_dissipation"]
     e0 = float(stored.iloc[0] if hasattr(stored, "iloc") else stored[0])
     supplied = e0 + s["gravity_work"] + s["boundary_work"]
     scale = max(e0, float(np.max(np.abs(supplied))), 1e-300)

@@ -701,6 +701,10 @@ def _build_case(v: dict, sections: tuple[Table, ...]) -> Case:
                           f"(allowed: {', '.join(v['materials'])})", where)
     _check_moment_blocks(v["materials"])
     _check_contact_materials(v["contact"], v["materials"])
+    if v["contact"].model != "linear" and v["kind"] != "dynamics":
+        raise Invalid(f'contact.model = "{v["contact"].model}" is not allowed for kind "{v["kind"]}" '
+                      f'(allowed: kind "dynamics"; the laboratory protocols run the linear law)',
+                      "contact.model", "kind")
     names = [s.name for s in sections]
     case = Case(**{k: v[k] for k in CORE_KEYS}, sections={n: v[n] for n in names})
     for check in get_kind(case.kind).checks:
