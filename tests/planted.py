@@ -146,3 +146,57 @@ def plant(monkeypatch, bug: str) -> None:
         monkeypatch.setattr(refdem.timestep.GlobalStiffnessTimeStepper, "__call__", wrong)
     else:
         raise ValueError(f"unknown planted bug {bug!r} (known: {', '.join(BUGS)})")
+
+
+# --- Hertz–Mindlin (refdem.physics_hertz, refdem.laws.hertz_mindlin) ---------------------------------
+import refdem.laws.hertz_mindlin  # noqa: E402
+import refdem.physics_hertz  # noqa: E402
+
+HERTZ_BUGS = {
+    "hertz_kso_one_minus_nu": "Mindlin kso with (1 - nu) instead of (2 - nu) in G*",
+    "hertz_damping_half_power": "viscous coefficient growing as un^(1/2) instead of un^(1/4)",
+    "hertz_reduced_mass_fixed": "reduced mass m1 m2/(m1 + m2) also against a fixed body",
+    "hertz_wall_radius_r": "R* = R instead of R/2 for a sphere on a box",
+}
+BUGS.update(HERTZ_BUGS)
+_plant_before_hertz = plant
+
+
+def plant(monkeypatch, bug: str) -> None:  # noqa: F811 - the Hertz bugs, then the others
+    """:func:`plant` for the Hertz–Mindlin bugs (``HERTZ_BUGS``), the earlier ones otherwise."""
+    if bug not in HERTZ_BUGS:
+        return _plant_before_hertz(monkeypatch, bug)
+    monkeypatch.setenv("REFDEM_KERNELS", "numpy")
+    physics = refdem.physics_hertz
+    if bug == "hertz_kso_one_minus_nu":
+        original = physics.hertz_mindlin_contact_physics
+
+        def wrong(materials, mat1, mat2, radius1, radius2):
+            kno, kso, tan_phi = original(materials, mat1, mat2, radius1, radius2)
+            va, vb = materials.poisson[mat1], materials.poisson[mat2]
+            ga = materials.young[mat1] / (2.0 * (1.0 + va))
+            gb = materials.young[mat2] / (2.0 * (1.0 + vb))
+            r_eff = radius1 * radius2 / (radius1 + radius2)
+            return kno, 8.0 * np.sqrt(r_eff) / ((1.0 - va) / ga + (1.0 - vb) / gb), tan_phi
+
+        monkeypatch.setattr(physics, "hertz_mindlin_contact_physics", wrong)
+    elif bug == "hertz_damping_half_power":
+        # c = 2 beta sqrt(m kn kn / k_ref): grows as un^(1/2); k_ref = kn of the aluminium impacts at un = 1e-5 m
+        k_ref = 1.7e7
+        monkeypatch.setattr(refdem.laws.hertz_mindlin, "viscous_coefficients",
+                            lambda m, kn, ks, bn, bs: (2.0 * np.sqrt(m * kn * kn / k_ref) * bn,
+                                                       2.0 * np.sqrt(m * ks * ks / k_ref) * bs))
+    elif bug == "hertz_reduced_mass_fixed":
+        monkeypatch.setattr(refdem.laws.hertz_mindlin, "reduced_mass",
+                            lambda m1, m2, d1, d2: m1 * m2 / (m1 + m2))
+    elif bug == "hertz_wall_radius_r":
+        original = physics.HertzMindlinPhysics.__call__
+
+        def wrong(self, scene, table, geom):  # sqrt(R*) of a box contact times sqrt(2): R* = R
+            original(self, scene, table, geom)
+            if table.name == "box_sphere" and geom.is_new.any():
+                new = geom.idx[geom.is_new]
+                table.history["kno"][new] *= np.sqrt(2.0)
+                table.history["kso"][new] *= np.sqrt(2.0)
+
+        monkeypatch.setattr(physics.HertzMindlinPhysics, "__call__", wrong)

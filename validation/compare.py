@@ -116,9 +116,11 @@ def window(ref, yade, kind: str, upto: float | None = None, tolerance: tol.Toler
 
 def analytic(case, results: dict) -> list[Check]:
     """Error against the closed form of the case (none when it poses none)."""
+    from validation import analytic_hertz
     from validation.analytic import reference_for
 
-    ref = reference_for(case)
+    # the linear closed forms do not apply to another contact law: each law has its own module
+    ref = reference_for(case) if case.contact.model == "linear" else analytic_hertz.reference_for(case)
     if ref is None:
         return []
     name, errors = ref

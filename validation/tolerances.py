@@ -50,6 +50,24 @@ ANALYTIC = {
     "sphere on an incline with rolling resistance": Tolerance(1e-3, "the fitted acceleration's error "
                                                                     "is 7.5e-5 on both engines (the friction arm is R - un/2, the cap's R); "
                                                                     "the cap at R/2 moves it by > 10 %"),
+    "hertz head-on impact": Tolerance(1e-3, "the fit of Thornton et al. (2013) B7 behind e_n: measured "
+                                            "|e - e_n| <= 2e-4 for e_n = 0.9 .. 0.2; undamped, d_max, t_c "
+                                            "and F_max agree to 1.5e-7 at dt = t_c/1830; damping growing "
+                                            "as un^(1/2) instead of un^(1/4) moves e by > 1e-2"),
+    "hertz wall impact": Tolerance(1e-3, "as the head-on impact (|e - e_n| <= 2e-4 measured); the "
+                                         "reduced mass with the fixed plate instead of the sphere's "
+                                         "mass moves e by > 1e-2"),
+    "hertz oblique impact": Tolerance(2e-3, "the spin of gross sliding: torque arm R - un/2 against the "
+                                            "rigid-body R, measured 8.5e-4 at 45 deg; v_t'/v_t and e_n "
+                                            "agree to 4e-9"),
+}
+
+#: finer limits of the Hertz–Mindlin analytic tests (tests/refdem/test_hertz_analytic.py), by
+#: quantity: the closed forms of the undamped impact are O(dt^2) accurate (measured <= 1.5e-7 at
+#: dt = t_c/1830), the restitution is limited by the B7 fit, the spin by the torque arm.
+HERTZ_ANALYTIC = {
+    "peak_overlap": 1e-6, "duration": 1e-6, "peak_force": 1e-6, "restitution_undamped": 1e-6,
+    "restitution_damped": 1e-3, "normal": 1e-6, "tangential": 1e-6, "spin": 2e-3,
 }
 
 #: metrics of regression baselines (``demval check``): the fast subset runs only deterministic

@@ -43,6 +43,12 @@ def reduced_mass(mass1, mass2, dynamic1, dynamic2):
     return np.where(~dynamic1 & dynamic2, mass2, np.where(~dynamic2 & dynamic1, mass1, both))
 
 
+def viscous_coefficients(mass, kn, ks, beta_n: float, beta_s: float):
+    """(M4): cn = 2 beta_n sqrt(m kn), cs = 2 beta_s sqrt(m ks) — fractions of the critical damping
+    of the tangent springs; with kn = 3/2 kno un^(1/2) they grow as un^(1/4)."""
+    return 2.0 * np.sqrt(mass * kn) * beta_n, 2.0 * np.sqrt(mass * ks) * beta_s
+
+
 def elastic_energies(table, idx):
     """(normal, shear) elastic energy [J] of the real contacts ``idx`` of a Hertz–Mindlin table:
     sum 2/5 kno un^(5/2) and sum 1/2 |Fe|^2 / ks (ks = 0 stores nothing)."""
@@ -95,8 +101,7 @@ class HertzMindlin:
                                            take_rows(b.angvel, id1), take_rows(b.angvel, id2), x1, x2, cp)
             vn = scale_rows(dot3(n, v), n)
             mass = reduced_mass(b.mass[id1], b.mass[id2], b.dynamic[id1], b.dynamic[id2])  # (M3)
-            cn = 2.0 * np.sqrt(mass * kn) * self.beta_n  # (M4)
-            cs = 2.0 * np.sqrt(mass * ks) * self.beta_s
+            cn, cs = viscous_coefficients(mass, kn, ks, self.beta_n, self.beta_s)  # (M4)
             f_visc = scale_rows(cn, vn)
             trial = fn - f_visc
             attractive = dot3(trial, n) < 0.0  # (M6)
@@ -142,4 +147,4 @@ class HertzMindlin:
             loaded=fn_size != 0.0, radius1=r1, radius2=r2)
 
 
-__all__ = ["HertzMindlin", "reduced_mass", "elastic_energies", "ENERGY_KEYS"]
+__all__ = ["HertzMindlin", "reduced_mass", "viscous_coefficients", "elastic_energies", "ENERGY_KEYS"]
