@@ -70,12 +70,16 @@ _MOMENT_JOB_FIELDS = ("ori1_0", "ori2_0", "moment_bending", "moment_twist", "coh
 def job_from_resolved(resolved, output_dir) -> dict:
     """The JSON job (format ``demval-yade-job/1``) of a resolved run."""
     case, st, mats = resolved.case, resolved.state, resolved.materials
+    law_key = "stiffness_ratio" if mats.contact is None else "poisson"  # the key the law reads
     materials = [
-        dict(name=name, young=float(mats.young[k]), stiffness_ratio=float(mats.stiffness_ratio[k]),
+        dict(name=name, young=float(mats.young[k]), **{law_key: float(getattr(mats, law_key)[k])},
              friction_deg=float(np.degrees(mats.friction_angle[k])), density=float(mats.density[k]),
              **_moment_blocks(mats, k))
         for k, name in enumerate(mats.names)
     ]
+    if mats.contact is not None and resolved.contacts:
+        raise ValueError(f"{case.name}: restart contacts of a {case.contact.model} case are not supported by the "
+                         "YADE runner (they carry the linear law's history only)")
     bodies = []
     for k in range(len(st["pos"])):
         body = dict(
@@ -134,6 +138,8 @@ def job_from_resolved(resolved, output_dir) -> dict:
             },
         },
         "output_dir": str(Path(output_dir).resolve()),
+        # the contact law when it is not the linear one, with the case's damping keys as given
+        **({"contact": {"model": case.contact.model, **dict(mats.contact.given)}} if mats.contact is not None else {}),
         **({"lab": resolved.extra["lab"]} if "lab" in resolved.extra else {}),
     }
 
@@ -148,12 +154,15 @@ def _series(records: dict, form: str | None = None) -> dict[str, np.ndarray]:
         "kinetic_energy": get("kinetic_energy"),
         "elastic_energy_normal": get("elastic_energy_normal"),
         "elastic_energy_shear": get("elastic_energy_shear"),
-        "friction_dissipation": get("yade_energy_plastDissip") + get("yade_energy_shearDissip"),
+        "friction_dissipation": (get("yade_energy_plastDissip") + get("yade_energy_shearDissip")
+                                 + get("yade_energy_mindlinFrictionDissip")),
         "damping_dissipation": get("yade_energy_nonviscDamp"),
         "gravity_work": -get("yade_energy_gravWork"),
         "boundary_work": np.full(n, np.nan),
         "n_contacts": np.asarray(records.get("n_contacts", np.zeros(n)), np.int64),
     }
+    if "yade_energy_mindlinViscousDissip" in records:  # the Hertz-Mindlin law ran (contact viscosity)
+        out["viscous_dissipation"] = get("yade_energy_mindlinViscousDissip")
     if "elastic_energy_rolling" in records:  # the moment law ran
         out["rolling_dissipation"] = (get("yade_energy_bendingDissip") + get("yade_energy_twistDissip")
                                       if form == "incremental" else np.full(n, np.nan))

@@ -23,6 +23,13 @@ Scene (yade-facts §0, §2.1, §3.1, §4, §5, §9)
         NewtonIntegrator(damping, gravity, dampGravity, kinSplit=True),
         PyRunner(iterPeriod=1, initRun=True, command='demval_step()')     # always last
 
+    With ``contact = {"model": "hertz_mindlin", ...}`` (the case's ``[contact]`` table, damping keys
+    as given) the materials' ``poisson`` is the real Poisson's ratio and the loop is
+    ``[Ip2_FrictMat_FrictMat_MindlinPhys(en, es | betan, betas)]`` (constant MatchMakers) +
+    ``[Law2_ScGeom_MindlinPhys_Mindlin(calcEnergy=True)]``; its friction and viscous dissipation
+    accumulators are recorded as ``yade_energy_mindlinFrictionDissip`` / ``..ViscousDissip``, and
+    the elastic energies as 2/5 kno un^2.5 and 1/2 |shearElastic|^2/ks (refdem.laws.hertz_mindlin).
+
     A box with no rotational DOF blocked is integrated by YADE's aspherical rule, which advances
     ``state.angMom``; its job ``angular_velocity`` is therefore also written as the angular
     momentum R diag(I) Rᵀ ω (or the job's ``angular_momentum``, kept in final states for exact
@@ -347,7 +354,7 @@ def validate_job(job, source="<job>"):
         On the first problem, naming the file, the field and the allowed range.
     """
     c = _Checker(source)
-    c.keys(job, "job", _TOP_REQUIRED, ("contacts", "lab"))
+    c.keys(job, "job", _TOP_REQUIRED, ("contacts", "lab", "contact"))
     if job["format"] != JOB_FORMAT:
         c.fail("format", "must be %r" % JOB_FORMAT, job["format"])
     out = {"format": JOB_FORMAT, "case_name": c.string(job["case_name"], "case_name")}
@@ -358,19 +365,20 @@ def validate_job(job, source="<job>"):
     out["materials"] = []
     for k, m in enumerate(mats):
         f = "materials[%d]" % k
-        c.keys(m, f, _MATERIAL_KEYS, ("rolling", "cohesion"))
+        # the linear law needs stiffness_ratio, Hertz-Mindlin poisson (_validate_contact_model)
+        c.keys(m, f, _MATERIAL_KEYS[:2] + _MATERIAL_KEYS[3:],
+               ("rolling", "cohesion") + _MATERIAL_LAW_KEYS)
         out["materials"].append({
             "rolling": _validate_rolling(c, m.get("rolling"), f + ".rolling"),
             "cohesion": _validate_cohesion(c, m.get("cohesion"), f + ".cohesion"),
             "name": c.string(m["name"], f + ".name"),
             "young": c.number(m["young"], f + ".young", lo=0.0, lo_open=True),
-            # poisson = 0 gives ks = 0/0 = NaN in Ip2_FrictMat_FrictMat_FrictPhys (yade-facts §2.1)
-            "stiffness_ratio": c.number(m["stiffness_ratio"], f + ".stiffness_ratio",
-                                        lo=0.0, lo_open=True),
+            **_validate_material_law_keys(c, m, f, contact_model_of(job)),
             "friction_deg": c.number(m["friction_deg"], f + ".friction_deg", 0.0, 90.0,
                                      hi_open=True),
             "density": c.number(m["density"], f + ".density", lo=0.0, lo_open=True),
         })
+    out["contact"] = _validate_contact_model(c, job.get("contact"), out["materials"])
 
     for key, sub in (("form", "rolling"), ("set_on", "cohesion")):
         values = set(m[sub][key] for m in out["materials"] if m[sub] is not None)
@@ -399,6 +407,106 @@ def validate_job(job, source="<job>"):
         c.fail("output_dir", "must be an absolute path", od)
     out["output_dir"] = od
     return out
+
+
+# ---- the contact law: linear (default) or Hertz-Mindlin (MindlinPhys) -------------------------
+#: material keys of one law or the other; contact-model keys of a Hertz-Mindlin job
+_MATERIAL_LAW_KEYS = ("stiffness_ratio", "poisson")
+CONTACT_MODELS = ("linear", "hertz_mindlin")
+_MINDLIN_DAMPING_KEYS = ("restitution", "restitution_shear", "beta_n", "beta_s")
+#: the job's damping keys -> Ip2_FrictMat_FrictMat_MindlinPhys attributes (MatchMaker values)
+MINDLIN_IP2_ATTRIBUTES = {"restitution": "en", "restitution_shear": "es", "beta_n": "betan",
+                          "beta_s": "betas"}
+
+
+def contact_model_of(job):
+    """The contact model of a (raw or validated) job: ``job["contact"]["model"]`` or "linear"."""
+    contact = job.get("contact") if isinstance(job, dict) else None
+    return contact.get("model", "linear") if isinstance(contact, dict) else "linear"
+
+
+def _validate_material_law_keys(c, m, f, model):
+    """stiffness_ratio (linear law) or poisson (Hertz-Mindlin), the other one refused."""
+    needed, other = ("poisson", "stiffness_ratio") if model == "hertz_mindlin" else \
+        ("stiffness_ratio", "poisson")
+    if other in m:
+        c.fail(f + "." + other, "is not allowed with contact model %r (it needs %s)" % (model, needed),
+               m[other])
+    if needed not in m:
+        c.fail(f, "lacks the key %s (required by contact model %r)" % (needed, model), sorted(m))
+    if needed == "poisson":
+        return {"poisson": c.number(m["poisson"], f + ".poisson", -1.0, 0.5, lo_open=True)}
+    # poisson = 0 gives ks = 0/0 = NaN in Ip2_FrictMat_FrictMat_FrictPhys (yade-facts §2.1)
+    return {"stiffness_ratio": c.number(m["stiffness_ratio"], f + ".stiffness_ratio", lo=0.0, lo_open=True)}
+
+
+def _validate_contact_model(c, contact, materials):
+    """``contact`` = {"model": "linear" | "hertz_mindlin", damping keys of one family}; None = linear."""
+    if contact is None:
+        return {"model": "linear"}
+    c.keys(contact, "contact", ("model",), _MINDLIN_DAMPING_KEYS)
+    model = contact["model"]
+    if model not in CONTACT_MODELS:
+        c.fail("contact.model", "must be one of %s" % ", ".join(CONTACT_MODELS), model)
+    out = {"model": model}
+    given = [k for k in _MINDLIN_DAMPING_KEYS if k in contact]
+    if given and model != "hertz_mindlin":
+        c.fail("contact." + given[0], "is only allowed with contact model 'hertz_mindlin'", contact[given[0]])
+    if any(k.startswith("restitution") for k in given) and any(k.startswith("beta") for k in given):
+        c.fail("contact", "mixes restitution and beta damping keys (give one family)", sorted(given))
+    for k in given:
+        lo, hi = (0.05, 1.0) if k.startswith("restitution") else (0.0, 10.0)
+        out[k] = c.number(contact[k], "contact." + k, lo, hi)
+    if model == "hertz_mindlin" and any(m["rolling"] is not None or m["cohesion"] is not None
+                                        for m in materials):
+        c.fail("materials", "have rolling or cohesion blocks, not allowed with contact model "
+               "'hertz_mindlin'", [m["name"] for m in materials])
+    return out
+
+
+def mindlin_ip2_attributes(contact, match_maker):
+    """Ip2_FrictMat_FrictMat_MindlinPhys damping attributes of a validated ``contact``:
+    ``en``/``es``/``betan``/``betas`` as constant MatchMakers (``match_maker(value)``)."""
+    return {MINDLIN_IP2_ATTRIBUTES[k]: match_maker(contact[k]) for k in _MINDLIN_DAMPING_KEYS
+            if k in contact}
+
+
+def hertz_elastic_energies(kno, un, shear_elastic, ks):
+    """Elastic energy of Hertz-Mindlin contacts (refdem.laws.hertz_mindlin.elastic_energies):
+    (sum 2/5 kno un^(5/2), sum 1/2 |Fe|^2 / ks over ks > 0); (C,), (C,), (C, 3), (C,)."""
+    normal = float(np.sum(0.4 * kno * np.power(np.maximum(un, 0.0), 2.5)))
+    loaded = ks > 0.0
+    fe2 = np.einsum("ij,ij->i", shear_elastic, shear_elastic)
+    return normal, 0.5 * float(np.sum(fe2[loaded] / ks[loaded]))
+
+
+def mindlin_arrays(O):
+    """kno, un (C,) and shearElastic (C, 3) of the real (MindlinPhys) interactions."""
+    rows = [(i.geom, i.phys) for i in O.interactions if i.isReal]
+    return (np.array([p.kno for g, p in rows], dtype=float).reshape(len(rows)),
+            np.array([g.penetrationDepth for g, p in rows], dtype=float).reshape(len(rows)),
+            vec3_array([p.shearElastic for g, p in rows]))
+
+
+#: the label of the Mindlin law, whose energy accumulators (calcEnergy) the recorder reads
+MINDLIN_LAW_LABEL = "demval_mindlin"
+#: O.energy-like keys the runner adds for the Mindlin law: yade_energy_<key> in the records
+MINDLIN_ENERGY_KEYS = ("mindlinFrictionDissip", "mindlinViscousDissip")
+
+
+def find_law_functor(O, label):
+    """The Law2 functor labelled ``label`` in the InteractionLoop of O.engines, or None."""
+    for engine in O.engines:
+        for functor in getattr(getattr(engine, "lawDispatcher", None), "functors", ()):
+            if functor.label == label:
+                return functor
+    return None
+
+
+def mindlin_energies(law):
+    """The law's accumulators: friction dissipation, normal + shear viscous dissipation [J]."""
+    return {"mindlinFrictionDissip": float(law.frictionDissipation),
+            "mindlinViscousDissip": float(law.normDampDissip) + float(law.shearDampDissip)}
 
 
 def _validate_body(c, b, k, n_materials):
@@ -1638,7 +1746,8 @@ def make_materials(yw, materials):
     ids = []
     cohfrict = uses_moment_law({"materials": materials})
     for m in materials:
-        common = dict(young=m["young"], poisson=m["stiffness_ratio"],
+        # FrictMat.poisson: the Ks/Kn ratio of the linear law, the real Poisson's ratio of Mindlin
+        common = dict(young=m["young"], poisson=m.get("poisson", m.get("stiffness_ratio")),
                       frictionAngle=math.radians(m["friction_deg"]), density=m["density"])
         if cohfrict:
             mat = yw.CohFrictMat(**common, **cohfrict_attributes(m))
@@ -1714,6 +1823,12 @@ def make_interaction_loop(yw, job):
                 setCohesionNow=cohesive and set_on == "initial")],
             [yw.Law2_ScGeom6D_CohFrictPhys_CohesionMoment(
                 always_use_moment_law=True, useIncrementalForm=form == "incremental")])
+    if contact_model_of(job) == "hertz_mindlin":
+        return yw.InteractionLoop(
+            [yw.Ig2_Sphere_Sphere_ScGeom(), yw.Ig2_Box_Sphere_ScGeom()],
+            [yw.Ip2_FrictMat_FrictMat_MindlinPhys(**mindlin_ip2_attributes(
+                job["contact"], lambda v: yw.MatchMaker(algo="val", val=v)))],
+            [yw.Law2_ScGeom_MindlinPhys_Mindlin(calcEnergy=True, label=MINDLIN_LAW_LABEL)])
     return yw.InteractionLoop(
         [yw.Ig2_Sphere_Sphere_ScGeom(), yw.Ig2_Box_Sphere_ScGeom()],
         [yw.Ip2_FrictMat_FrictMat_FrictPhys()],
@@ -2027,6 +2142,7 @@ class Run:
         self.lab = driver(yw, utils, job) if job.get("lab") is not None else None
         extra = getattr(self.lab, "series_keys", LAB_SERIES_KEYS + LAB_DIAGNOSTIC_KEYS) if self.lab is not None else ()
         self.moment_form = moment_settings(job)[0] if uses_moment_law(job) else None
+        self.mindlin = contact_model_of(job) == "hertz_mindlin"
         if self.moment_form is not None:
             extra = ("elastic_energy_rolling",) + tuple(extra)
         self.recorder = Recorder(self.run_cfg["record_bodies"], extra_keys=extra)
@@ -2071,7 +2187,11 @@ class Run:
         fn = contacts["fn"]
         if initial:   # no law has run yet: Fn = kn max(un, 0) n from the current overlap
             fn = (contacts["kn"] * np.maximum(contacts["un"], 0.0))[:, None] * contacts["normal"]
-        e_n, e_s = elastic_energies(contacts["kn"], contacts["ks"], fn, contacts["fs"])
+        if self.mindlin:
+            kno, un, shear_elastic = mindlin_arrays(self.O)
+            e_n, e_s = hertz_elastic_energies(kno, un, shear_elastic, contacts["ks"])
+        else:
+            e_n, e_s = elastic_energies(contacts["kn"], contacts["ks"], fn, contacts["fs"])
         series = {"time": t, "step": step, "dt": dt, "kinetic_energy": e_tr + e_rot,
                   "elastic_energy_normal": e_n, "elastic_energy_shear": e_s,
                   "n_contacts": len(contacts["kn"])}
@@ -2081,6 +2201,10 @@ class Run:
         if self.lab is not None:
             series.update(self.lab.series(bodies, contacts, self.mass, initial=initial))
         energies = dict(self.O.energy.items()) if self.O.trackEnergy else {}
+        if self.mindlin:
+            law = find_law_functor(self.O, MINDLIN_LAW_LABEL)
+            energies.update(mindlin_energies(law) if law is not None and not initial
+                            else dict.fromkeys(MINDLIN_ENERGY_KEYS, 0.0))
         return series, energies, bodies, contacts
 
     def record_initial(self):
