@@ -19,6 +19,7 @@ import pytest
 
 import refdem.geometry.sphere_sphere
 import refdem.integrator
+import refdem.laws.hertz_mindlin
 import refdem.physics
 import refdem.scene
 
@@ -175,6 +176,11 @@ def _rotation_backwards(ori, angvel, dt):
     return ORIGINAL_ADVANCE_ORIENTATIONS(ori, -np.asarray(angvel), dt)
 
 
+def _reduced_mass_wrong(m1, m2, d1, d2):
+    """The larger mass instead of m1 m2 / (m1 + m2) (a wrong reduced-mass rule)."""
+    return np.maximum(m1, m2)
+
+
 ORIGINAL_SPHERE_MASS_INERTIA = refdem.scene.sphere_mass_inertia
 ORIGINAL_ADVANCE_ORIENTATIONS = refdem.integrator.advance_orientations
 
@@ -186,6 +192,8 @@ PLANTED = {
     "inertia 1/2 m R^2": (refdem.scene, "sphere_mass_inertia", _inertia_half, "b.inertia, [[I1]"),
     "rotation backwards": (refdem.integrator, "advance_orientations", _rotation_backwards,
                            "rotation_quaternion(w1_new)"),
+    "Hertz reduced mass": (refdem.laws.hertz_mindlin, "reduced_mass", _reduced_mass_wrong,
+                           'hh["normal_force"], Fn_total'),
 }
 
 
