@@ -12,6 +12,7 @@ import numpy as np
 
 from refdem.physics_cohesive import RESTART_FIELDS as MOMENT_RESTART_FIELDS
 from refdem.physics_cohesive import cohesive_materials
+from refdem.physics_hertz import HERTZ_FIELDS
 from refdem.scene import MaterialTable, Scene, blocked_mask, pwave_time_step
 
 
@@ -98,9 +99,7 @@ def resolve(case, state: dict | None = None, contacts: dict | None = None) -> Re
     if case.kind != "dynamics":
         raise ValueError(f"{case.name}: a {case.kind} case is resolved by demval.engines.resolve_case (it needs its packing)")
     materials = material_table(case)
-    if contacts and materials.contact is not None:
-        raise RestartError(f"{case.name}: a restart of a {case.contact.model} case is not supported "
-                           "(restart contacts carry the linear law's history only)")
+    check_restart_contacts(case, materials, contacts)
     state = initial_state(case, materials) if state is None else state
     num = case.numerics
     scene = build_scene(state, materials, 1.0, num)
@@ -139,7 +138,18 @@ class RestartError(ValueError):
 
 #: contact fields a restart needs (the rest are recomputed by the first step)
 RESTART_CONTACT_FIELDS = ("kind", "id1", "id2", "normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force", "contact_point",
-                          *MOMENT_RESTART_FIELDS)  # the moment-law state, where the file has it
+                          *MOMENT_RESTART_FIELDS,  # the moment-law state, where the file has it
+                          *HERTZ_FIELDS)  # the Hertz-Mindlin state, where the file has it
+
+
+def check_restart_contacts(case, materials, contacts) -> None:
+    """Restart contacts must carry the history fields of the case's contact law."""
+    model = materials.contact
+    if contacts and model is not None:
+        missing = [f for f in model.fields if f not in contacts]
+        if missing:
+            raise RestartError(f"{case.name}: the restart contacts lack the {case.contact.model} fields "
+                               f"{', '.join(missing)} (a results file of another contact law?)")
 
 
 def restart_state(results) -> tuple[dict, dict | None]:

@@ -33,6 +33,7 @@ import numpy as np
 
 from demval.results import write_results
 from refdem.physics_cohesive import MOMENT_FIELDS
+from refdem.physics_hertz import HERTZ_FIELDS
 from refdem.scene import DOF_LETTERS, box_mass_inertia, sphere_mass_inertia
 from yadebridge.job import write_job
 from yadebridge.process import run_yade_job, yade_version
@@ -65,6 +66,8 @@ def _moment_blocks(mats, k: int) -> dict:
 #: restart-contact fields of the moment law passed to the job (the stiffnesses are recomputed)
 _MOMENT_JOB_FIELDS = ("ori1_0", "ori2_0", "moment_bending", "moment_twist", "cohesive", "normal_adhesion",
                       "shear_adhesion", "fragile", "unp")
+#: restart-contact fields of the Hertz-Mindlin law (refdem.physics_hertz.HERTZ_FIELDS)
+_HERTZ_JOB_FIELDS = tuple(HERTZ_FIELDS)
 
 
 def job_from_resolved(resolved, output_dir) -> dict:
@@ -77,9 +80,6 @@ def job_from_resolved(resolved, output_dir) -> dict:
              **_moment_blocks(mats, k))
         for k, name in enumerate(mats.names)
     ]
-    if mats.contact is not None and resolved.contacts:
-        raise ValueError(f"{case.name}: restart contacts of a {case.contact.model} case are not supported by the "
-                         "YADE runner (they carry the linear law's history only)")
     bodies = []
     for k in range(len(st["pos"])):
         body = dict(
@@ -103,7 +103,8 @@ def job_from_resolved(resolved, output_dir) -> dict:
                 id1=int(c["id1"][k]), id2=int(c["id2"][k]), normal=np.asarray(c["normal"][k]).tolist(),
                 shear_force=np.asarray(c["shear_force"][k]).tolist(), kn=float(c["kn"][k]),
                 ks=float(c["ks"][k]), tan_phi=float(c["tan_phi"][k]),
-                **{key: np.asarray(c[key][k], float).tolist() for key in _MOMENT_JOB_FIELDS if key in c},
+                **{key: np.asarray(c[key][k], float).tolist() for key in _MOMENT_JOB_FIELDS + _HERTZ_JOB_FIELDS
+                   if key in c},
             ))
     num, run, mon = case.numerics, case.run, case.monitors
     record_bodies = run.record_bodies
@@ -194,6 +195,9 @@ def final_from_yade(final_state: dict, resolved) -> dict:
         c[key] = np.array([ct[src] for ct in contacts], float).reshape(-1, 3)
     for key, src in (("kn", "kn"), ("ks", "ks"), ("tan_phi", "tan_phi"), ("un", "penetration_depth")):
         c[key] = np.array([ct[src] for ct in contacts], float)
+    if contacts and "kno" in contacts[0]:  # the Hertz-Mindlin law ran: its history, for restarts
+        for key, shape in HERTZ_FIELDS.items():
+            c[key] = np.array([ct[key] for ct in contacts], float).reshape((-1, *shape))
     if contacts and "ori1_0" in contacts[0]:  # the moment law ran: its history, for restarts
         for key, shape in MOMENT_FIELDS.items():
             c[key] = np.array([ct[key] for ct in contacts], float).reshape((-1, *shape))

@@ -488,6 +488,19 @@ def mindlin_arrays(O):
             vec3_array([p.shearElastic for g, p in rows]))
 
 
+#: optional keys of a restart contact of the Hertz-Mindlin law (refdem.physics_hertz.HERTZ_FIELDS):
+#: MindlinPhys kno, kso and shearElastic (kn, ks are recomputed by the law every step)
+MINDLIN_CONTACT_KEYS = ("kno", "kso", "shear_elastic")
+
+
+def mindlin_restart_arrays(O):
+    """kno, kso (C,) and shear_elastic (C, 3) of the real interactions, for restarts."""
+    rows = [i.phys for i in O.interactions if i.isReal]
+    return {"kno": np.array([p.kno for p in rows], dtype=float).reshape(len(rows)),
+            "kso": np.array([p.kso for p in rows], dtype=float).reshape(len(rows)),
+            "shear_elastic": vec3_array([p.shearElastic for p in rows])}
+
+
 #: the label of the Mindlin law, whose energy accumulators (calcEnergy) the recorder reads
 MINDLIN_LAW_LABEL = "demval_mindlin"
 #: O.energy-like keys the runner adds for the Mindlin law: yade_energy_<key> in the records
@@ -568,7 +581,7 @@ def _validate_cohesion(c, co, f):
 
 def _validate_contact(c, ct, k, n_bodies):
     f = "contacts[%d]" % k
-    c.keys(ct, f, _CONTACT_KEYS, _MOMENT_CONTACT_KEYS)
+    c.keys(ct, f, _CONTACT_KEYS, _MOMENT_CONTACT_KEYS + MINDLIN_CONTACT_KEYS)
     out = {"id1": c.integer(ct["id1"], f + ".id1"), "id2": c.integer(ct["id2"], f + ".id2")}
     for key in ("id1", "id2"):
         if out[key] >= n_bodies:
@@ -586,6 +599,10 @@ def _validate_contact(c, ct, k, n_bodies):
         if key in ct:
             n = {"ori1_0": 4, "ori2_0": 4, "moment_bending": 3, "moment_twist": 3}.get(key)
             out[key] = c.vector(ct[key], f + "." + key, n=n) if n else c.number(ct[key], f + "." + key)
+    for key in MINDLIN_CONTACT_KEYS:
+        if key in ct:
+            out[key] = (c.vector(ct[key], f + "." + key) if key == "shear_elastic"
+                        else c.number(ct[key], f + "." + key, lo=0.0, lo_open=True))
     return out
 
 
@@ -2013,6 +2030,10 @@ def make_restart_contacts(yw, utils, Vector3, contacts):
         if "moment_bending" in ct:
             i.phys.moment_bending = Vector3(*ct["moment_bending"])
             i.phys.moment_twist = Vector3(*ct["moment_twist"])
+        if "kno" in ct:   # MindlinPhys: the Hertz coefficients and the elastic shear force
+            i.phys.kno = ct["kno"]
+            i.phys.kso = ct["kso"]
+            i.phys.shearElastic = Vector3(*ct["shear_elastic"])
         if "cohesive" in ct:
             i.phys.cohesionBroken = not ct["cohesive"]
             i.phys.normalAdhesion = ct["normal_adhesion"]
@@ -2324,6 +2345,10 @@ class Run:
             "penetration_depth": _json_float(c["un"][k]),
             "contact_point": _json_list(c["point"][k]),
         } for k in range(len(c["kn"]))]
+        if self.mindlin:   # the Hertz-Mindlin history, for restarts (either engine)
+            m = mindlin_restart_arrays(O)
+            for k, ct in enumerate(out_contacts):
+                ct.update({key: (_json_list(v[k]) if v.ndim > 1 else _json_float(v[k])) for key, v in m.items()})
         if self.moment_form is not None:   # the moment-law history, for restarts (either engine)
             m = moment_restart_arrays(O, self.moment_form)
             for k, ct in enumerate(out_contacts):

@@ -701,9 +701,9 @@ def _build_case(v: dict, sections: tuple[Table, ...]) -> Case:
                           f"(allowed: {', '.join(v['materials'])})", where)
     _check_moment_blocks(v["materials"])
     _check_contact_materials(v["contact"], v["materials"])
-    if v["contact"].model != "linear" and v["kind"] != "dynamics":
+    if v["contact"].model != "linear" and v["kind"] not in NONLINEAR_LAW_KINDS:
         raise Invalid(f'contact.model = "{v["contact"].model}" is not allowed for kind "{v["kind"]}" '
-                      f'(allowed: kind "dynamics"; the laboratory protocols run the linear law)',
+                      f'(allowed: kinds {", ".join(NONLINEAR_LAW_KINDS)}; the shear box runs the linear law)',
                       "contact.model", "kind")
     names = [s.name for s in sections]
     case = Case(**{k: v[k] for k in CORE_KEYS}, sections={n: v[n] for n in names})
@@ -722,6 +722,9 @@ def _check_moment_blocks(materials: dict) -> None:
             listing = ", ".join(f"{p} = {show(val)}" for p, val in zip(paths, given.values()))
             raise Invalid(f"{listing} differ (allowed: one {block}.{key} for the whole case)", *paths)
 
+
+#: the kinds that may run a contact law other than the linear one
+NONLINEAR_LAW_KINDS = ("dynamics", "triaxial", "biaxial")
 
 #: material keys of each contact model: (required, refused)
 _MODEL_MATERIAL_KEYS = {"linear": ("stiffness_ratio", "poisson"), "hertz_mindlin": ("poisson", "stiffness_ratio")}
