@@ -105,13 +105,16 @@ def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool
     tables go through the compiled passes of :mod:`refdem.compiled.sphere_contacts`, which also
     sum the time stepper's stiffnesses when ``stiffness_sums``. A case of another contact model
     (``scene.materials.contact``, see :data:`refdem.laws.CONTACT_MODELS`) runs that model's
-    physics and law (NumPy functors)."""
+    physics and law (its compiled passes with compiled kernels)."""
     model = getattr(scene.materials, "contact", None)
     if model is not None:
         for functor in geometries:
             for name, shape in model.fields.items():
                 scene.contacts[functor.table].add_field(name, shape)
-        return InteractionLoop(geometries, model.physics(), model.law(scene))
+        from refdem.compiled import use_compiled
+
+        passes = [p for p in model.compiled_passes() if p.table in scene.contacts] if use_compiled(kernels) else []
+        return InteractionLoop(geometries, model.physics(), model.law(scene), passes=passes)
     moments = getattr(scene.materials, "moments", None)
     if moments is None:
         from refdem.compiled import use_compiled

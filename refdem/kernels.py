@@ -19,6 +19,9 @@ products, same summation order); ``tests/refdem/test_perf_kernels.py`` checks th
 """
 from __future__ import annotations
 
+import itertools
+import math
+
 import numpy as np
 
 
@@ -119,3 +122,13 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     np.subtract(a2 * b0, a0 * b2, out=out[:, 1])
     np.subtract(a0 * b1, a1 * b0, out=out[:, 2])
     return out
+
+
+def libm_pow(x: np.ndarray, exponent: float) -> np.ndarray:
+    """``pow(x_i, exponent)`` of the C library, elementwise (A,) -> (A,).
+
+    Not ``np.power``: NumPy 2.x computes it with its own SIMD routine, which differs from the C
+    library's ``pow`` (what YADE's ``math::pow`` and Numba call) in the last bit for 5.3 % of
+    overlaps x^1.5 and 0.1 % of x^0.5 (measured on 1e5 values in [1e-7, 1e-4]); ``math.pow`` is the
+    C library's. About 60 ns a value."""
+    return np.fromiter(map(math.pow, x.tolist(), itertools.repeat(float(exponent))), float, len(x))

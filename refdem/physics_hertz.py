@@ -99,6 +99,12 @@ class HertzMindlinSettings:
 
         return HertzMindlin(scene, self.beta_n, self.beta_s)
 
+    def compiled_passes(self) -> list:
+        """The compiled passes of both tables (refdem.compiled.hertz_contacts, bit-identical)."""
+        from refdem.compiled.hertz_contacts import HertzBoxPass, HertzSpherePass
+
+        return [cls(self.beta_n, self.beta_s) for cls in (HertzSpherePass, HertzBoxPass)]
+
 
 def hertz_mindlin_contact_physics(materials, mat1, mat2, radius1, radius2):
     """kno, kso, tan_phi (A,) of new contacts between materials ``mat1``/``mat2`` (A,) with the

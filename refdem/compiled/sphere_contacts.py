@@ -38,6 +38,82 @@ def _add_row(a, i, x0, x1, x2):
 
 #: the geometry a loop computes
 SPHERE_SPHERE, BOX_SPHERE = 0, 1
+#: helpers inlined into the loops at Numba IR level (a call per contact would cost more than the step)
+_inline = numba.njit(cache=True, fastmath=False, boundscheck=False, error_model="numpy", inline="always")
+
+
+@_inline
+def _pair_geometry(kind, i, j, is_new, pos, vel, angvel, radius, half_size):
+    """Geometry of pair (i, j) (``kind``): (contact?, un, n, contact point, relative velocity for the
+    shear increment, r1, r2, torque arms r_i - un/2); "contact?" is False for a new pair with un < 0."""
+    wa0, wa1, wa2 = angvel[j, 0], angvel[j, 1], angvel[j, 2]
+    wb0, wb1, wb2 = angvel[i, 0], angvel[i, 1], angvel[i, 2]
+    if kind == SPHERE_SPHERE:  # yade-facts §1.1
+        d0 = pos[j, 0] - pos[i, 0]
+        d1 = pos[j, 1] - pos[i, 1]
+        d2 = pos[j, 2] - pos[i, 2]
+        dist = math.sqrt((d0 * d0 + d2 * d2) + d1 * d1)
+        r1 = radius[i]
+        r2 = radius[j]
+        un = r1 + r2 - dist
+        if is_new and not un >= 0.0:
+            return False, un, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, r1, r2, 0.0, 0.0
+        n0, n1, n2 = d0 / dist, d1 / dist, d2 / dist
+        arm1 = r1 - 0.5 * un  # contact point x1 + (r1 - un/2) n; torque arms r_i - un/2
+        arm2 = r2 - 0.5 * un
+        c0, c1, c2 = pos[i, 0] + arm1 * n0, pos[i, 1] + arm1 * n1, pos[i, 2] + arm1 * n2
+        # relative velocity, anti-ratcheting (§1.5): alpha (v2 - v1) - w2 x (r2 n) - w1 x (r1 n)
+        reach = r1 + r2
+        alpha = reach / (reach - un)
+        a0, a1, a2 = r2 * n0, r2 * n1, r2 * n2
+        b0, b1, b2 = r1 * n0, r1 * n1, r1 * n2
+        v0 = (alpha * (vel[j, 0] - vel[i, 0]) - (wa1 * a2 - wa2 * a1)) - (wb1 * b2 - wb2 * b1)
+        v1 = (alpha * (vel[j, 1] - vel[i, 1]) - (wa2 * a0 - wa0 * a2)) - (wb2 * b0 - wb0 * b2)
+        v2 = (alpha * (vel[j, 2] - vel[i, 2]) - (wa0 * a1 - wa1 * a0)) - (wb0 * b1 - wb1 * b0)
+    else:  # box i (unrotated), sphere j with its centre outside (yade-facts §1.3)
+        r1 = r2 = radius[j]
+        x0, x1, x2 = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
+        e0, e1, e2 = half_size[i, 0], half_size[i, 1], half_size[i, 2]
+        k0 = min(max(x0, -e0), e0)  # closest box point, relative to the box centre
+        k1 = min(max(x1, -e1), e1)
+        k2 = min(max(x2, -e2), e2)
+        s0, s1, s2 = k0 - x0, k1 - x1, k2 - x2  # sphere centre -> that point
+        gap = math.sqrt((s0 * s0 + s2 * s2) + s1 * s1)
+        un = r2 - gap
+        if is_new and not un >= 0.0:
+            return False, un, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, r1, r2, 0.0, 0.0
+        n0, n1, n2 = -s0 / gap, -s1 / gap, -s2 / gap
+        arm1 = arm2 = r2 - 0.5 * un
+        # contact point 0.5 ((x_box + closest) + (x_sphere - R n))
+        c0 = 0.5 * ((pos[i, 0] + k0) + (pos[j, 0] - r2 * n0))
+        c1 = 0.5 * ((pos[i, 1] + k1) + (pos[j, 1] - r2 * n1))
+        c2 = 0.5 * ((pos[i, 2] + k2) + (pos[j, 2] - r2 * n2))
+        # material points at the contact point: (v2 + w2 x (c - x2)) - (v1 + w1 x (c - x1))
+        a0, a1, a2 = c0 - pos[j, 0], c1 - pos[j, 1], c2 - pos[j, 2]
+        b0, b1, b2 = c0 - pos[i, 0], c1 - pos[i, 1], c2 - pos[i, 2]
+        v0 = (vel[j, 0] + (wa1 * a2 - wa2 * a1)) - (vel[i, 0] + (wb1 * b2 - wb2 * b1))
+        v1 = (vel[j, 1] + (wa2 * a0 - wa0 * a2)) - (vel[i, 1] + (wb2 * b0 - wb0 * b2))
+        v2 = (vel[j, 2] + (wa0 * a1 - wa1 * a0)) - (vel[i, 2] + (wb0 * b1 - wb1 * b0))
+    return True, un, n0, n1, n2, c0, c1, c2, v0, v1, v2, r1, r2, arm1, arm2
+
+
+@_inline
+def _plane_rotation_and_shear(is_new, h_normal, p, n0, n1, n2, v0, v1, v2, wb, wa, dt):
+    """What every ScGeom shares (§1.5): plane rotation axes o, t and the shear increment u of pair p
+    (wb, wa: angular velocities of bodies 1 and 2)."""
+    wb0, wb1, wb2 = wb[0], wb[1], wb[2]
+    wa0, wa1, wa2 = wa[0], wa[1], wa[2]
+    half_dt = 0.5 * dt
+    if is_new:
+        o0 = o1 = o2 = t0 = t1 = t2 = 0.0
+    else:  # n_old x n ; (dt/2 n_old.(w1 + w2)) n_old
+        m0, m1, m2 = h_normal[p, 0], h_normal[p, 1], h_normal[p, 2]
+        o0, o1, o2 = m1 * n2 - m2 * n1, m2 * n0 - m0 * n2, m0 * n1 - m1 * n0
+        s = half_dt * ((m0 * (wb0 + wa0) + m2 * (wb2 + wa2)) + m1 * (wb1 + wa1))
+        t0, t1, t2 = s * m0, s * m1, s * m2
+    vn = (n0 * v0 + n2 * v2) + n1 * v1
+    u0, u1, u2 = (v0 - vn * n0) * dt, (v1 - vn * n1) * dt, (v2 - vn * n2) * dt
+    return o0, o1, o2, t0, t1, t2, u0, u1, u2
 
 
 @_jit
@@ -54,71 +130,18 @@ def _contact_loop(kind, pos, vel, angvel, radius, half_size, material, young, st
     the plane rotation are written once (helper calls per contact would cost more than the step).
     """
     stiffness_sums = kt_side1.shape[0] > 0
-    half_dt = 0.5 * dt
     kept = 0
     sliding = 0
     for p in range(id1.shape[0]):
         i = id1[p]
         j = id2[p]
         is_new = not real[p]
-        wa0, wa1, wa2 = angvel[j, 0], angvel[j, 1], angvel[j, 2]
-        wb0, wb1, wb2 = angvel[i, 0], angvel[i, 1], angvel[i, 2]
-        if kind == SPHERE_SPHERE:  # yade-facts §1.1
-            d0 = pos[j, 0] - pos[i, 0]
-            d1 = pos[j, 1] - pos[i, 1]
-            d2 = pos[j, 2] - pos[i, 2]
-            dist = math.sqrt((d0 * d0 + d2 * d2) + d1 * d1)
-            r1 = radius[i]
-            r2 = radius[j]
-            un = r1 + r2 - dist
-            if is_new and not un >= 0.0:
-                continue  # not (yet) a contact
-            n0, n1, n2 = d0 / dist, d1 / dist, d2 / dist
-            arm1 = r1 - 0.5 * un  # contact point x1 + (r1 - un/2) n; torque arms r_i - un/2
-            arm2 = r2 - 0.5 * un
-            c0, c1, c2 = pos[i, 0] + arm1 * n0, pos[i, 1] + arm1 * n1, pos[i, 2] + arm1 * n2
-            # relative velocity, anti-ratcheting (§1.5): alpha (v2 - v1) - w2 x (r2 n) - w1 x (r1 n)
-            reach = r1 + r2
-            alpha = reach / (reach - un)
-            a0, a1, a2 = r2 * n0, r2 * n1, r2 * n2
-            b0, b1, b2 = r1 * n0, r1 * n1, r1 * n2
-            v0 = (alpha * (vel[j, 0] - vel[i, 0]) - (wa1 * a2 - wa2 * a1)) - (wb1 * b2 - wb2 * b1)
-            v1 = (alpha * (vel[j, 1] - vel[i, 1]) - (wa2 * a0 - wa0 * a2)) - (wb2 * b0 - wb0 * b2)
-            v2 = (alpha * (vel[j, 2] - vel[i, 2]) - (wa0 * a1 - wa1 * a0)) - (wb0 * b1 - wb1 * b0)
-        else:  # box i (unrotated), sphere j with its centre outside (yade-facts §1.3)
-            r1 = r2 = radius[j]
-            x0, x1, x2 = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
-            e0, e1, e2 = half_size[i, 0], half_size[i, 1], half_size[i, 2]
-            k0 = min(max(x0, -e0), e0)  # closest box point, relative to the box centre
-            k1 = min(max(x1, -e1), e1)
-            k2 = min(max(x2, -e2), e2)
-            s0, s1, s2 = k0 - x0, k1 - x1, k2 - x2  # sphere centre -> that point
-            gap = math.sqrt((s0 * s0 + s2 * s2) + s1 * s1)
-            un = r2 - gap
-            if is_new and not un >= 0.0:
-                continue
-            n0, n1, n2 = -s0 / gap, -s1 / gap, -s2 / gap
-            arm1 = arm2 = r2 - 0.5 * un
-            # contact point 0.5 ((x_box + closest) + (x_sphere - R n))
-            c0 = 0.5 * ((pos[i, 0] + k0) + (pos[j, 0] - r2 * n0))
-            c1 = 0.5 * ((pos[i, 1] + k1) + (pos[j, 1] - r2 * n1))
-            c2 = 0.5 * ((pos[i, 2] + k2) + (pos[j, 2] - r2 * n2))
-            # material points at the contact point: (v2 + w2 x (c - x2)) - (v1 + w1 x (c - x1))
-            a0, a1, a2 = c0 - pos[j, 0], c1 - pos[j, 1], c2 - pos[j, 2]
-            b0, b1, b2 = c0 - pos[i, 0], c1 - pos[i, 1], c2 - pos[i, 2]
-            v0 = (vel[j, 0] + (wa1 * a2 - wa2 * a1)) - (vel[i, 0] + (wb1 * b2 - wb2 * b1))
-            v1 = (vel[j, 1] + (wa2 * a0 - wa0 * a2)) - (vel[i, 1] + (wb2 * b0 - wb0 * b2))
-            v2 = (vel[j, 2] + (wa0 * a1 - wa1 * a0)) - (vel[i, 2] + (wb0 * b1 - wb1 * b0))
-        # --- what every ScGeom shares (§1.5): plane rotation axes, shear increment ---
-        if is_new:
-            o0 = o1 = o2 = t0 = t1 = t2 = 0.0
-        else:  # n_old x n ; (dt/2 n_old.(w1 + w2)) n_old
-            m0, m1, m2 = h_normal[p, 0], h_normal[p, 1], h_normal[p, 2]
-            o0, o1, o2 = m1 * n2 - m2 * n1, m2 * n0 - m0 * n2, m0 * n1 - m1 * n0
-            s = half_dt * ((m0 * (wb0 + wa0) + m2 * (wb2 + wa2)) + m1 * (wb1 + wa1))
-            t0, t1, t2 = s * m0, s * m1, s * m2
-        vn = (n0 * v0 + n2 * v2) + n1 * v1
-        u0, u1, u2 = (v0 - vn * n0) * dt, (v1 - vn * n1) * dt, (v2 - vn * n2) * dt
+        ok, un, n0, n1, n2, c0, c1, c2, v0, v1, v2, r1, r2, arm1, arm2 = _pair_geometry(
+            kind, i, j, is_new, pos, vel, angvel, radius, half_size)
+        if not ok:
+            continue  # not (yet) a contact
+        o0, o1, o2, t0, t1, t2, u0, u1, u2 = _plane_rotation_and_shear(
+            is_new, h_normal, p, n0, n1, n2, v0, v1, v2, angvel[i], angvel[j], dt)
         # --- physics of a new contact (yade-facts §2.1) ---
         if is_new:
             ma, mb = material[i], material[j]

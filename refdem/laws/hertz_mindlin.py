@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from refdem.geometry.scgeom import incident_velocity_at_point, rotate
-from refdem.kernels import accumulate, dot3, scale_rows, take_rows
+from refdem.kernels import accumulate, dot3, libm_pow, scale_rows, take_rows
 from refdem.kernels import cross3 as cross
 from refdem.timestep import StiffnessInput
 
@@ -86,8 +86,8 @@ class HertzMindlin:
         kno, kso, tan_phi = hist["kno"][idx], hist["kso"][idx], hist["tan_phi"][idx]
         dt = scene.dt
 
-        fn = scale_rows(kno * np.power(un, 1.5), n)  # (M1)
-        root = np.power(un, 0.5)  # pow, as YADE (not sqrt)
+        fn = scale_rows(kno * libm_pow(un, 1.5), n)  # (M1)
+        root = libm_pow(un, 0.5)  # the C library's pow, as YADE (not sqrt, not NumPy's power)
         kn = 1.5 * kno * root  # (M2)
         ks = kso * root
         shear_inc = row(geom.shear_inc)
