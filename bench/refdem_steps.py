@@ -1,6 +1,8 @@
 """Time a fixed number of loading steps of a bench packing on refdem, in a process of its own.
 
-    python3 -m bench.refdem_steps N STEPS CACHE_DIR OUT.json [WARMUP]
+    python3 -m bench.refdem_steps N STEPS CACHE_DIR OUT.json [WARMUP [LAW]]
+
+(LAW: ``linear``, the default, or ``hertz_mindlin``: see :func:`bench.throughput.bench_case`.)
 
 The pipeline is the one ``demval run`` builds for the loading stage of the bench case (servo walls,
 global-stiffness time step), without recorders or monitors: the timed loop is ``Simulation.run``
@@ -20,14 +22,14 @@ def max_rss_bytes() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
-def loading_simulation(n: int, cache_dir):
+def loading_simulation(n: int, cache_dir, law: str = "linear"):
     """The simulation of the loading stage of the bench case with ``n`` spheres (its stage started)."""
     from bench.throughput import bench_case
     from demval.lab import prepare_packing, resolve_loading
     from refdem.lab.protocol import LabRun, lab_engine, parse_lab
     from refdem.run import make_simulation
 
-    case = bench_case(n)
+    case = bench_case(n, law)
     resolved = resolve_loading(case, prepare_packing(case, cache_dir, progress=False))
     spec = parse_lab(resolved.extra["lab"])
     sim = make_simulation(resolved, boundary_engines=[lab_engine(spec)])
@@ -58,7 +60,7 @@ def memory_of(sim, steps: int = 3) -> tuple[int, int]:
     return resident, int(peak)
 
 
-def measure(n: int, steps: int, cache_dir, warmup: int = 20) -> dict:
+def measure(n: int, steps: int, cache_dir, warmup: int = 20, law: str = "linear") -> dict:
     from refdem.compiled import use_compiled
     from refdem.engines import Collider
 
@@ -66,7 +68,7 @@ def measure(n: int, steps: int, cache_dir, warmup: int = 20) -> dict:
     import scipy.spatial  # noqa: F401
 
     rss_before = max_rss_bytes()
-    sim = loading_simulation(n, cache_dir)
+    sim = loading_simulation(n, cache_dir, law)
     sim.run(warmup)
     contacts0 = real_contacts(sim.scene)
     searches0 = sim.engine(Collider).verlet.n_searches
@@ -85,8 +87,9 @@ def measure(n: int, steps: int, cache_dir, warmup: int = 20) -> dict:
 def main(argv) -> int:
     n, steps, cache_dir, out = int(argv[1]), int(argv[2]), argv[3], argv[4]
     warmup = int(argv[5]) if len(argv) > 5 else 20
+    law = argv[6] if len(argv) > 6 else "linear"
     with open(out, "w", encoding="utf-8") as fh:
-        json.dump(measure(n, steps, cache_dir, warmup), fh)
+        json.dump(measure(n, steps, cache_dir, warmup, law), fh)
     return 0
 
 

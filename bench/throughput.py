@@ -38,23 +38,37 @@ PREP_UNBALANCED = 0.05
 PREP_MAX_STEPS = 20000
 
 
-def bench_case(n: int):
-    """The bundled ``triaxial-dense`` case with ``n`` spheres (box side 0.1 m (n/300)^(1/3))."""
+#: the bundled case of each contact law the bench runs, with its sphere count and box side [m]
+LAW_CASES = {"linear": ("triaxial-dense", 300, 0.1), "hertz_mindlin": ("triaxial-hertz", 200, 0.08)}
+#: the sizes the Hertz–Mindlin law is benched at by default (``demval bench --hertz-sizes``)
+HERTZ_SIZES = (4000,)
+
+
+def bench_case(n: int, law: str = "linear"):
+    """The bundled case of ``law`` (:data:`LAW_CASES`: ``triaxial-dense`` for the linear law,
+    ``triaxial-hertz`` for Hertz–Mindlin) with ``n`` spheres, its box side grown as
+    (n/count)^(1/3) (0.1 m (n/300)^(1/3) for ``triaxial-dense``)."""
     from demval.case import load_case
 
     if n < 10:
         raise ValueError(f"demval bench: sizes must be >= 10 spheres, got {n}")
-    side = 0.1 * (n / 300) ** (1.0 / 3.0)
-    return load_case("triaxial-dense", [
+    name, count, box = LAW_CASES[law]
+    side = box * (n / count) ** (1.0 / 3.0)
+    return load_case(name, [
         f"sample.count={n}", f"sample.box=[{side},{side},{side}]",
         f"stages.0.stop.unbalanced={PREP_UNBALANCED}", f"stages.0.stop.max_steps={PREP_MAX_STEPS}",
     ])
 
 
-def prepare(n: int, cache_dir, progress: bool = True) -> Path:
+def engine_label(engine: str, law: str) -> str:
+    """The row name of an engine under a law: ``refdem``, ``yade`` (linear), ``refdem-hertz``, ..."""
+    return engine if law == "linear" else f"{engine}-hertz"
+
+
+def prepare(n: int, cache_dir, progress: bool = True, law: str = "linear") -> Path:
     from demval.lab import prepare_packing
 
-    return prepare_packing(bench_case(n), cache_dir, progress=progress)
+    return prepare_packing(bench_case(n, law), cache_dir, progress=progress)
 
 
 def _child_env() -> dict:
@@ -67,32 +81,35 @@ def _child_env() -> dict:
 REFDEM_VARIANTS = {"refdem": "auto", "refdem-numpy": "numpy"}
 
 
-def run_refdem(n: int, steps: int, cache_dir, work: Path, timeout_s: float, engine: str = "refdem") -> dict:
+def run_refdem(n: int, steps: int, cache_dir, work: Path, timeout_s: float, engine: str = "refdem",
+               law: str = "linear") -> dict:
     """One refdem variant (:data:`REFDEM_VARIANTS`): ``refdem`` runs the compiled contact passes
     when Numba is installed, ``refdem-numpy`` always the NumPy reference path."""
-    out = work / f"{engine}-{n}.json"
+    label = engine_label(engine, law)
+    out = work / f"{label}-{n}.json"
     env = dict(_child_env(), REFDEM_KERNELS=REFDEM_VARIANTS[engine])
-    subprocess.run([sys.executable, "-m", "bench.refdem_steps", str(n), str(steps), str(cache_dir), str(out)],
-                   check=True, env=env, timeout=timeout_s, cwd=REPO, stdin=subprocess.DEVNULL)
-    return dict(json.loads(out.read_text()), engine=engine)
+    subprocess.run([sys.executable, "-m", "bench.refdem_steps", str(n), str(steps), str(cache_dir), str(out), "20",
+                    law], check=True, env=env, timeout=timeout_s, cwd=REPO, stdin=subprocess.DEVNULL)
+    return dict(json.loads(out.read_text()), engine=label)
 
 
-def run_yade(n: int, steps: int, cache_dir, work: Path, timeout_s: float) -> dict:
+def run_yade(n: int, steps: int, cache_dir, work: Path, timeout_s: float, law: str = "linear") -> dict:
     from demval.lab import resolve_loading
     from yadebridge.bridge import job_from_resolved
     from yadebridge.job import write_job
     from yadebridge.process import find_yade
 
-    case = bench_case(n)
-    resolved = resolve_loading(case, prepare(n, cache_dir, progress=False))
-    job = write_job(job_from_resolved(resolved, work), work / f"job-{n}.json")
-    out = work / f"yade-{n}.json"
-    log = work / f"yade-{n}.log"
+    case = bench_case(n, law)
+    resolved = resolve_loading(case, prepare(n, cache_dir, progress=False, law=law))
+    label = engine_label("yade", law)
+    job = write_job(job_from_resolved(resolved, work), work / f"job-{label}-{n}.json")
+    out = work / f"{label}-{n}.json"
+    log = work / f"{label}-{n}.log"
     with open(log, "w", encoding="utf-8") as fh:
         subprocess.run([find_yade(), "-j1", "-x", "-n", str(REPO / "bench" / "yade_steps.py"), str(job),
                         str(steps), str(out)], check=True, env=_child_env(), timeout=timeout_s, cwd=work,
                        stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
-    return json.loads(out.read_text())
+    return dict(json.loads(out.read_text()), engine=label)
 
 
 def summarise(row: dict, n: int) -> dict:
@@ -123,8 +140,11 @@ def scaling_exponent(ns, ms) -> float:
 
 def run_bench(sizes=DEFAULT_SIZES, steps: int = 200, out_dir="reports/latest", *, cache_dir=None,
               engines=("refdem", "refdem-numpy", "yade"), colliders: bool = True, progress: bool = True,
-              timeout_s: float = 3600.0) -> dict:
-    """Run the benchmark and write ``<out_dir>/bench/{bench.json, bench.md, throughput.png}``."""
+              timeout_s: float = 3600.0, hertz_sizes=HERTZ_SIZES) -> dict:
+    """Run the benchmark and write ``<out_dir>/bench/{bench.json, bench.md, throughput.png}``.
+
+    ``hertz_sizes``: the sizes at which the Hertz–Mindlin law (``triaxial-hertz`` scaled) also runs,
+    on ``refdem`` and ``yade`` (rows ``refdem-hertz``, ``yade-hertz``)."""
     from bench.colliders import MAX_SEARCH_S, collider_rows
     from bench.refdem_steps import loading_simulation
 
@@ -160,7 +180,18 @@ def run_bench(sizes=DEFAULT_SIZES, steps: int = 200, out_dir="reports/latest", *
                 if row["search_s"] > MAX_SEARCH_S:
                     slow.add(row["method"])
                 collider_table.append(row)
-    result = {"sizes": list(sizes), "steps": steps, "rows": rows, "colliders": collider_table,
+    for n in hertz_sizes:
+        if progress:
+            print(f"bench: N = {n}, Hertz-Mindlin: packing", flush=True)
+        prepare(n, cache_dir, progress=progress, law="hertz_mindlin")
+        for engine in (e for e in engines if e in ("refdem", "yade")):
+            if progress:
+                print(f"bench: N = {n}, Hertz-Mindlin: {steps} steps on {engine}", flush=True)
+            raw = (run_refdem(n, steps, cache_dir, work, timeout_s, engine, law="hertz_mindlin") if engine == "refdem"
+                   else run_yade(n, steps, cache_dir, work, timeout_s, law="hertz_mindlin"))
+            rows.append(summarise(raw, n))
+    result = {"sizes": list(sizes), "hertz_sizes": list(hertz_sizes), "steps": steps, "rows": rows,
+              "colliders": collider_table, "ratios_hertz": ratios(rows, "refdem-hertz", "yade-hertz"),
               "ratios": ratios(rows), "ratios_numpy": ratios(rows, "refdem-numpy"), "scaling": {e: scaling_exponent([r["n"] for r in rows if r["engine"] == e],
                                                                       [r["ms_per_step"] for r in rows if r["engine"] == e])
                                                   for e in engines},
@@ -171,11 +202,11 @@ def run_bench(sizes=DEFAULT_SIZES, steps: int = 200, out_dir="reports/latest", *
     return result
 
 
-def ratios(rows, engine: str = "refdem") -> dict:
-    """N -> ``engine``/YADE ratio of particle-steps/s (only where both ran)."""
+def ratios(rows, engine: str = "refdem", reference: str = "yade") -> dict:
+    """N -> ``engine``/``reference`` ratio of particle-steps/s (only where both ran)."""
     by = {(r["engine"], r["n"]): r for r in rows}
-    return {str(n): by[(engine, n)]["particle_steps_per_s"] / by[("yade", n)]["particle_steps_per_s"]
-            for (e, n) in by if e == engine and ("yade", n) in by}
+    return {str(n): by[(engine, n)]["particle_steps_per_s"] / by[(reference, n)]["particle_steps_per_s"]
+            for (e, n) in by if e == engine and (reference, n) in by}
 
 
 def machine_info() -> dict:
@@ -212,6 +243,8 @@ def markdown(result: dict) -> str:
         f"N = {n}: **{v:.2f}**" for n, v in result["ratios"].items()) or "(YADE not run)"), "",
         "refdem-numpy (the NumPy reference path) / YADE: " + (", ".join(
             f"N = {n}: {v:.2f}" for n, v in result.get("ratios_numpy", {}).items()) or "(not run)"), "",
+        "Hertz–Mindlin law (`triaxial-hertz` scaled; rows `refdem-hertz`, `yade-hertz`), refdem / YADE: " + (
+            ", ".join(f"N = {n}: **{v:.2f}**" for n, v in result.get("ratios_hertz", {}).items()) or "(not run)"), "",
         "Scaling exponent b of cost ~ N^b: " + ", ".join(
             f"{e} {b:.2f}" for e, b in result["scaling"].items() if not math.isnan(b)), ""]
     if result["colliders"]:

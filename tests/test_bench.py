@@ -53,7 +53,8 @@ def test_bench_runs_from_a_relative_output_folder(tmp_path, monkeypatch):
     from bench.throughput import run_bench
 
     monkeypatch.chdir(tmp_path)
-    result = run_bench(sizes=(40,), steps=5, out_dir="rel", colliders=False, progress=False)
-    assert {r["engine"] for r in result["rows"]} == {"refdem", "refdem-numpy", "yade"}
+    result = run_bench(sizes=(40,), steps=5, out_dir="rel", colliders=False, progress=False, hertz_sizes=(40,))
+    assert {r["engine"] for r in result["rows"]} == {"refdem", "refdem-numpy", "yade", "refdem-hertz", "yade-hertz"}
+    assert set(result["ratios_hertz"]) == {"40"}
     assert all(r["contacts"] > 0 for r in result["rows"])
     assert (tmp_path / "rel" / "bench" / "bench.md").is_file() and (tmp_path / "rel" / "bench" / "throughput.png").is_file()
