@@ -122,3 +122,13 @@ def test_full_radius_on_a_wall_is_caught(ref_runner, monkeypatch):
     case, res = ref_runner("hertz-wall-restitution", ["contact.restitution=1.0"])
     errors = ah.wall_errors(case, res)
     assert errors["peak_overlap"] > 1e4 * LIMIT["peak_overlap"] and errors["duration"] > 1e4 * LIMIT["duration"]
+
+
+def test_report_judges_hertz_cases_by_their_own_closed_forms(ref_runner):
+    """validation.compare.analytic picks validation.analytic_hertz for a Hertz–Mindlin case (the linear
+    closed forms would judge a Hertz impact wrong) and its tolerance (validation.tolerances.ANALYTIC)."""
+    from validation import compare
+
+    case, res = ref_runner("hertz-wall-restitution")
+    (check,) = compare.analytic(case, {"ref": res})
+    assert check.name == "hertz wall impact (ref)" and check.passed, check
