@@ -267,13 +267,15 @@ def plot(result: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
-    for engine, style in (("refdem", "o-"), ("refdem-numpy", "^:"), ("yade", "s--")):
+    for engine, style in (("refdem", "o-"), ("refdem-numpy", "^:"), ("yade", "s--"), ("refdem-hertz", "D"),
+                          ("yade-hertz", "x")):
         rs = [r for r in result["rows"] if r["engine"] == engine]
         if not rs:
             continue
         ns = [r["n"] for r in rs]
         ax1.plot(ns, [r["particle_steps_per_s"] for r in rs], style, label=engine)
-        ax2.plot(ns, [r["ms_per_step"] for r in rs], style, label=f"{engine} (b = {result['scaling'][engine]:.2f})")
+        b = result["scaling"].get(engine, float("nan"))
+        ax2.plot(ns, [r["ms_per_step"] for r in rs], style, label=engine if math.isnan(b) else f"{engine} (b = {b:.2f})")
     for ax in (ax1, ax2):
         ax.set_xscale("log")
         ax.set_yscale("log")
