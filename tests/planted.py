@@ -157,6 +157,7 @@ HERTZ_BUGS = {
     "hertz_damping_half_power": "viscous coefficient growing as un^(1/2) instead of un^(1/4)",
     "hertz_reduced_mass_fixed": "reduced mass m1 m2/(m1 + m2) also against a fixed body",
     "hertz_wall_radius_r": "R* = R instead of R/2 for a sphere on a box",
+    "hertz_energy_linear_spring": "normal elastic energy 1/2 |Fn|^2/kn (the linear spring's) instead of 2/5 kno un^2.5",
 }
 BUGS.update(HERTZ_BUGS)
 _plant_before_hertz = plant
@@ -200,3 +201,13 @@ def plant(monkeypatch, bug: str) -> None:  # noqa: F811 - the Hertz bugs, then t
                 table.history["kso"][new] *= np.sqrt(2.0)
 
         monkeypatch.setattr(physics.HertzMindlinPhysics, "__call__", wrong)
+    elif bug == "hertz_energy_linear_spring":
+        original = refdem.laws.hertz_mindlin.elastic_energies
+
+        def wrong(table, idx):
+            _, shear = original(table, idx)
+            fn, kn = table.history["normal_force"][idx], table.history["kn"][idx]
+            loaded = kn > 0.0
+            return 0.5 * float(np.sum(np.einsum("ij,ij->i", fn, fn)[loaded] / kn[loaded])), shear
+
+        monkeypatch.setattr(refdem.laws.hertz_mindlin, "elastic_energies", wrong)

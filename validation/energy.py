@@ -57,6 +57,8 @@ def centred_balance(results, gravity) -> dict[str, np.ndarray]:
     work_g = np.sum(np.where(free[None, :, :3], mass[None, :, None] * g * disp, 0.0), axis=(1, 2))
     # dissipation booked in step k straddles t_{k-1}: centre it like the kinetic energy
     booked = np.asarray(s["friction_dissipation"] + s["damping_dissipation"])
+    if "viscous_dissipation" in s:  # contact viscosity (Hertz–Mindlin damping)
+        booked = booked + np.asarray(s["viscous_dissipation"])
     dissipated = 0.5 * (booked[:-1] + booked[1:])
     budget = kin + elastic + dissipated
     boundary = np.asarray(s["boundary_work"])

@@ -10,7 +10,7 @@ import pytest
 
 from planted import plant
 from validation import analytic_hertz as ah
-from validation.energy import balance
+from validation.energy import centred_balance
 from validation.tolerances import HERTZ_ANALYTIC as LIMIT
 
 
@@ -68,12 +68,23 @@ def test_oblique_gross_sliding_and_elastic_normal(ref_runner):
     assert rows[0]["spin"] < 0.5
 
 
+BALANCE_UNDAMPED = 1e-5  # time-centred kinetic energy + 2/5 kno un^2.5: measured 6.8e-7 at dt = t_c/1830
+BALANCE_DAMPED = 2e-3  # the viscous work is booked with the mid-step velocity (YADE's formula): measured 4.1e-4
+
+
 def test_energy_balance_with_viscous_dissipation(ref_runner):
-    for overrides in ((), ("contact.restitution=0.5",)):
-        case, res = ref_runner("hertz-head-on", list(overrides))
-        b = balance(res.series)
-        assert np.max(np.abs(b["error"])) < 1e-3, (overrides, np.max(np.abs(b["error"])))
-    assert np.asarray(res.series["viscous_dissipation"])[-1] > 0.7 * np.asarray(res.series["kinetic_energy"])[0]  # 1 - e^2 = 0.75
+    case, res = ref_runner("hertz-head-on")
+    assert np.max(np.abs(centred_balance(res, case.numerics.gravity)["error"])) <= BALANCE_UNDAMPED
+    case, res = ref_runner("hertz-head-on", ["contact.restitution=0.5"])
+    assert np.max(np.abs(centred_balance(res, case.numerics.gravity)["error"])) <= BALANCE_DAMPED
+    viscous = np.asarray(res.series["viscous_dissipation"])
+    assert viscous[-1] > 0.7 * np.asarray(res.series["kinetic_energy"])[0]  # 1 - e^2 = 0.75 of it
+
+
+def test_linear_spring_energy_breaks_the_balance(ref_runner, monkeypatch):
+    plant(monkeypatch, "hertz_energy_linear_spring")
+    case, res = ref_runner("hertz-head-on")
+    assert np.max(np.abs(centred_balance(res, case.numerics.gravity)["error"])) > 100 * BALANCE_UNDAMPED
 
 
 def test_mindlin_stiffness_of_unequal_materials():
