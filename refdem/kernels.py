@@ -130,5 +130,5 @@ def libm_pow(x: np.ndarray, exponent: float) -> np.ndarray:
     Not ``np.power``: NumPy 2.x computes it with its own SIMD routine, which differs from the C
     library's ``pow`` (what YADE's ``math::pow`` and Numba call) in the last bit for 5.3 % of
     overlaps x^1.5 and 0.1 % of x^0.5 (measured on 1e5 values in [1e-7, 1e-4]); ``math.pow`` is the
-    C library's. About 60 ns a value."""
+    C library's. About 50 ns a value (measured: 48 ns on 1e4 values, np.power 2.4 ns)."""
     return np.fromiter(map(math.pow, x.tolist(), itertools.repeat(float(exponent))), float, len(x))
