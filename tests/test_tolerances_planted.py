@@ -14,6 +14,7 @@ from demval.engines import run_engine
 from demval.resolve import resolve
 from demval.results import read_results
 from planted import plant
+from validation import analytic_hertz
 from validation.analytic import reference_for
 from validation.tolerances import ANALYTIC
 
@@ -25,12 +26,15 @@ PROBLEMS = {
     "oblique impact in the stick regime": (CASES / "oblique-box-sticking.toml", [], "ks_x1.1"),
     "sphere on an incline": ("incline-rolling", [], "inertia_half"),
     "sphere on an incline with rolling resistance": ("incline-rolling-resistance", ["run.duration=0.03"], "roll_cap_half"),
+    "hertz head-on impact": ("hertz-head-on", ["contact.restitution=0.5"], "hertz_damping_half_power"),
+    "hertz wall impact": ("hertz-wall-restitution", [], "hertz_reduced_mass_fixed"),
+    "hertz oblique impact": ("hertz-oblique", [], "hertz_friction_plus_2deg"),
 }
 
 
 def worst_error(tmp_path, name, overrides, expected_problem):
     case = load_case(name, overrides)
-    problem, errors = reference_for(case)
+    problem, errors = reference_for(case) if case.contact.model == "linear" else analytic_hertz.reference_for(case)
     assert problem == expected_problem
     res = read_results(run_engine("ref", resolve(case), tmp_path, progress=False))
     return max(errors(case, res).values())

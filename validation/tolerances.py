@@ -55,15 +55,35 @@ ANALYTIC = {
                                                                    "0.1 s (both engines; the friction arm "
                                                                    "is R - un/2, the cap's R), 1.2e-4 over "
                                                                    "0.03 s; the moment cap at R/2 is off by ~50 %"),
+    "hertz head-on impact": Tolerance(1e-3, "the fit of Thornton et al. (2013) B7 behind e_n: measured "
+                                            "|e - e_n| <= 2e-4 for e_n = 0.9 .. 0.2; undamped, d_max, t_c "
+                                            "and F_max agree to 1.5e-7 at dt = t_c/1830; damping growing "
+                                            "as un^(1/2) instead of un^(1/4) moves e by > 1e-2"),
+    "hertz wall impact": Tolerance(1e-3, "as the head-on impact (|e - e_n| <= 2e-4 measured); the "
+                                         "reduced mass with the fixed plate instead of the sphere's "
+                                         "mass moves e by > 1e-2"),
+    "hertz oblique impact": Tolerance(2e-3, "the spin of gross sliding: torque arm R - un/2 against the "
+                                            "rigid-body R, measured 8.5e-4 at 45 deg; v_t'/v_t and e_n "
+                                            "agree to 4e-9"),
+}
+
+#: finer limits of the Hertz–Mindlin analytic tests (tests/refdem/test_hertz_analytic.py), by
+#: quantity: the closed forms of the undamped impact are O(dt^2) accurate (measured <= 1.5e-7 at
+#: dt = t_c/1830), the restitution is limited by the B7 fit, the spin by the torque arm.
+HERTZ_ANALYTIC = {
+    "peak_overlap": 1e-6, "duration": 1e-6, "peak_force": 1e-6, "restitution_undamped": 1e-6,
+    "restitution_damped": 1e-3, "normal": 1e-6, "tangential": 1e-6, "spin": 2e-3,
 }
 
 #: metrics of regression baselines (``demval check``): the fast subset runs only deterministic
 #: problems (elementary cases; laboratory runs inside the shared-state window), where a run is
 #: reproducible to round-off.
-BASELINE = Tolerance(1e-6, "the subset's runs are deterministic: re-runs agree bit for bit on one "
-                           "machine and to ~1e-12 across NumPy builds (the two engines agree to "
-                           "1e-11 on them); the damping sign flipped moves the damped impact's "
-                           "rebound velocity by >1e-4 of its scale (tests/test_baseline.py)")
+BASELINE = Tolerance(1e-6, "the subset's runs are deterministic and the windows start from shipped "
+                           "packings: re-runs agree bit for bit on one machine, and with NumPy's "
+                           "AVX-512 and AVX2 kernels switched off they move by <= 6.1e-11 of a metric's "
+                           "scale (the windows; elementary cases <= 2.9e-12), one ulp on every packing "
+                           "position by < 1e-7 (tests/test_baseline.py); ks x1.1 moves q at the end "
+                           "of the triaxial window by 4.7e-4, friction +1 deg on YADE by 0.14")
 
 #: significance of one ensemble comparison (validation.ensemble.judge, a Welch test against the
 #: scatter two YADE ensembles measure). With ~10 metrics per case and 3 ensemble cases a report
@@ -85,6 +105,21 @@ ENSEMBLE_MIN_MEMBERS = 3
 #: ensemble sizes (number of packings, seeds seed, seed+1, ...) of the bundled cases; the report
 #: also runs a second YADE ensemble (seeds + 1000) as the noise floor (validation/ensemble.py).
 #: Five seeds: issue 4's minimum; the report's budget (<= 20 min on 2 cores) leaves no more.
-ENSEMBLES = {"triaxial-dense": 5, "triaxial-loose": 5, "shear-small": 5}
+ENSEMBLES = {"triaxial-dense": 5, "triaxial-loose": 5, "shear-small": 5, "triaxial-hertz": 5}
 #: the second YADE ensemble's seeds start here past the first ensemble's
 NOISE_SEED_OFFSET = 1000
+
+#: the preparation check of ``demval check``: packings prepared afresh (their seeds' random clouds,
+#: compacted on this machine) against the ensemble of packings recorded with the baselines. The
+#: preparation is chaotic (the last bit of one machine's ``exp`` gives another packing), so it is
+#: judged statistically: the mean of the m fresh packings passes when it lies inside the two-sided
+#: prediction interval mean +- t(1 - alpha/2, n - 1) sd sqrt(1/m + 1/n) of the n recorded ones. At
+#: n = 16, m = 3 that is +-2.6 sd of one packing's scatter: compacting the 120-sphere triaxial
+#: window with friction 30 deg instead of 0 moves the mean of its 3 fresh packings' porosity by
+#: +4.8 sd and their coordination by -5.2 sd (measured; tests/test_baseline.py), while a false
+#: alarm needs a 1-in-1000 draw per metric.
+PREPARATION_ALPHA = 1e-3
+#: packings recorded per window case by ``demval baseline update`` (seeds seed .. seed + n - 1)
+PREPARATION_SEEDS = 16
+#: packings ``demval check`` prepares afresh per window case (seeds seed .. seed + m - 1)
+PREPARATION_CHECK_SEEDS = 3

@@ -33,6 +33,7 @@ import numpy as np
 
 from demval.results import write_results
 from refdem.physics_cohesive import MOMENT_FIELDS
+from refdem.physics_hertz import HERTZ_FIELDS
 from refdem.scene import DOF_LETTERS, box_mass_inertia, sphere_mass_inertia
 from yadebridge.job import write_job
 from yadebridge.process import run_yade_job, yade_version
@@ -65,13 +66,16 @@ def _moment_blocks(mats, k: int) -> dict:
 #: restart-contact fields of the moment law passed to the job (the stiffnesses are recomputed)
 _MOMENT_JOB_FIELDS = ("ori1_0", "ori2_0", "moment_bending", "moment_twist", "cohesive", "normal_adhesion",
                       "shear_adhesion", "fragile", "unp")
+#: restart-contact fields of the Hertz-Mindlin law (refdem.physics_hertz.HERTZ_FIELDS)
+_HERTZ_JOB_FIELDS = tuple(HERTZ_FIELDS)
 
 
 def job_from_resolved(resolved, output_dir) -> dict:
     """The JSON job (format ``demval-yade-job/1``) of a resolved run."""
     case, st, mats = resolved.case, resolved.state, resolved.materials
+    law_key = "stiffness_ratio" if mats.contact is None else "poisson"  # the key the law reads
     materials = [
-        dict(name=name, young=float(mats.young[k]), stiffness_ratio=float(mats.stiffness_ratio[k]),
+        dict(name=name, young=float(mats.young[k]), **{law_key: float(getattr(mats, law_key)[k])},
              friction_deg=float(np.degrees(mats.friction_angle[k])), density=float(mats.density[k]),
              **_moment_blocks(mats, k))
         for k, name in enumerate(mats.names)
@@ -99,7 +103,8 @@ def job_from_resolved(resolved, output_dir) -> dict:
                 id1=int(c["id1"][k]), id2=int(c["id2"][k]), normal=np.asarray(c["normal"][k]).tolist(),
                 shear_force=np.asarray(c["shear_force"][k]).tolist(), kn=float(c["kn"][k]),
                 ks=float(c["ks"][k]), tan_phi=float(c["tan_phi"][k]),
-                **{key: np.asarray(c[key][k], float).tolist() for key in _MOMENT_JOB_FIELDS if key in c},
+                **{key: np.asarray(c[key][k], float).tolist() for key in _MOMENT_JOB_FIELDS + _HERTZ_JOB_FIELDS
+                   if key in c},
             ))
     num, run, mon = case.numerics, case.run, case.monitors
     record_bodies = run.record_bodies
@@ -134,6 +139,8 @@ def job_from_resolved(resolved, output_dir) -> dict:
             },
         },
         "output_dir": str(Path(output_dir).resolve()),
+        # the contact law when it is not the linear one, with the case's damping keys as given
+        **({"contact": {"model": case.contact.model, **dict(mats.contact.given)}} if mats.contact is not None else {}),
         **({"lab": resolved.extra["lab"]} if "lab" in resolved.extra else {}),
     }
 
@@ -148,12 +155,15 @@ def _series(records: dict, form: str | None = None) -> dict[str, np.ndarray]:
         "kinetic_energy": get("kinetic_energy"),
         "elastic_energy_normal": get("elastic_energy_normal"),
         "elastic_energy_shear": get("elastic_energy_shear"),
-        "friction_dissipation": get("yade_energy_plastDissip") + get("yade_energy_shearDissip"),
+        "friction_dissipation": (get("yade_energy_plastDissip") + get("yade_energy_shearDissip")
+                                 + get("yade_energy_mindlinFrictionDissip")),
         "damping_dissipation": get("yade_energy_nonviscDamp"),
         "gravity_work": -get("yade_energy_gravWork"),
         "boundary_work": np.full(n, np.nan),
         "n_contacts": np.asarray(records.get("n_contacts", np.zeros(n)), np.int64),
     }
+    if "yade_energy_mindlinViscousDissip" in records:  # the Hertz-Mindlin law ran (contact viscosity)
+        out["viscous_dissipation"] = get("yade_energy_mindlinViscousDissip")
     if "elastic_energy_rolling" in records:  # the moment law ran
         out["rolling_dissipation"] = (get("yade_energy_bendingDissip") + get("yade_energy_twistDissip")
                                       if form == "incremental" else np.full(n, np.nan))
@@ -185,6 +195,9 @@ def final_from_yade(final_state: dict, resolved) -> dict:
         c[key] = np.array([ct[src] for ct in contacts], float).reshape(-1, 3)
     for key, src in (("kn", "kn"), ("ks", "ks"), ("tan_phi", "tan_phi"), ("un", "penetration_depth")):
         c[key] = np.array([ct[src] for ct in contacts], float)
+    if contacts and "kno" in contacts[0]:  # the Hertz-Mindlin law ran: its history, for restarts
+        for key, shape in HERTZ_FIELDS.items():
+            c[key] = np.array([ct[key] for ct in contacts], float).reshape((-1, *shape))
     if contacts and "ori1_0" in contacts[0]:  # the moment law ran: its history, for restarts
         for key, shape in MOMENT_FIELDS.items():
             c[key] = np.array([ct[key] for ct in contacts], float).reshape((-1, *shape))
