@@ -29,7 +29,8 @@ def present(tool: str) -> bool:
 
 
 def opted_out(tool: str) -> bool:
-    return os.environ.get(TOOLS[tool][0], "").strip() not in ("", "0")
+    """``DEMVAL_NO_YADE=1`` / ``DEMVAL_NO_BROWSER=1`` exactly (as ``demval check`` reads it)."""
+    return os.environ.get(TOOLS[tool][0]) == "1"
 
 
 def problems() -> list[str]:
