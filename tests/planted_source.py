@@ -23,6 +23,11 @@ SOURCE_BUGS = {
                          [("h_ks[p] = 2.0 * ksa * ksb / (ksa + ksb)",
                            "h_ks[p] = 1.1 * (2.0 * ksa * ksb / (ksa + ksb))", 1)],
                          "shear stiffness of new contacts 10 % too large, in the compiled pass only"),
+    "compiled_shear_rotation_flipped": ("refdem/compiled/sphere_contacts.py",
+                                        [("o0, o1, o2 = m1 * n2 - m2 * n1, m2 * n0 - m0 * n2, m0 * n1 - m1 * n0",
+                                          "o0, o1, o2 = m2 * n1 - m1 * n2, m0 * n2 - m2 * n0, m1 * n0 - m0 * n1", 1)],
+                                        "the old shear force turned the wrong way onto the new contact plane, "
+                                        "in the compiled pass only"),
     "yade_friction_plus_1deg": ("yadebridge/runner_script.py",
                                 [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 1),
                                  ('math.radians(stage["friction_deg"])', 'math.radians(stage["friction_deg"] + 1.0)', 2)],
