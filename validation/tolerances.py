@@ -82,7 +82,7 @@ BASELINE = Tolerance(1e-6, "the subset's runs are deterministic and the windows 
                            "packings: re-runs agree bit for bit on one machine, and with NumPy's "
                            "AVX-512 and AVX2 kernels switched off they move by <= 6.1e-11 of a metric's "
                            "scale (the windows; elementary cases <= 2.9e-12), one ulp on every packing "
-                           "position by < 1e-7 (tests/test_baseline.py); ks x1.1 moves q at the end "
+                           "position by <= 2.9e-10 (tests/test_baseline.py); ks x1.1 moves q at the end "
                            "of the triaxial window by 4.7e-4, friction +1 deg on YADE by 0.14")
 
 #: significance of one ensemble comparison (validation.ensemble.judge, a Welch test against the
