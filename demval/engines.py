@@ -18,16 +18,22 @@ def result_path(out_dir, case_name: str, engine: str) -> Path:
 
 
 def run_engine(engine: str, resolved, out_dir, *, progress: bool = True, threads: int = 1) -> Path:
-    path = result_path(out_dir, resolved.case.name, engine)
-    if engine == "ref":
-        from refdem.run import run_resolved
+    """Run one engine; returns the results file written (a run that did not complete beside a
+    complete file: :func:`demval.results.attempt_path`). Holds the folder's lock
+    (:func:`demval.lock.output_lock`; :class:`demval.lock.OutputBusy` when another process has it)."""
+    from demval.lock import output_lock
 
-        return run_resolved(resolved, path, progress=progress)
-    if engine == "yade":
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r} (allowed: {', '.join(ENGINES)}, both)")
+    path = result_path(out_dir, resolved.case.name, engine)
+    with output_lock(path.parent):
+        if engine == "ref":
+            from refdem.run import run_resolved
+
+            return run_resolved(resolved, path, progress=progress)
         from yadebridge import run_resolved as run_yade
 
         return run_yade(resolved, path, progress=progress, threads=threads)
-    raise ValueError(f"unknown engine {engine!r} (allowed: {', '.join(ENGINES)}, both)")
 
 
 def resolve_case(case, out_dir, *, restart=None, progress=True):

@@ -14,6 +14,7 @@ at z = +-depth/2 with depth = 1 m, so that stresses are forces per unit length.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -271,19 +272,38 @@ def packing_key(case) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
+def packing_cache_key(case) -> dict:
+    """What a packing file is reused for: the packing's key (:func:`packing_key`) and the engines'
+    source (:func:`validation.runner.code_fingerprint`)."""
+    from validation.runner import code_fingerprint
+
+    return {"packing": packing_key(case), "engine": "prepare", "code": code_fingerprint()}
+
+
+def _holding_the_folder(prepare):
+    """``prepare(case, out_dir, ...)`` holding ``out_dir/<case>`` (:func:`demval.lock.output_lock`,
+    waiting): a concurrent preparation of the same packing is waited for, then reused."""
+    @functools.wraps(prepare)
+    def locked(case, out_dir, **kw):
+        from demval.lock import output_lock
+
+        with output_lock(Path(out_dir) / case.name, wait=True):
+            return prepare(case, out_dir, **kw)
+    return locked
+
+
+@_holding_the_folder
 def prepare_packing(case, out_dir, *, progress: bool = True) -> Path:
-    """Run the preparation stages once on refdem (or reuse the packing made with the same key)."""
+    """Run the preparation stages once on refdem (or reuse the packing made with the same key,
+    when it is whole and made by the same engines' source: :func:`validation.runner.reusable`)."""
     from demval.results import read_results
     from refdem.run import run_resolved
+    from validation.runner import remember, reusable
 
     # the file name carries the key: a packing is reused only for the very same preparation
     path = Path(out_dir) / case.name / f"packing-{packing_key(case)[:16]}.h5"
-    if path.exists():
-        try:
-            if read_results(path).status == "ok":
-                return path
-        except OSError:
-            pass
+    if reusable(path, packing_cache_key(case), ("ok",)):
+        return path
     prep, _ = split_stages(case)
     state = initial_state(case)
     if not prep:
@@ -292,6 +312,7 @@ def prepare_packing(case, out_dir, *, progress: bool = True) -> Path:
     res = read_results(path)
     if res.status != "ok":
         raise SampleError(f"{case.name}: preparing the packing ended {res.status}: {res.attrs['message']}")
+    remember(path, packing_cache_key(case))
     return path
 
 

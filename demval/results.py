@@ -9,7 +9,10 @@
                      orientation, ...) and contacts/<field> (id1, id2, normal, shear_force, ...)
 
 Files are written to a temporary name in the same directory and renamed when complete, so an
-interrupted run never leaves a file that looks finished.
+interrupted run never leaves a file that looks finished; a run that ends ``failed`` or ``timeout``
+never replaces a complete (``ok`` / ``unstable``) file: it lands beside it as
+``<stem>.<status>.h5`` (:func:`attempt_path`). :func:`read_results` checks the layout of
+docs/results.md and raises :class:`ResultsError` (the path and what is wrong) for anything else.
 """
 from __future__ import annotations
 
@@ -24,6 +27,21 @@ import pandas as pd
 
 FORMAT = "demval-results/1"
 STATUSES = ("ok", "unstable", "timeout", "failed")
+#: endings that are whole results: the run went to its end or a monitor stopped it (a rerun
+#: reproduces both); ``timeout`` and ``failed`` are runs cut short
+COMPLETE_STATUSES = ("ok", "unstable")
+#: the series every results file has (docs/results.md, "series/")
+REQUIRED_SERIES = ("time", "step", "dt", "kinetic_energy", "n_contacts")
+#: final/bodies arrays and their trailing shapes (docs/results.md, "final/")
+FINAL_BODY_SHAPES = {"pos": (3,), "radius": (), "half_size": (3,), "vel": (3,), "angvel": (3,),
+                     "orientation": (4,), "material": (), "blocked": (6,), "mass": (), "inertia": (3,)}
+#: bodies/ arrays (records x bodies x k)
+BODY_SERIES_WIDTH = {"pos": 3, "vel": 3, "angvel": 3, "force": 3, "torque": 3, "orientation": 4}
+
+
+class ResultsError(ValueError):
+    """A file that is not a readable results file of docs/results.md (the message names the path
+    and what is wrong)."""
 REQUIRED_ATTRS = ("engine", "engine_version", "case_name", "case_sha256", "seed", "dt", "steps", "wall_time_s", "status", "message")
 
 
@@ -66,10 +84,42 @@ def _read_group(group: h5py.Group) -> dict:
     return out
 
 
-def write_results(path, attrs: dict, series: dict, bodies: dict | None = None, final: dict | None = None) -> Path:
-    """Write a results file atomically; returns its path.
+def _umask_mode() -> int:
+    """The mode the user's umask gives a new file (mkstemp's files are 0600)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
 
-    ``series`` values must be 1-D of equal length; ``status`` must be one of ``STATUSES``.
+
+def private_temp(path: Path, suffix: str = ".part") -> Path:
+    """An empty temporary file beside ``path`` (hidden name), with the umask's mode."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.fchmod(fd, _umask_mode())
+    os.close(fd)
+    return Path(tmp)
+
+
+def attempt_path(path, status: str) -> Path:
+    """Where a run that ended ``status`` goes when a complete file already holds ``path``:
+    ``ref.h5`` -> ``ref.failed.h5`` beside it."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.{status}{path.suffix}")
+
+
+def is_complete(path) -> bool:
+    """True when ``path`` is a readable results file whose status is one of COMPLETE_STATUSES."""
+    try:
+        return read_results(path).status in COMPLETE_STATUSES
+    except (ResultsError, FileNotFoundError):
+        return False
+
+
+def write_results(path, attrs: dict, series: dict, bodies: dict | None = None, final: dict | None = None) -> Path:
+    """Write a results file atomically; returns the path written.
+
+    ``series`` values must be 1-D of equal length; ``status`` must be one of ``STATUSES``. A run
+    that did not complete (``failed``, ``timeout``) never replaces a complete file at ``path``: it
+    is written to :func:`attempt_path` instead, and that path is returned.
     """
     path = Path(path)
     missing = [k for k in REQUIRED_ATTRS if k not in attrs]
@@ -81,8 +131,9 @@ def write_results(path, attrs: dict, series: dict, bodies: dict | None = None, f
     if len(set(lengths.values())) > 1:
         raise ValueError(f"series of unequal length: {lengths}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    os.close(fd)
+    if attrs["status"] not in COMPLETE_STATUSES and is_complete(path):
+        path = attempt_path(path, attrs["status"])
+    tmp = private_temp(path)
     try:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"] = FORMAT
@@ -99,12 +150,83 @@ def write_results(path, attrs: dict, series: dict, bodies: dict | None = None, f
     return path
 
 
+def _fail(path, what: str):
+    raise ResultsError(f"{path}: {what} (layout: docs/results.md)")
+
+
+def _check_layout(path: Path, res: Results) -> None:
+    """The checks of docs/results.md a reader relies on; raises :class:`ResultsError`."""
+    a = res.attrs
+    if a.get("format") != FORMAT:
+        _fail(path, f"attribute format is {a.get('format')!r}, not {FORMAT!r}: not a demval results file")
+    missing = [k for k in REQUIRED_ATTRS if k not in a]
+    if missing:
+        _fail(path, f"root attributes missing: {', '.join(missing)}")
+    if a["status"] not in STATUSES:
+        _fail(path, f"status {a['status']!r} is not one of {', '.join(STATUSES)}")
+    lost = [k for k in REQUIRED_SERIES if k not in res.series]
+    if lost:
+        _fail(path, f"series/ lacks {', '.join(lost)}")
+    n_rec = len(res.series)
+    for name, width in BODY_SERIES_WIDTH.items():
+        arr = res.bodies.get(name)
+        if arr is not None and (np.ndim(arr) != 3 or np.shape(arr)[0] != n_rec or np.shape(arr)[2] != width):
+            _fail(path, f"bodies/{name} has shape {np.shape(arr)}, expected ({n_rec}, bodies, {width})")
+    if a["status"] in COMPLETE_STATUSES and "bodies" not in res.final:
+        _fail(path, f"a run that ended {a['status']!r} without final/bodies: the file is incomplete")
+    fb = res.final.get("bodies")
+    if fb is None:
+        return
+    if not isinstance(fb, dict):
+        _fail(path, "final/bodies is not a group")
+    lost = [k for k in ("pos", "radius", "half_size", "vel", "angvel", "orientation", "material", "blocked") if k not in fb]
+    if lost:
+        _fail(path, f"final/bodies lacks {', '.join(lost)}")
+    n = len(np.atleast_1d(fb["pos"]))
+    for name, tail in FINAL_BODY_SHAPES.items():
+        if name in fb and np.shape(fb[name]) != (n, *tail):
+            _fail(path, f"final/bodies/{name} has shape {np.shape(fb[name])}, expected {(n, *tail)}")
+    material = np.asarray(fb["material"])
+    if material.dtype.kind not in "iu" or (n and material.min() < 0):
+        _fail(path, "final/bodies/material must hold material indices (integers >= 0)")
+    c = res.final.get("contacts") or {}
+    if len(c.get("id1", ())):
+        for name in ("id1", "id2"):
+            ids = np.asarray(c.get(name, ()))
+            if ids.dtype.kind not in "iu" or ids.shape != np.shape(c["id1"]) or ids.min() < 0 or ids.max() >= n:
+                _fail(path, f"final/contacts/{name} must hold body ids in [0, {n})")
+
+
 def read_results(path) -> Results:
-    """Read a results file written by either engine."""
+    """Read and check a results file written by either engine.
+
+    Raises :class:`ResultsError` (path and what is wrong) for a directory, a file that is not HDF5
+    (empty, truncated, text), a foreign HDF5 file, or one whose layout breaks docs/results.md;
+    ``FileNotFoundError`` when there is no file.
+    """
     path = Path(path)
-    with h5py.File(path, "r") as f:
-        attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
-        series = pd.DataFrame(_read_group(f["series"]))
-        bodies = _read_group(f["bodies"]) if "bodies" in f else {}
-        final = _read_group(f["final"]) if "final" in f else {}
-    return Results(attrs=attrs, series=series, bodies=bodies, final=final, path=path)
+    if path.is_dir():
+        _fail(path, "is a directory, not a results file")
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such results file")
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
+            if attrs.get("format") != FORMAT:
+                _fail(path, f"attribute format is {attrs.get('format')!r}, not {FORMAT!r}: not a demval results file")
+            if not isinstance(f.get("series"), h5py.Group):
+                _fail(path, "no series/ group")
+            raw = _read_group(f["series"])
+            bad = {k: np.shape(v) for k, v in raw.items() if np.ndim(v) != 1}
+            if bad or len({len(v) for v in raw.values()}) > 1:
+                _fail(path, f"series/ must be 1-D of one length, got shapes {({k: np.shape(v) for k, v in raw.items()})}")
+            series = pd.DataFrame(raw)
+            bodies = _read_group(f["bodies"]) if isinstance(f.get("bodies"), h5py.Group) else {}
+            final = _read_group(f["final"]) if isinstance(f.get("final"), h5py.Group) else {}
+    except ResultsError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, AttributeError) as exc:
+        _fail(path, f"cannot be read as HDF5 ({type(exc).__name__}: {exc}); empty, truncated or not a results file")
+    res = Results(attrs=attrs, series=series, bodies=bodies, final=final, path=path)
+    _check_layout(path, res)
+    return res

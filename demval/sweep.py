@@ -336,13 +336,11 @@ FINAL_STATUSES = ("ok", "unstable")
 
 def finished_status(path: Path) -> str | None:
     """The status of the results file at ``path``; None when there is none or it cannot be read."""
-    from demval.results import read_results
+    from demval.results import ResultsError, read_results
 
-    if not Path(path).exists():
-        return None
     try:
         return read_results(path).status
-    except (OSError, KeyError, ValueError):
+    except (FileNotFoundError, ResultsError):
         return None
 
 
@@ -381,20 +379,29 @@ def resolved_run(run: SweepRun, packing: str | None = None):
 
 
 def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -> dict:
-    """Run one engine on one grid point (skipped when its results file exists with a status of
-    :data:`FINAL_STATUSES`, else run again and the file replaced); the summary row."""
+    """Run one engine on one grid point; the summary row. Skipped when its results file is
+    reusable (:func:`validation.runner.reusable`: made from this very case content, engine and
+    engines' source, readable, its status one of :data:`FINAL_STATUSES`), else run again (a run
+    that does not complete never replaces a complete file). A concurrent sweep on the same folder
+    is waited for, and what it finished is reused."""
     from demval.engines import run_engine
+    from demval.lock import output_lock
     from demval.results import read_results
+    from validation.runner import cache_key, remember, reusable
 
     out = Path(out)
     directory = run.directory(out)
     directory.mkdir(parents=True, exist_ok=True)
     (directory / "point.json").write_text(json.dumps({"case": run.case, "point": run.point, "overrides": list(run.overrides),
                                                       "loading_only": list(run.loading_only)}, indent=1))
+    case = load_case(run.case, list(run.overrides))
     path = result_file(run, out, engine)
-    reused = finished_status(path) in FINAL_STATUSES
-    if not reused:
-        path = run_engine(engine, resolved_run(run, packing), directory, progress=False)
+    key = cache_key(case, engine)
+    with output_lock(path.parent, wait=True):
+        reused = reusable(path, key, FINAL_STATUSES)
+        if not reused:
+            path = run_engine(engine, resolved_run(run, packing), directory, progress=False)
+            remember(path, key)
     res = read_results(path)
     return dict(key=run.key(), engine=engine, **{f"axis:{k}": v for k, v in run.point.items()},
                 status=res.status, message=str(res.attrs.get("message", "")), steps=int(res.attrs["steps"]),

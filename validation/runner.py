@@ -81,21 +81,47 @@ def code_fingerprint() -> str:
 
 
 def cache_key(case, engine: str) -> dict:
+    """What a cached results file must have been made from: the resolved case's content hash, the
+    engine and the engines' source (:func:`code_fingerprint`)."""
     return {"case_sha256": case.sha256(), "engine": engine, "code": code_fingerprint()}
 
 
-def _cached(path: Path, key: dict) -> bool:
-    keyfile = path.with_name(path.name + ".key")
+def key_path(path: Path) -> Path:
+    return Path(path).with_name(Path(path).name + ".key")
+
+
+def reusable(path: Path, key: dict, statuses=None) -> bool:
+    """May the results file at ``path`` be served instead of a run? Only when its key file equals
+    ``key`` and the file itself is whole: readable (:func:`demval.results.read_results` checks the
+    layout), its ``case_sha256`` that of the key (when the key has one) and its status one of
+    ``statuses`` (default :data:`demval.results.COMPLETE_STATUSES`: ``ok``, ``unstable``).
+    Anything else is absent."""
+    from demval.results import COMPLETE_STATUSES, ResultsError, read_results
+
     try:
-        return path.exists() and json.loads(keyfile.read_text()) == key
-    except (OSError, ValueError):
+        if json.loads(key_path(path).read_text()) != key:
+            return False
+        res = read_results(path)
+    except (OSError, ValueError, ResultsError):
         return False
+    same_case = "case_sha256" not in key or res.attrs.get("case_sha256") == key["case_sha256"]
+    return same_case and res.status in (statuses or COMPLETE_STATUSES)
+
+
+def remember(path: Path, key: dict) -> None:
+    """Write the key file of a results file just made (atomically: a stale key never survives)."""
+    from demval.results import private_temp
+
+    tmp = private_temp(key_path(path), ".tmp")
+    tmp.write_text(json.dumps(key))
+    os.replace(tmp, key_path(path))
 
 
 def execute(task: Task, fresh: bool = False) -> Outcome:
     """Run one task in this process (worker entry point); failures are returned, not raised."""
     from demval.engines import resolve_case, result_path, run_engine
     from demval.lab import is_lab, prepare_packing
+    from demval.lock import output_lock
 
     t0, c0 = time.perf_counter(), _cpu()
 
@@ -110,11 +136,12 @@ def execute(task: Task, fresh: bool = False) -> Outcome:
             return spent()
         path = result_path(task.out_dir, case.name, task.engine)
         key = cache_key(case, task.engine)
-        if not fresh and _cached(path, key):
-            return Outcome(path=path, cached=True)
-        resolved = resolve_case(case, task.out_dir, progress=False)
-        path = run_engine(task.engine, resolved, task.out_dir, progress=False)
-        path.with_name(path.name + ".key").write_text(json.dumps(key))
+        with output_lock(path.parent, wait=True):  # a concurrent report on this folder: wait, then reuse
+            if not fresh and reusable(path, key):
+                return Outcome(path=path, cached=True)
+            resolved = resolve_case(case, task.out_dir, progress=False)
+            path = run_engine(task.engine, resolved, task.out_dir, progress=False)
+            remember(path, key)
         return spent(path=path)
     except Exception as exc:  # an engine's crash is recorded in its file; this is anything else
         return spent(error=f"{type(exc).__name__}: {exc}")

@@ -36,7 +36,7 @@ from .runner_script import (BODY_KEYS, EXIT_BAD_JOB, FINAL_STATE_FILE, FINAL_STA
                             JOB_FORMAT, LAB_DIAGNOSTIC_KEYS, LAB_KINDS, LAB_SERIES_KEYS,
                             LAB_WALLS, PROGRESS_TAG, RECORDS_FILE, SERIES_KEYS, STOP_REASONS,
                             SUMMARY_FILE, SUMMARY_FORMAT, YADE_ENERGY_PREFIX, JobError,
-                            validate_job)
+                            umask_mode, validate_job)
 
 __all__ = [
     "JOB_FORMAT", "SUMMARY_FORMAT", "FINAL_STATE_FORMAT", "RECORDS_FILE", "FINAL_STATE_FILE",
@@ -57,6 +57,7 @@ def write_job(job: dict, path) -> Path:
     validate_job(job, source=str(path))
     text = json.dumps(job, indent=1, allow_nan=False)
     fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
+    os.fchmod(fd, umask_mode())
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)

@@ -1421,10 +1421,19 @@ class ShearDriver:
 # --------------------------------------------------------------------------------------------
 # Atomic output
 # --------------------------------------------------------------------------------------------
+def umask_mode():
+    """The mode the user's umask gives a new file (mkstemp's own is 0600)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def _atomic_write(path, write):
-    """Write via ``write(fileobj)`` to a temporary file next to ``path``, then os.replace it."""
+    """Write via ``write(fileobj)`` to a temporary file next to ``path``, then os.replace it
+    (with the umask's mode, like any other file the user creates)."""
     d = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=d)
+    os.fchmod(fd, umask_mode())
     try:
         with os.fdopen(fd, "wb") as fh:
             write(fh)
