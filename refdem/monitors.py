@@ -3,7 +3,9 @@
 Checked every ``check_every`` steps, at step 1 and at every record by both engines with the same rules
 (the YADE runner's ``Monitor`` applies them to YADE's state):
 
-1. non-finite positions, velocities or forces (names the body and the quantity);
+1. non-finite positions, velocities or forces (names the body and the quantity), and a non-finite
+   energy (kinetic, elastic, or an accumulated work or dissipation: names the series), which an
+   energy ratio cannot catch (inf > 1000 x inf is false);
 2. an overlap larger than ``max_overlap_fraction`` of the smaller radius (names the contact);
 3. kinetic energy above ``energy_growth_factor`` times the reference energy (initial kinetic +
    elastic energy plus the magnitude of the work put in by gravity and by moving boundaries);
@@ -36,21 +38,33 @@ def box_half_extents(half_size: np.ndarray, ori: np.ndarray) -> np.ndarray:
     return np.einsum("bij,bj->bi", np.abs(quaternion.to_matrix(ori)), half_size)
 
 
-def box_bounds(pos: np.ndarray, half_size: np.ndarray, ori: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Axis-aligned bounds (lo (3,), hi (3,)) of boxes: centres pos (B,3), half sizes (B,3), ori (B,4)."""
-    ext = box_half_extents(half_size, ori)
-    return (pos - ext).min(axis=0), (pos + ext).max(axis=0)
+def closes_every_side(box_lo: np.ndarray, box_hi: np.ndarray, centres: np.ndarray) -> bool:
+    """Do boxes (bounds (B,3), (B,3)) close the points ``centres`` (S,3) in on all six sides?
+
+    Side -a (+a) of axis a is closed when one box lies wholly at or below the lowest (at or above
+    the highest) centre along a and spans the centres' range along the two other axes: the six
+    walls of a laboratory test, the shear box. A floor with one side wall (an open corner), a
+    channel or an incline leave sides open: bodies may leave them.
+    """
+    c_lo, c_hi = centres.min(axis=0), centres.max(axis=0)
+    for a in range(3):
+        others = [k for k in range(3) if k != a]
+        spans = np.all((box_lo[:, others] <= c_lo[others]) & (box_hi[:, others] >= c_hi[others]), axis=1)
+        if not (spans & (box_hi[:, a] <= c_lo[a])).any() or not (spans & (box_lo[:, a] >= c_hi[a])).any():
+            return False
+    return True
 
 
 class EscapeDomain:
     """Where the spheres must stay: the rule of monitor 4, fixed at the start of a run.
 
-    Only *contained* scenes have walls to leave: two boxes or more whose bounding box holds every
-    initial sphere centre (the six walls of a laboratory test, a channel). A sphere escapes when
+    Only *closed* scenes have walls to leave: boxes that close the initial sphere centres in on
+    every side (:func:`closes_every_side`: the six walls of a laboratory test, the shear box). A sphere escapes when
     its centre lies more than ``CONTAINED_MARGIN_DIAMETERS`` x the largest sphere diameter outside
     the *current* bounding box of the boxes (walls move). In open scenes (no walls, a floor, an
-    incline) a body may fly anywhere: a sphere rolling off an incline or two spheres flying apart
-    are physics, and a blow-up there is caught by the other monitors.
+    incline, a floor with a side wall) a body may fly anywhere: a sphere rolling off an incline,
+    bouncing out of a corner or two spheres flying apart are physics, and a blow-up there is
+    caught by the other monitors.
     """
 
     def __init__(self, pos, radius, half_size, ori, is_sphere):
@@ -61,8 +75,8 @@ class EscapeDomain:
         self._ori = self._ext = None
         self.contained = False
         if len(self.box_ids) >= 2 and s.any():
-            blo, bhi = box_bounds(pos[boxes], half_size[boxes], ori[boxes])
-            self.contained = bool(np.all((pos[s] >= blo) & (pos[s] <= bhi)))
+            ext = box_half_extents(half_size[boxes], ori[boxes])
+            self.contained = closes_every_side(pos[boxes] - ext, pos[boxes] + ext, pos[s])
 
     def bounds(self, pos, half_size, ori) -> tuple[np.ndarray, np.ndarray]:
         """The current (lo, hi) a sphere centre must stay within (contained scenes only)."""
@@ -135,8 +149,15 @@ class StabilityMonitor:
                 f"the walls' bounding box grown by {self.domain.margin:.4g} m (lo {lo.tolist()}, hi {hi.tolist()})"
             )
 
+    def _check_finite_energies(self, scene, kinetic: float, elastic: float) -> None:
+        values = {"kinetic_energy": kinetic, "elastic_energy": elastic, **scene.energy}
+        for name, value in values.items():
+            if not np.all(np.isfinite(value)):
+                raise Instability(f"step {scene.step}: non-finite {name} {value}")
+
     def check(self, scene, kinetic: float, elastic: float) -> None:
         self._check_finite(scene)
+        self._check_finite_energies(scene, kinetic, elastic)
         self._check_overlaps(scene)
         self._check_escape(scene)
         ref = self.reference_energy(scene, kinetic, elastic)

@@ -820,8 +820,8 @@ def worst_overlap(un, r1, r2):
 CONTAINED_MARGIN_DIAMETERS = 1.0
 
 
-def box_bounds(pos, half_size, ori):
-    """(lo, hi) (3,) axis-aligned bounds of boxes: pos, half_size (B, 3), ori (B, 4) w, x, y, z.
+def box_extents(pos, half_size, ori):
+    """(lo, hi) (B, 3) axis-aligned bounds of each box: pos, half_size (B, 3), ori (B, 4) w, x, y, z.
 
     The half extent along global axis i is sum_j |R_ij| h_j (column j of R = R e_j).
     """
@@ -830,14 +830,35 @@ def box_bounds(pos, half_size, ori):
         e = np.zeros_like(pos)
         e[:, j] = half_size[:, j]
         ext += np.abs(quat_rotate(ori, e))
-    return (pos - ext).min(axis=0), (pos + ext).max(axis=0)
+    return pos - ext, pos + ext
+
+
+def box_bounds(pos, half_size, ori):
+    """(lo, hi) (3,) axis-aligned bounds of all the boxes together (see :func:`box_extents`)."""
+    lo, hi = box_extents(pos, half_size, ori)
+    return lo.min(axis=0), hi.max(axis=0)
+
+
+def closes_every_side(box_lo, box_hi, centres):
+    """Do boxes (bounds (B, 3), (B, 3)) close the points ``centres`` (S, 3) in on all six sides?
+    (refdem.monitors.closes_every_side: side +-a is closed by a box wholly beyond the extreme
+    centre along a that spans the centres' range along the two other axes.)"""
+    c_lo, c_hi = centres.min(axis=0), centres.max(axis=0)
+    for a in range(3):
+        others = [k for k in range(3) if k != a]
+        spans = np.all((box_lo[:, others] <= c_lo[others]) & (box_hi[:, others] >= c_hi[others]),
+                       axis=1)
+        if not (spans & (box_hi[:, a] <= c_lo[a])).any() or \
+                not (spans & (box_lo[:, a] >= c_hi[a])).any():
+            return False
+    return True
 
 
 class EscapeDomain:
     """Where the spheres must stay (the rule of refdem.monitors.EscapeDomain, from the job's bodies).
 
-    Only contained scenes (two boxes or more whose bounding box holds every initial sphere centre)
-    are checked: a sphere escapes more than CONTAINED_MARGIN_DIAMETERS largest diameters outside
+    Only closed scenes (boxes closing the initial sphere centres in on every side:
+    :func:`closes_every_side`) are checked: a sphere escapes more than CONTAINED_MARGIN_DIAMETERS largest diameters outside
     the *current* box bounds. In open scenes bodies may fly anywhere.
     """
 
@@ -853,8 +874,8 @@ class EscapeDomain:
         self.margin = CONTAINED_MARGIN_DIAMETERS * 2.0 * float(r[s].max()) if s.any() else 0.0
         self.contained = False
         if len(self.box_ids) >= 2 and s.any():
-            blo, bhi = box_bounds(pos[boxes], self.half_size[boxes], ori[boxes])
-            self.contained = bool(np.all((pos[s] >= blo) & (pos[s] <= bhi)))
+            blo, bhi = box_extents(pos[boxes], self.half_size[boxes], ori[boxes])
+            self.contained = bool(closes_every_side(blo, bhi, pos[s]))
 
     def check(self, step, pos, ori):
         """None, or the message naming the sphere farthest outside and by how much."""
@@ -1560,6 +1581,10 @@ class Monitor:
             b, name = bad
             return ("step %d: body %d has a non-finite %s %s"
                     % (step, b, name, list(bodies[name][b])))
+        for name, value in (("kinetic_energy", e_kin), ("elastic_energy", e_el),
+                            ("gravity_work", grav_work)):
+            if not math.isfinite(value):   # inf > factor x inf is false: the ratio cannot see it
+                return "step %d: non-finite %s %r" % (step, name, value)
         k, frac = worst_overlap(contacts["un"], contacts["r1"], contacts["r2"])
         if k is not None and frac > self.max_overlap:
             return ("step %d: contact %d-%d overlaps by %.6g of the smaller radius "

@@ -143,18 +143,25 @@ def test_kinetic_energy_runaway(tmp_path, monkeypatch):
     assert res.attrs["steps"] < 2000
 
 
+def closed_box_walls(x=0.051, t=0.001, far=0.1):
+    """Six thin fixed walls closing the origin in: x walls at +-x, y and z walls at +-(far + t)
+    no wider than the x walls' reach (the walls' bounding box is +-(x + t) along x)."""
+    return [box((x, 0.0, 0.0), (t, far, far)), box((-x, 0.0, 0.0), (t, far, far)),
+            box((0.0, far + t, 0.0), (x + t, t, far)), box((0.0, -far - t, 0.0), (x + t, t, far)),
+            box((0.0, 0.0, far + t), (x + t, far, t)), box((0.0, 0.0, -far - t), (x + t, far, t))]
+
+
 def walled_tunnel(v=1000.0, check_every=100):
-    """A sphere between two thin walls (x = +-0.05) moving 0.02 m per step: it jumps over the wall
-    at x = 0.05 without ever touching it (centres 0.04, 0.06 are clear of [0.045, 0.057])."""
+    """A sphere in a closed box of thin walls moving 0.02 m per step: it jumps over the wall at
+    x = 0.051 without ever touching it (centres 0.04, 0.06 are clear of [0.045, 0.057])."""
     m = {"m": material(young=1e9)}
-    bodies = [sphere((0.0, 0.0, 0.0), 0.005, velocity=(v, 0.0, 0.0)),
-              box((0.051, 0.0, 0.0), (0.001, 0.1, 0.1)), box((-0.051, 0.0, 0.0), (0.001, 0.1, 0.1))]
+    bodies = [sphere((0.0, 0.0, 0.0), 0.005, velocity=(v, 0.0, 0.0)), *closed_box_walls()]
     return case_dict(bodies, materials=m, numerics=dict(dt=2e-5), run=dict(steps=50, record_every=10),
                      monitors=dict(check_every=check_every))
 
 
 def test_sphere_leaving_the_walls(tmp_path):
-    """Contained scene: escaping the walls' box by more than a diameter (x > 0.062) is caught at
+    """Closed scene (walls on all six sides): escaping the walls' box by more than a diameter (x > 0.062) is caught at
     the first step past it (step 4, x = 0.08) by the sentinel."""
     _, res = run_case(tmp_path, walled_tunnel())
     msg = res.attrs["message"]

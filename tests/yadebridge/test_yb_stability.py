@@ -84,16 +84,66 @@ def _run_both(tmp_path, case):
     return ref, yade
 
 
+def _box(center, half):
+    return dict(shape="box", center=list(center), half_size=list(half), material="m", fixed=True)
+
+
+def _closed_box(x=0.051, t=0.001, far=0.1):
+    """Six thin walls closing the origin in (x walls at +-x; the others no wider than they reach)."""
+    return [_box((x, 0, 0), (t, far, far)), _box((-x, 0, 0), (t, far, far)),
+            _box((0, far + t, 0), (x + t, t, far)), _box((0, -far - t, 0), (x + t, t, far)),
+            _box((0, 0, far + t), (x + t, far, t)), _box((0, 0, -far - t), (x + t, far, t))]
+
+
+def _open_corner():
+    """A floor (top face y = 0) and one side wall (inner face x = -0.1); a sphere (R = 1 cm) 5 mm
+    above the floor moving at (4, -1, 0) m/s: it bounces off the floor (friction slows it) and flies
+    out of the corner to x = 0.174 m in 0.06 s, past the old rule's limit x = 0.12 m (the two boxes'
+    bounding box, which held its centre, grown by a diameter)."""
+    bodies = [dict(shape="sphere", center=[0.0, 0.015, 0.0], radius=0.01, velocity=[4.0, -1.0, 0.0], material="m"),
+              _box((0.0, -0.005, 0.0), (0.1, 0.005, 0.1)), _box((-0.105, 0.1, 0.0), (0.005, 0.1, 0.1))]
+    return _case(bodies, dict(dt=2e-5, gravity=[0.0, -9.81, 0.0]), dict(steps=3000, record_every=100), young=1e7)
+
+
+def test_an_open_corner_is_not_closed():
+    """Neither rule calls a floor with one side wall closed (the old one did: a bounding box)."""
+    case = _open_corner()
+    st = resolve(case).state
+    ref = EscapeDomain(st["pos"], st["radius"], st["half_size"], st["ori"], st["radius"] > 0)
+    yade = rs.EscapeDomain(_job_bodies(st["pos"], st["radius"], st["half_size"], st["ori"]))
+    assert not ref.contained and not yade.contained
+    walls = _closed_box()
+    pos = np.array([[0, 0, 0]] + [w["center"] for w in walls], float)
+    radius = np.array([0.005] + [0.0] * 6)
+    half = np.array([[0, 0, 0]] + [w["half_size"] for w in walls], float)
+    ori = np.tile([1.0, 0, 0, 0], (7, 1))
+    assert EscapeDomain(pos, radius, half, ori, radius > 0).contained
+    assert rs.EscapeDomain(_job_bodies(pos, radius, half, ori)).contained
+    for drop in range(1, 7):  # any one wall missing opens the scene
+        keep = [k for k in range(7) if k != drop]
+        args = pos[keep], radius[keep], half[keep], ori[keep]
+        assert not EscapeDomain(*args, radius[keep] > 0).contained
+        assert not rs.EscapeDomain(_job_bodies(*args)).contained
+
+
+@on_yade
+def test_a_sphere_flying_out_of_an_open_corner_runs_ok(tmp_path):
+    """Physics, not a blow-up: both engines finish ok with the sphere past the old limit."""
+    for res in _run_both(tmp_path, _open_corner()):
+        assert res.status == "ok", res.attrs["message"]
+        assert res.attrs["steps"] == 3000 and res.final["bodies"]["pos"][0][0] > 0.15
+
+
 def _wall(z, half=(0.05, 0.05, 0.005)):
     return dict(shape="box", center=[0.0, 0.0, z], half_size=list(half), material="m", fixed=True)
 
 
 @on_yade
 def test_sphere_tunnelling_through_a_wall(tmp_path):
-    """A sphere jumping over a thin wall in one step: both engines stop at step 4 naming sphere 0."""
+    """A sphere in a closed box jumping over a thin wall in one step: both engines stop at step 4
+    naming sphere 0."""
     bodies = [dict(shape="sphere", center=[0.0, 0.0, 0.0], radius=0.005, velocity=[1000.0, 0.0, 0.0], material="m"),
-              dict(shape="box", center=[0.051, 0, 0], half_size=[0.001, 0.1, 0.1], material="m", fixed=True),
-              dict(shape="box", center=[-0.051, 0, 0], half_size=[0.001, 0.1, 0.1], material="m", fixed=True)]
+              *_closed_box()]
     case = _case(bodies, dict(dt=2e-5), dict(steps=50, record_every=10), dict(check_every=1))
     ref, yade = _run_both(tmp_path, case)
     for res in (ref, yade):
