@@ -317,14 +317,52 @@ def prepare_packing(case, out_dir, *, progress: bool = True) -> Path:
 
 
 def resolve_loading(case, packing_path) -> ResolvedRun:
-    """The non-preparation stages of ``case``, from a saved packing (or any lab results file)."""
+    """The non-preparation stages of ``case``, from a saved packing (or any lab results file of
+    the same case: :func:`check_lab_start` says what differs otherwise)."""
+    from demval.resolve import check_restart_state
     from demval.results import read_results
 
-    state, contacts = restart_state(read_results(packing_path))
-    if len(state["pos"]) != _get(sample_of(case), "count") + len(WALL_NAMES):
-        raise SampleError(f"{packing_path}: {len(state['pos'])} bodies, the case has {case.body_count}")
+    res = read_results(packing_path)
+    state, contacts = restart_state(res)
+    check_restart_state(res, state, len(material_table(case).names))
+    check_lab_start(case, res, state)
     _, rest = split_stages(case)
     return resolved_lab(case, state, contacts, rest)
+
+
+def expected_sphere_dofs(case) -> str:
+    """The blocked DOFs of the spheres of a ``case.kind`` sample (``xyzXYZ`` letters)."""
+    return "zXY" if case.kind == "biaxial" else ""
+
+
+def check_lab_start(case, res, state: dict) -> None:
+    """Can the loading of ``case`` start from the final state of ``res``? The same case (name),
+    kind (the spheres' blocked DOFs: discs of a biaxial test block zXY), six fixed walls first,
+    then ``sample.count`` spheres; raises :class:`demval.resolve.RestartError` saying what differs."""
+    from demval.resolve import RestartError
+    from refdem.scene import DOF_LETTERS
+
+    where = f"{res.path}"
+    other = res.attrs.get("case_name")
+    if other != case.name:
+        raise RestartError(f"{where}: results of case {other!r}, not of {case.name!r} (a {case.kind} test)")
+    n_w = len(WALL_NAMES)
+    count = int(_get(sample_of(case), "count"))
+    if len(state["pos"]) != count + n_w:
+        raise RestartError(f"{where}: {len(state['pos'])} bodies, the case has {count + n_w} ({n_w} walls + {count} spheres)")
+    walls_ok = np.all(state["radius"][:n_w] == 0) and np.all(state["half_size"][:n_w] > 0) and state["blocked"][:n_w].all()
+    if not walls_ok:
+        raise RestartError(f"{where}: bodies 0-{n_w - 1} are not six fixed walls ({', '.join(WALL_NAMES)}) as a "
+                           f"{case.kind} test has them")
+    if not np.all(state["radius"][n_w:] > 0):
+        raise RestartError(f"{where}: bodies {n_w}.. are not all spheres")
+    want = blocked_mask(expected_sphere_dofs(case))
+    differ = ~np.all(state["blocked"][n_w:] == want, axis=1)
+    if differ.any():
+        i = n_w + int(np.flatnonzero(differ)[0])
+        have = "".join(d for d, b in zip(DOF_LETTERS, state["blocked"][i]) if b) or "none"
+        raise RestartError(f"{where}: sphere {i} has blocked DOFs {have!r}; the spheres of a {case.kind} test have "
+                           f"{expected_sphere_dofs(case) or 'none'!r} (a packing of another kind)")
 
 
 def refit_moment_contacts(resolved: ResolvedRun) -> None:

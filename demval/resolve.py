@@ -86,6 +86,25 @@ def build_scene(state: dict, materials: MaterialTable, dt: float, numerics) -> S
     )
 
 
+def check_run_length(case, dt: float) -> None:
+    """``run.duration`` must last one step of ``dt`` at least and at most MAX_STEPS of them
+    (:class:`demval.case.CaseError` naming the key otherwise)."""
+    from demval.case import CaseError
+    from demval.case.model import MAX_STEPS
+
+    duration = case.run.duration
+    if duration is None:
+        return
+    source = str(getattr(case, "source", None) or case.name)
+    if not duration >= dt:
+        raise CaseError(source, f"run.duration = {duration:g} s is shorter than one time step dt = {dt:g} s "
+                                "(raise run.duration, or give run.steps)", ("run.duration",))
+    if duration / dt > MAX_STEPS:
+        raise CaseError(source, f"run.duration = {duration:g} s is {duration / dt:.3g} steps of dt = {dt:g} s; "
+                                f"at most {MAX_STEPS:.0e} steps (shorten run.duration or raise the time step)",
+                        ("run.duration",))
+
+
 def resolve(case, state: dict | None = None, contacts: dict | None = None) -> ResolvedRun:
     """Resolve ``case`` (optionally from an explicit restart ``state`` and ``contacts``)."""
     if case.kind != "dynamics":
@@ -102,6 +121,7 @@ def resolve(case, state: dict | None = None, contacts: dict | None = None) -> Re
         # fixed: dt = factor x P-wave step; global stiffness: YADE's default first step, safety x P-wave
         dt = float(num.dt_factor) * pwave_time_step(scene.bodies, materials)
         safety = float(num.dt_factor)
+    check_run_length(case, dt)
     run = case.run
     if run.steps is not None:
         steps, duration = int(run.steps), None
@@ -154,6 +174,22 @@ def restart_state(results) -> tuple[dict, dict | None]:
     return state, contacts
 
 
+def check_restart_state(results, state: dict, n_materials: int) -> None:
+    """Refuse a final state no run can start from: a ``failed`` run's, non-finite numbers (names
+    the body and the quantity), material indices the case does not have."""
+    if results.status == "failed":
+        raise RestartError(f"{results.path}: the run ended failed; its final state is not one to continue "
+                           f"({str(results.attrs.get('message', '')).splitlines()[0][:200] if results.attrs.get('message') else 'no message'})")
+    for name in ("pos", "vel", "angvel", "ori", "radius", "half_size"):
+        bad = ~np.isfinite(np.reshape(state[name], (len(state["pos"]), -1))).all(axis=1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise RestartError(f"{results.path}: final/bodies: body {i} has a non-finite {name} {np.asarray(state[name])[i].tolist()}")
+    if len(state["material"]) and not (0 <= state["material"].min() and state["material"].max() < n_materials):
+        raise RestartError(f"{results.path}: final/bodies/material holds indices up to {int(state['material'].max())}; "
+                           f"the case has {n_materials} material(s) (indices 0..{n_materials - 1})")
+
+
 def resolve_restart(case, results_path) -> ResolvedRun:
     """``case`` continued from the final state of the results file at ``results_path``."""
     from demval.results import read_results
@@ -166,6 +202,7 @@ def resolve_restart(case, results_path) -> ResolvedRun:
     if res.attrs.get("case_name") != case.name:
         raise RestartError(f"{results_path}: results of case {res.attrs.get('case_name')!r}, not {case.name!r}")
     state, contacts = restart_state(res)
+    check_restart_state(res, state, len(case.materials))
     if len(state["pos"]) != len(case.bodies):
         raise RestartError(f"{results_path}: {len(state['pos'])} bodies, the case has {len(case.bodies)}")
     resolved = resolve(case, state, contacts)

@@ -410,11 +410,19 @@ def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -
 
 # ------------------------------------------------------------------------------------------------
 # the sweep
+#: seconds to wait for a --scheduler to answer
+SCHEDULER_TIMEOUT_S = 10.0
+
+
 def _client(scheduler: str | None, workers: int | None):
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
-        return Client(scheduler), None
+        try:
+            return Client(scheduler, timeout=SCHEDULER_TIMEOUT_S), None
+        except (OSError, TimeoutError) as exc:
+            raise SweepError(f"--scheduler {scheduler}: no Dask scheduler answered within {SCHEDULER_TIMEOUT_S:g} s "
+                             f"({type(exc).__name__}: {exc})") from None
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
     return Client(cluster), cluster
@@ -536,6 +544,10 @@ def sweep_command(args) -> int:
             raise SweepError(f"{args.case}: no --grid given and no bundled grid for this case "
                              f"(bundled: {', '.join(BUNDLED) or 'none'})")
         base = (*bundled.get("base", ()), *(args.set or []))
+        settings = {tuple((k, repr(v)) for k, v in p.items() if k != "seed") for p in grid_points(grid)}
+        if len(settings) < 2:
+            raise SweepError(f"--grid {' '.join(args.grid or [])}: one setting only; a sweep compares two or more "
+                             "(give an axis two values or more, e.g. dt_factor=0.2,0.4)")
         runs = plan(args.case, grid, base)
     except SweepError as exc:
         print(f"demval: {exc}", flush=True)

@@ -94,19 +94,30 @@ def _resolve(yade: str) -> str:
     return path
 
 
+#: seconds ``yade --version`` may take
+VERSION_TIMEOUT_S = 30.0
+
+
 @functools.lru_cache(maxsize=None)
 def _version_of(path: str) -> str:
-    out = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=60,
-                         stdin=subprocess.DEVNULL)
+    try:
+        out = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=VERSION_TIMEOUT_S,
+                             stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        return "unknown ('%s --version' did not answer within %g s)" % (path, VERSION_TIMEOUT_S)
+    except OSError as exc:
+        return "unknown ('%s --version' failed: %s)" % (path, exc)
     text = (out.stdout + out.stderr).strip()
     for line in text.splitlines():
         if line.lower().startswith("yade version:"):
             return line.split(":", 1)[1].strip()
-    raise RuntimeError("cannot parse the output of '%s --version': %r" % (path, text))
+    return "unknown ('%s --version' exited %s and printed %r)" % (path, out.returncode, text[-200:])
 
 
 def yade_version(yade: str = "yade") -> str:
-    """YADE's version string from ``yade --version`` (e.g. "2023.02a"); cached per executable."""
+    """YADE's version string from ``yade --version`` (e.g. "2023.02a"), cached per executable;
+    "unknown (why)" when that command fails, hangs or prints no version: a run's results are
+    never lost over their label."""
     return _version_of(_resolve(yade))
 
 

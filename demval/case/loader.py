@@ -49,7 +49,11 @@ def find_case(name_or_path: str | Path) -> Path:
 
 def _read_toml(path: Path, label: str) -> dict:
     try:
-        return tomllib.loads(path.read_bytes().decode("utf-8"))
+        data = path.read_bytes()
+        if data.startswith(b"\xef\xbb\xbf"):  # TOML forbids it; tomllib's own message does not say so
+            raise CaseError(label, "the file starts with a UTF-8 byte-order mark (BOM): remove the BOM "
+                                   "(save it as UTF-8 without BOM)")
+        return tomllib.loads(data.decode("utf-8"))
     except OSError as err:
         raise CaseError(label, f"cannot read the file ({err.strerror})") from None
     except UnicodeDecodeError:

@@ -336,6 +336,17 @@ def _drop_refused(d: dict, table: Table) -> None:
 # Schema
 
 
+#: what a double-precision simulation can represent (products of these stay far from overflow;
+#: a step below MIN_DT is lost in the rounding of any time of order 1 s)
+MAX_DENSITY = 1e12  # kg/m^3
+MAX_EXTENT = 1e6  # m, |centre component|
+MAX_SPEED = 1e6  # m/s
+MAX_SPIN = 1e9  # rad/s
+MIN_DT, MAX_DT = 1e-15, 1e3  # s
+#: the most steps a run may take (run.steps, run.duration / dt)
+MAX_STEPS = 10**9
+
+
 def _positive(**kw) -> Interval:
     return Interval(0, lo_open=True, **kw)
 
@@ -419,8 +430,9 @@ MATERIAL = Table(
         Key("friction_deg", FLOAT, check=Interval(0, 90, hi_open=True), unit="deg",
             doc="Local friction angle phi; a contact slides at |Fs| = |Fn| tan(min(phi_1, "
                 "phi_2)) (YADE `FrictMat.frictionAngle`, in radians there)."),
-        Key("density", FLOAT, check=_positive(), unit="kg/m^3",
-            doc="Mass density (sphere mass 4/3 pi R^3 rho, box mass 8 e_x e_y e_z rho)."),
+        Key("density", FLOAT, check=Interval(0, MAX_DENSITY, lo_open=True), unit="kg/m^3",
+            doc="Mass density (sphere mass 4/3 pi R^3 rho, box mass 8 e_x e_y e_z rho); at most "
+                "1e12 (scaled densities included; beyond it masses and energies overflow)."),
         ROLLING,
         COHESION,
     ),
@@ -437,7 +449,8 @@ BODY = Table(
         "`blocked_dofs`, or `fixed = true`): boxes are walls, only spheres rotate.",
     entries=(
         Key("shape", STRING, check=Choice(("sphere", "box")), doc="Body shape."),
-        Key("center", VEC3, unit="m", doc="Centre position (integers are converted)."),
+        Key("center", VEC3, check=Each(Interval(-MAX_EXTENT, MAX_EXTENT)), unit="m",
+            doc="Centre position (integers are converted), within 1e6 m of the origin."),
         Key("radius", FLOAT, default=None, check=_positive(), unit="m",
             doc="Sphere radius (spheres only, required for them)."),
         Key("half_size", VEC3, default=None, check=Each(_positive()), unit="m",
@@ -445,9 +458,10 @@ BODY = Table(
         Key("orientation", VEC4, default=(1.0, 0.0, 0.0, 0.0),
             check=UnitQuaternion(),
             doc="Unit quaternion (w, x, y, z), body to global frame; normalised when accepted."),
-        Key("velocity", VEC3, default=(0.0, 0.0, 0.0), unit="m/s", doc="Initial velocity."),
-        Key("angular_velocity", VEC3, default=(0.0, 0.0, 0.0), unit="rad/s",
-            doc="Initial angular velocity (global frame)."),
+        Key("velocity", VEC3, default=(0.0, 0.0, 0.0), check=Each(Interval(-MAX_SPEED, MAX_SPEED)),
+            unit="m/s", doc="Initial velocity (components within 1e6 m/s)."),
+        Key("angular_velocity", VEC3, default=(0.0, 0.0, 0.0), check=Each(Interval(-MAX_SPIN, MAX_SPIN)),
+            unit="rad/s", doc="Initial angular velocity (global frame; components within 1e9 rad/s)."),
         Key("material", STRING, doc="Name of a `[materials.NAME]` table."),
         Key("fixed", BOOL, default=False,
             doc='Same as blocked_dofs = "xyzXYZ" (YADE `fixed`); the body keeps its velocity.'),
@@ -492,7 +506,8 @@ NUMERICS = Table(
     doc="Give exactly one of `dt` and `dt_factor`.",
     exactly_one=(("dt", "dt_factor"),),
     entries=(
-        Key("dt", FLOAT, default=None, check=_positive(), unit="s", doc="Fixed time step."),
+        Key("dt", FLOAT, default=None, check=Interval(MIN_DT, MAX_DT), unit="s",
+            doc="Fixed time step (1e-15 s to 1000 s)."),
         Key("dt_factor", FLOAT, default=None, check=Interval(0, 10, lo_open=True),
             doc="Time step as a fraction of the elastic critical step, the P-wave step "
                 "min_spheres R / sqrt(E / rho) (YADE `PWaveTimeStep`, yade-facts §5); with "
@@ -533,7 +548,7 @@ RUN = Table(
     entries=(
         Key("duration", FLOAT, default=None, check=_positive(), unit="s",
             doc="Simulated time to run."),
-        Key("steps", INT, default=None, check=Interval(1, 10**9), doc="Number of time steps."),
+        Key("steps", INT, default=None, check=Interval(1, MAX_STEPS), doc="Number of time steps."),
         Key("record_every", INT, default=1, check=Interval(1),
             doc="Record every N steps."),
         Key("record_bodies", STRING_OR_BOOL, default="auto", check=Choice(("auto", True, False)),
