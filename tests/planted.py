@@ -146,3 +146,72 @@ def plant(monkeypatch, bug: str) -> None:
         monkeypatch.setattr(refdem.timestep.GlobalStiffnessTimeStepper, "__call__", wrong)
     else:
         raise ValueError(f"unknown planted bug {bug!r} (known: {', '.join(BUGS)})")
+
+
+# --- the reliability faults (issue 14): the behaviours the reliability tests must catch -------------
+#: each fault puts back one way results were lost or a bad outcome passed, with what it does
+FAULTS = {
+    "reuse_by_status": "a sweep reuses any readable ok/unstable file of the point's folder (no case-content, engine or source key)",
+    "cache_by_key_file": "the report's cache serves a file whose key file matches, whatever its status or state",
+    "failed_replaces_complete": "a run that did not complete replaces the complete results file",
+    "energy_ratio_only": "non-finite energies pass (inf > 1000 x inf is false)",
+    "escape_bounding_box": "the escape rule for any boxes whose bounding box holds the sphere centres",
+    "restart_count_only": "a laboratory restart checks the body count only",
+    "no_lock": "no lock on an output folder",
+}
+
+
+def plant_fault(monkeypatch, fault: str) -> None:
+    """Put back ``fault`` (see :data:`FAULTS`) in this process (and in processes it forks)."""
+    import contextlib
+    import json
+    from pathlib import Path
+
+    import demval.lab
+    import demval.lock
+    import demval.results
+    import refdem.monitors
+    import validation.runner
+    from yadebridge import runner_script
+
+    if fault == "reuse_by_status":
+        def old(path, key, statuses=None):
+            from demval.sweep import finished_status
+
+            return finished_status(path) in (statuses or ("ok", "unstable"))
+
+        monkeypatch.setattr(validation.runner, "reusable", old)
+    elif fault == "cache_by_key_file":
+        def old(path, key, statuses=None):
+            try:
+                return Path(path).exists() and json.loads(validation.runner.key_path(path).read_text()) == key
+            except (OSError, ValueError):
+                return False
+
+        monkeypatch.setattr(validation.runner, "reusable", old)
+    elif fault == "failed_replaces_complete":
+        monkeypatch.setattr(demval.results, "is_complete", lambda path: False)
+    elif fault == "energy_ratio_only":
+        monkeypatch.setattr(refdem.monitors.StabilityMonitor, "_check_finite_energies", lambda self, *a: None)
+    elif fault == "escape_bounding_box":
+        def old(box_lo, box_hi, centres):
+            return bool(np.all((centres >= box_lo.min(axis=0)) & (centres <= box_hi.max(axis=0))))
+
+        monkeypatch.setattr(refdem.monitors, "closes_every_side", old)
+        monkeypatch.setattr(runner_script, "closes_every_side", old)
+    elif fault == "restart_count_only":
+        def old(case, res, state):
+            from demval.resolve import RestartError
+
+            if len(state["pos"]) != demval.lab._get(demval.lab.sample_of(case), "count") + len(demval.lab.WALL_NAMES):
+                raise RestartError(f"{res.path}: {len(state['pos'])} bodies")
+
+        monkeypatch.setattr(demval.lab, "check_lab_start", old)
+    elif fault == "no_lock":
+        import demval.cli
+
+        unlocked = lambda directory, wait=False: contextlib.nullcontext(directory)  # noqa: E731
+        monkeypatch.setattr(demval.lock, "output_lock", unlocked)
+        monkeypatch.setattr(demval.cli, "output_lock", unlocked)
+    else:
+        raise ValueError(f"unknown planted fault {fault!r} (known: {', '.join(FAULTS)})")
