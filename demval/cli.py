@@ -162,8 +162,9 @@ def cmd_vtk(args) -> int:
 
     res = read_results(args.results)
     if res.status != "ok":
-        print(f"demval: warning: {args.results} ended {res.status}: {str(res.attrs['message']).splitlines()[0][:200]}; "
-              "the files show the state it stopped in", file=sys.stderr)
+        said = (str(res.attrs["message"]).strip().splitlines() or ["no message"])[0][:200]
+        print(f"demval: warning: {args.results} ended {res.status}: {said}; the files show the state it stopped in",
+              file=sys.stderr)
     pos = res.bodies.get("pos")
     if pos is not None and not np.isfinite(pos).all():
         bad = int((~np.isfinite(pos).all(axis=(1, 2))).sum())

@@ -178,8 +178,8 @@ def check_restart_state(results, state: dict, n_materials: int) -> None:
     """Refuse a final state no run can start from: a ``failed`` run's, non-finite numbers (names
     the body and the quantity), material indices the case does not have."""
     if results.status == "failed":
-        raise RestartError(f"{results.path}: the run ended failed; its final state is not one to continue "
-                           f"({str(results.attrs.get('message', '')).splitlines()[0][:200] if results.attrs.get('message') else 'no message'})")
+        said = (str(results.attrs.get("message", "")).strip().splitlines() or ["no message"])[0][:200]
+        raise RestartError(f"{results.path}: the run ended failed; its final state is not one to continue ({said})")
     for name in ("pos", "vel", "angvel", "ori", "radius", "half_size"):
         bad = ~np.isfinite(np.reshape(state[name], (len(state["pos"]), -1))).all(axis=1)
         if bad.any():

@@ -225,7 +225,7 @@ def read_results(path) -> Results:
             final = _read_group(f["final"]) if isinstance(f.get("final"), h5py.Group) else {}
     except ResultsError:
         raise
-    except (OSError, KeyError, ValueError, TypeError, AttributeError) as exc:
+    except (OSError, KeyError, ValueError, TypeError, AttributeError, RuntimeError, IndexError, OverflowError) as exc:
         _fail(path, f"cannot be read as HDF5 ({type(exc).__name__}: {exc}); empty, truncated or not a results file")
     res = Results(attrs=attrs, series=series, bodies=bodies, final=final, path=path)
     _check_layout(path, res)

@@ -118,6 +118,12 @@ def test_vtk_of_a_failed_or_nan_run_says_so(tmp_path, capsys, good):
     assert "ended unstable: step 3: planted" in err and "11 of 11 records have non-finite positions" in err
 
 
+def test_vtk_of_a_failed_run_without_message_says_so(tmp_path, capsys, good):
+    bad = _copy(good, tmp_path, lambda f: f.attrs.__setitem__("status", "failed"))
+    assert main(["vtk", str(bad), str(tmp_path / "vtk")]) == 0
+    assert "ended failed: no message" in capsys.readouterr().err
+
+
 def test_vtk_every_must_be_positive(tmp_path, good, capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["vtk", str(good), str(tmp_path), "--every", "0"])
@@ -312,3 +318,16 @@ def test_planted_ratio_only_energy_check_is_caught(tmp_path, monkeypatch):
 def test_non_finite_energy_is_unstable_on_yade(tmp_path):
     status, message = status_under_huge_gravity(tmp_path, "yade")
     assert status == "unstable" and message.startswith("step 1: ") and "non-finite" in message
+
+
+def test_a_sweep_whose_errors_are_all_zero_still_plots(tmp_path):
+    """Two grid points that agree exactly (an elementary case, errors 0): the Pareto plot is drawn
+    on linear axes instead of failing after the summary was written."""
+    import pandas as pd
+
+    from validation import pareto
+
+    table = pd.DataFrame(dict(engine=["ref", "ref"], dt_factor=[0.05, 0.1], seeds=[1, 1], status=["ok", "ok"],
+                              message=["", ""], wall_time_s=[0.2, 0.1], steps=[20, 20], error=[0.0, 0.0],
+                              reference=[True, False]))
+    assert pareto.plot_pareto(table, tmp_path / "p.png", "zero errors").stat().st_size > 1000
