@@ -186,11 +186,13 @@ def plot_pareto(table: pd.DataFrame, path: Path, title: str) -> Path:
                             fontsize=6, xytext=(3, 3), textcoords="offset points")
         for target in TARGETS:
             ax.axhline(target, ls="--", lw=0.8, color="k")
-        # log axes need a positive value to show (a grid whose errors are all 0 or NaN has none)
-        if np.any(np.isfinite(cost) & (cost > 0)):
+        # log axes need a positive point to show (a grid whose errors are all 0 or NaN has none)
+        shown = np.isfinite(cost) & np.isfinite(err) & (cost > 0) & (err > 0)
+        if shown.any():
             ax.set_xscale("log")
-        if np.any(np.isfinite(err) & (err > 0)):
             ax.set_yscale("log")
+        else:
+            ax.text(0.5, 0.5, "no positive finite error to plot", transform=ax.transAxes, ha="center")
         ax.set_xlabel("wall time per run [s]")
         ax.set_ylabel("error (max of normalised RMS curve errors)")
         ax.set_title(f"{title}: {engine}")

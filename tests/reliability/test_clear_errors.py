@@ -320,14 +320,15 @@ def test_non_finite_energy_is_unstable_on_yade(tmp_path):
     assert status == "unstable" and message.startswith("step 1: ") and "non-finite" in message
 
 
-def test_a_sweep_whose_errors_are_all_zero_still_plots(tmp_path):
-    """Two grid points that agree exactly (an elementary case, errors 0): the Pareto plot is drawn
-    on linear axes instead of failing after the summary was written."""
+@pytest.mark.parametrize("errors", [[0.0, 0.0], [np.nan, np.nan]])
+def test_a_sweep_without_positive_errors_still_plots(tmp_path, errors):
+    """Grid points whose errors are all 0 or NaN (a 20-step impact: no contact to compare): the
+    Pareto plot is drawn on linear axes instead of failing after the summary was written."""
     import pandas as pd
 
     from validation import pareto
 
     table = pd.DataFrame(dict(engine=["ref", "ref"], dt_factor=[0.05, 0.1], seeds=[1, 1], status=["ok", "ok"],
-                              message=["", ""], wall_time_s=[0.2, 0.1], steps=[20, 20], error=[0.0, 0.0],
-                              reference=[True, False]))
-    assert pareto.plot_pareto(table, tmp_path / "p.png", "zero errors").stat().st_size > 1000
+                              message=["", ""], wall_time_s=[0.0037, 0.25], steps=[20, 20], error=errors,
+                              reference=[False, False]))
+    assert pareto.plot_pareto(table, tmp_path / "p.png", "no errors").stat().st_size > 1000
