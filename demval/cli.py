@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import re
 import signal
@@ -24,7 +25,7 @@ import sys
 from pathlib import Path
 
 from demval.case import CaseError, list_bundled_cases, load_case
-from demval.engines import ENGINES, resolve_case, run_engine
+from demval.engines import ENGINES, resolve_case, result_path, run_engine
 from demval.lab import SampleError
 from demval.lock import OutputBusy, output_lock
 from demval.resolve import RestartError
@@ -102,7 +103,9 @@ def cmd_run(args) -> int:
         find_yade()
     case = load_case(args.case, args.set or [])
     worst = 0
-    with output_lock(Path(args.out) / case.name):  # OutputBusy names the holder
+    with contextlib.ExitStack() as held:  # the engines' results files: OutputBusy names a holder
+        for engine in engines:
+            held.enter_context(output_lock(result_path(args.out, case.name, engine)))
         resolved = resolve_case(case, args.out, restart=args.restart, progress=not args.quiet)
         for engine in engines:
             path = run_engine(engine, resolved, args.out, progress=not args.quiet, threads=args.threads)

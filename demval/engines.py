@@ -19,14 +19,14 @@ def result_path(out_dir, case_name: str, engine: str) -> Path:
 
 def run_engine(engine: str, resolved, out_dir, *, progress: bool = True, threads: int = 1) -> Path:
     """Run one engine; returns the results file written (a run that did not complete beside a
-    complete file: :func:`demval.results.attempt_path`). Holds the folder's lock
+    complete file: :func:`demval.results.attempt_path`). Holds the results file's lock
     (:func:`demval.lock.output_lock`; :class:`demval.lock.OutputBusy` when another process has it)."""
     from demval.lock import output_lock
 
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r} (allowed: {', '.join(ENGINES)}, both)")
     path = result_path(out_dir, resolved.case.name, engine)
-    with output_lock(path.parent):
+    with output_lock(path):
         if engine == "ref":
             from refdem.run import run_resolved
 

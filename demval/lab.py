@@ -280,19 +280,24 @@ def packing_cache_key(case) -> dict:
     return {"packing": packing_key(case), "engine": "prepare", "code": code_fingerprint()}
 
 
-def _holding_the_folder(prepare):
-    """``prepare(case, out_dir, ...)`` holding ``out_dir/<case>`` (:func:`demval.lock.output_lock`,
+def packing_path(case, out_dir) -> Path:
+    """Where the packing of ``case`` goes: the file name carries its key."""
+    return Path(out_dir) / case.name / f"packing-{packing_key(case)[:16]}.h5"
+
+
+def _holding_the_packing(prepare):
+    """``prepare(case, out_dir, ...)`` holding the packing file (:func:`demval.lock.output_lock`,
     waiting): a concurrent preparation of the same packing is waited for, then reused."""
     @functools.wraps(prepare)
     def locked(case, out_dir, **kw):
         from demval.lock import output_lock
 
-        with output_lock(Path(out_dir) / case.name, wait=True):
+        with output_lock(packing_path(case, out_dir), wait=True):
             return prepare(case, out_dir, **kw)
     return locked
 
 
-@_holding_the_folder
+@_holding_the_packing
 def prepare_packing(case, out_dir, *, progress: bool = True) -> Path:
     """Run the preparation stages once on refdem (or reuse the packing made with the same key,
     when it is whole and made by the same engines' source: :func:`validation.runner.reusable`)."""
@@ -301,7 +306,7 @@ def prepare_packing(case, out_dir, *, progress: bool = True) -> Path:
     from validation.runner import remember, reusable
 
     # the file name carries the key: a packing is reused only for the very same preparation
-    path = Path(out_dir) / case.name / f"packing-{packing_key(case)[:16]}.h5"
+    path = packing_path(case, out_dir)
     if reusable(path, packing_cache_key(case), ("ok",)):
         return path
     prep, _ = split_stages(case)

@@ -1,17 +1,18 @@
-"""One writer per output folder: an advisory lock (``flock``) on ``<folder>/.demval.lock``.
+"""One writer per run file: an advisory lock (``flock``) on ``.<name>.lock`` beside it.
 
-Every run writes its results file, YADE's job and log and a laboratory packing into the folder
-``OUT/<case>/``; two processes writing there at once would share (and truncate) one log and run
-the same work twice. :func:`output_lock` takes the folder for the duration of a run:
+A run writes its results file (``OUT/<case>/ref.h5``, ``yade.h5``, with YADE's job and log in
+``OUT/<case>/yade/``) or a laboratory packing; two processes writing one of them at once would share
+(and truncate) one log and run the same work twice. :func:`output_lock` takes the file for the
+duration of the run (the two engines of one case may run at once, each on its own file):
 
-* ``wait=False`` (``demval run``): a folder in use is an :class:`OutputBusy` error naming the
+* ``wait=False`` (``demval run``): a file in use is an :class:`OutputBusy` error naming the
   holder (pid, command line, start time, as it wrote them into the lock file);
 * ``wait=True`` (report, sweep, packings): wait for the holder to finish, then look again at what
   it left (a finished result is then reused, not redone).
 
 The lock belongs to the open file: it ends with the process however that ends (a crash, a
-signal), so a stale lock file never blocks anyone. It is re-entrant within a process (a run that
-prepares its packing in the folder it already holds).
+signal), so a stale lock file never blocks anyone. It is re-entrant within a process (a command
+that holds the file, then runs the engine that takes it again).
 """
 from __future__ import annotations
 
@@ -22,49 +23,54 @@ import sys
 import time
 from pathlib import Path
 
-LOCK_NAME = ".demval.lock"
-
-_held: dict[Path, int] = {}  # folder -> depth, in this process
+_held: dict[Path, int] = {}  # file -> depth, in this process
 
 
 class OutputBusy(RuntimeError):
-    """Another process holds the output folder (the message names it)."""
+    """Another process holds the run file (the message names it)."""
 
 
-def holder(directory) -> str:
-    """What the current holder of ``directory`` wrote into the lock file ("" when unknown)."""
+def lock_path(target) -> Path:
+    """The lock file of a run file: ``OUT/<case>/ref.h5`` -> ``OUT/<case>/.ref.h5.lock``."""
+    target = Path(target)
+    return target.with_name(f".{target.name}.lock")
+
+
+def holder(target) -> str:
+    """What the current holder of ``target`` wrote into its lock file ("" when unknown)."""
     try:
-        return (Path(directory) / LOCK_NAME).read_text().strip()
+        return lock_path(target).read_text().strip()
     except OSError:
         return ""
 
 
 @contextlib.contextmanager
-def output_lock(directory, *, wait: bool = False):
-    """Hold ``directory`` (created if needed) for the ``with`` block; see the module docstring."""
-    folder = Path(directory).resolve()
-    if folder in _held:
-        _held[folder] += 1
+def output_lock(target, *, wait: bool = False):
+    """Hold the run file ``target`` (its folder created if needed) for the ``with`` block; see the
+    module docstring."""
+    target = Path(target).resolve()
+    if target in _held:
+        _held[target] += 1
         try:
-            yield folder
+            yield target
         finally:
-            _held[folder] -= 1
+            _held[target] -= 1
         return
-    folder.mkdir(parents=True, exist_ok=True)
-    fd = os.open(folder / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o666)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(lock_path(target), os.O_RDWR | os.O_CREAT, 0o666)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
         except BlockingIOError:
-            who = holder(folder) or "another process"
-            raise OutputBusy(f"{folder} is in use by {who}; wait for it to end or choose another --out") from None
+            who = holder(target) or "another process"
+            raise OutputBusy(f"{target} is in use by {who}; wait for it to end or choose another --out") from None
         os.ftruncate(fd, 0)
         stamp = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime())
         os.write(fd, f"pid {os.getpid()} ({' '.join(sys.argv)}) since {stamp}\n".encode())
-        _held[folder] = 1
+        _held[target] = 1
         try:
-            yield folder
+            yield target
         finally:
-            del _held[folder]
+            del _held[target]
     finally:
         os.close(fd)  # releases the lock

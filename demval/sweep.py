@@ -382,8 +382,8 @@ def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -
     """Run one engine on one grid point; the summary row. Skipped when its results file is
     reusable (:func:`validation.runner.reusable`: made from this very case content, engine and
     engines' source, readable, its status one of :data:`FINAL_STATUSES`), else run again (a run
-    that does not complete never replaces a complete file). A concurrent sweep on the same folder
-    is waited for, and what it finished is reused."""
+    that does not complete never replaces a complete file). A concurrent sweep making the same
+    file is waited for, and what it finished is reused."""
     from demval.engines import run_engine
     from demval.lock import output_lock
     from demval.results import read_results
@@ -397,7 +397,7 @@ def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -
     case = load_case(run.case, list(run.overrides))
     path = result_file(run, out, engine)
     key = cache_key(case, engine)
-    with output_lock(path.parent, wait=True):
+    with output_lock(path, wait=True):
         reused = reusable(path, key, FINAL_STATUSES)
         if not reused:
             path = run_engine(engine, resolved_run(run, packing), directory, progress=False)

@@ -136,7 +136,7 @@ def execute(task: Task, fresh: bool = False) -> Outcome:
             return spent()
         path = result_path(task.out_dir, case.name, task.engine)
         key = cache_key(case, task.engine)
-        with output_lock(path.parent, wait=True):  # a concurrent report on this folder: wait, then reuse
+        with output_lock(path, wait=True):  # a concurrent report making this file: wait, then reuse it
             if not fresh and reusable(path, key):
                 return Outcome(path=path, cached=True)
             resolved = resolve_case(case, task.out_dir, progress=False)

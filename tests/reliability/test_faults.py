@@ -92,13 +92,13 @@ def test_stopping_a_refdem_run_keeps_the_previous_result(tmp_path, sig):
     path = tmp_path / "impact-head-on" / "ref.h5"
     before = digest(path)
     proc = start("run", "impact-head-on", "--out", str(tmp_path), "--quiet", *LONG)
-    lock = tmp_path / "impact-head-on" / ".demval.lock"
+    lock = tmp_path / "impact-head-on" / ".ref.h5.lock"
     wait_for(lambda: lock.exists() and f"pid {proc.pid}" in lock.read_text(), proc, what="the run to start")
     time.sleep(1.0)  # inside the stepping loop
     interrupted(proc, sig)
     assert digest(path) == before and read_results(path).status == "ok"
     no_half_written(tmp_path)
-    assert not [p for p in (tmp_path / "impact-head-on").iterdir() if p.suffix == ".part"]
+    assert not [p for p in (tmp_path / "impact-head-on").iterdir() if p.name.endswith(".part")]
     demval("run", "impact-head-on", "--out", str(tmp_path), "--quiet", "--set", "run.steps=40")
     assert read_results(path).attrs["steps"] == 40
 
@@ -164,8 +164,7 @@ def test_interrupting_a_report_keeps_its_cache(tmp_path):
     path = result_path(task.out_dir, "impact-head-on", "ref")
     before = digest(path)
     proc = start("report", "--out", str(tmp_path), "--engine", "ref", "--jobs", "1", "--quiet")
-    wait_for(lambda: any(tmp_path.glob("runs/*/seed-*/*/.demval.lock")) and
-             any(p.stat().st_size for p in tmp_path.glob("runs/*/seed-*/*/.demval.lock")), proc,
+    wait_for(lambda: any(p.stat().st_size for p in tmp_path.glob("runs/*/seed-*/*/.packing-*.lock")), proc,
              what="a preparation to start")
     time.sleep(1.0)
     interrupted(proc, signal.SIGINT)

@@ -194,7 +194,7 @@ with output_lock(sys.argv[1]):
 def test_a_busy_output_folder_is_refused_naming_the_holder(tmp_path, capsys):
     from demval.cli import main
 
-    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(tmp_path / "impact-head-on"), "30"],
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(tmp_path / "impact-head-on" / "ref.h5"), "30"],
                               stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "held"
