@@ -256,7 +256,7 @@ def _children(pid):
 def fault_stale_sweep(r: Runner) -> str:
     case = r.work / "stale.toml"
     case.write_text((r.tree / "cases" / "impact-head-on.toml").read_text())
-    argv = ["sweep", case, "--grid", "dt_factor=0.05,0.1", "--set", "run.steps=20", "--out", "stale", "--workers", "1", "--quiet"]
+    argv = ["sweep", case, "--grid", "dt_factor=0.05,0.1", "--out", "stale", "--workers", "1", "--quiet"]
     r.demval(*argv, timeout=180)
     case.write_text(case.read_text().replace("young = 4.8e10", "young = 2.4e10"))
     rc, out, err = r.demval(*argv, timeout=180)
@@ -376,7 +376,7 @@ record_every = 100
 """
 
 
-def run_faults(r: Runner) -> list[dict]:
+def run_faults(r: Runner, only=None) -> list[dict]:
     faults = [("stale sweep after a case edit", fault_stale_sweep), ("refdem rerun that times out", fault_incomplete_rerun),
               ("report cache: a failed file", lambda r: fault_report_cache(r, "failed")),
               ("report cache: a truncated file", lambda r: fault_report_cache(r, "truncated")),
@@ -385,6 +385,8 @@ def run_faults(r: Runner) -> list[dict]:
         faults += [("yade child killed on a rerun", fault_killed_yade), ("two yade runs into one --out", fault_two_yade_runs)]
     rows = []
     for label, fn in faults:
+        if only and only not in label:
+            continue
         try:
             outcome = fn(r)
         except Exception as exc:  # the harness itself: reported, not fatal
@@ -398,16 +400,17 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--tree", type=Path, default=TREE, help="the demval tree to test (default: this checkout)")
     p.add_argument("--out", type=Path, default=Path("out/hostile"), help="work folder (emptied first)")
-    p.add_argument("--only", help="only the input families whose name contains this")
+    p.add_argument("--only", help="only the input families and faults whose name contains this")
     p.add_argument("--no-faults", action="store_true")
+    p.add_argument("--no-inputs", action="store_true")
     args = p.parse_args(argv)
     work = args.out.resolve()
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
     r = Runner(args.tree.resolve(), work)
-    rows = run_inputs(r, args.only)
+    rows = [] if args.no_inputs else run_inputs(r, args.only)
     counts = {k: sum(row["outcome"] == k for row in rows) for k in ("clear", "ran", "traceback", "silent", "hang", "other")}
-    faults = [] if args.no_faults else run_faults(r)
+    faults = [] if args.no_faults else run_faults(r, args.only)
     lost = sum(not f["outcome"].startswith("ok") for f in faults)
     summary = dict(inputs=len(rows), **counts, faults=len(faults), faults_lost_or_wrong=lost)
     print(json.dumps(summary))

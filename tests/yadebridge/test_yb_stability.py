@@ -126,6 +126,16 @@ def test_an_open_corner_is_not_closed():
         assert not rs.EscapeDomain(_job_bodies(*args)).contained
 
 
+def test_planted_bounding_box_rule_is_caught(monkeypatch):
+    """The old rule (two boxes whose bounding box holds the centres) calls the corner closed."""
+    from planted import plant_fault
+
+    plant_fault(monkeypatch, "escape_bounding_box")
+    st = resolve(_open_corner()).state
+    assert EscapeDomain(st["pos"], st["radius"], st["half_size"], st["ori"], st["radius"] > 0).contained
+    assert rs.EscapeDomain(_job_bodies(st["pos"], st["radius"], st["half_size"], st["ori"])).contained
+
+
 @on_yade
 def test_a_sphere_flying_out_of_an_open_corner_runs_ok(tmp_path):
     """Physics, not a blow-up: both engines finish ok with the sphere past the old limit."""
