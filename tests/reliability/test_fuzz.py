@@ -1,8 +1,8 @@
 """Fuzzing: mutated bundled cases and corrupted results files get a completed run or one clear
 error, never a traceback.
 
-* Case mutations (drop a key, wrong types, extreme and non-finite numbers, ``--set`` with random
-  key paths and values) go through the loader; what loads is resolved and run for a few steps
+* Case mutations (a number scaled, a key dropped, wrong types, extreme and non-finite numbers,
+  ``--set`` with random key paths and values) go through the loader; what loads is resolved and run for a few steps
   on refdem. Allowed outcomes: a results file of docs/results.md, or a ``CaseError`` /
   ``RestartError`` / ``SampleError`` (each one line naming the source).
 * Corrupted results files (truncated, bytes flipped, a dataset or attribute dropped, a dataset
@@ -31,10 +31,11 @@ from demval.results import STATUSES, ResultsError, read_results
 CASES = {name: tomllib.loads(find_case(name).read_text()) for name in list_bundled_cases()}
 ELEMENTARY = sorted(n for n, raw in CASES.items() if raw.get("kind", "dynamics") == "dynamics")
 CLEAR = (CaseError, RestartError, SampleError)
-FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture],
+FUZZ = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture],
                 derandomize=True)  # the same examples every run: the suite stays deterministic
 
 NASTY_NUMBERS = [0, -1, 1e308, -1e308, 1e-320, float("nan"), float("inf"), float("-inf"), 2**63, -2**70, 1e-300, 1e300]
+SCALES = [0.5, 2.0, 0.9, 1.1, 10.0, 1e3, -1.0, 1e-3]
 NASTY_VALUES = [*NASTY_NUMBERS, "x", "", True, [], [1, 2], [1e308, 0, 0], {"a": 1}, [[0, 0, 0]]]
 
 
@@ -77,10 +78,16 @@ def mutated_case(draw):
     raw = copy.deepcopy(CASES[name])
     paths = leaf_paths(raw)
     path = draw(st.sampled_from(paths))
-    op = draw(st.sampled_from(["drop", "replace", "set"]))
+    op = draw(st.sampled_from(["scale", "drop", "replace", "set", "scale"]))
     parent = raw
     for p in path[:-1]:
         parent = parent[p]
+    if op == "scale":  # a plausible edit of a number: most of these load and run
+        factor = draw(st.sampled_from(SCALES))
+        old = parent[path[-1]]
+        scale = lambda v: v * factor if isinstance(v, float) else v  # noqa: E731
+        parent[path[-1]] = [scale(v) for v in old] if isinstance(old, list) else scale(old)
+        return name, raw, []
     if op == "drop":
         del parent[path[-1]]
         return name, raw, []
