@@ -168,13 +168,13 @@ def test_a_second_build_comes_from_the_cache(report, tmp_path, monkeypatch):
 
 
 def test_a_changed_case_or_engine_source_is_not_taken_from_the_cache(report, data):
-    from validation.runner import _cached
+    from validation.runner import reusable
 
     path = report / data["rows"][0]["sources"]["ref"]
     key = json.loads(path.with_name(path.name + ".key").read_text())
-    assert _cached(path, key)
-    assert not _cached(path, {**key, "code": "0" * 64})
-    assert not _cached(path, {**key, "case_sha256": "0" * 64})
+    assert reusable(path, key)
+    assert not reusable(path, {**key, "code": "0" * 64})
+    assert not reusable(path, {**key, "case_sha256": "0" * 64})
 
 
 # --- verdicts and the summary on hand-made rows ------------------------------------------------------

@@ -95,8 +95,12 @@ def incline(tmp_path, factor, steps=600):
 def test_instability_is_detected_before_the_first_full_check(tmp_path):
     """Far past critical the sphere is shot through a wall in a few steps; the per-step sentinel
     (overlap, escape) stops the run long before the first full check (check_every = 100), naming
-    the step, the contact or body and the quantity."""
-    _, res = run_case(tmp_path, squeezed(2 * NORMAL_CRITICAL))
+    the step, the contact or body and the quantity. Four side walls close the scene (the escape
+    rule applies to closed scenes only)."""
+    d = squeezed(2 * NORMAL_CRITICAL)
+    d["bodies"] += [box((x, y, 0.0), h) for x, y, h in ((0.051, 0, (0.001, 0.05, 0.05)), (-0.051, 0, (0.001, 0.05, 0.05)),
+                                                        (0, 0.051, (0.05, 0.001, 0.05)), (0, -0.051, (0.05, 0.001, 0.05)))]
+    _, res = run_case(tmp_path, d)
     msg = res.attrs["message"]
     assert res.status == "unstable"
     assert msg.startswith("step ")
