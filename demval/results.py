@@ -91,8 +91,9 @@ def _umask_mode() -> int:
     return 0o666 & ~mask
 
 
-def private_temp(path: Path, suffix: str = ".part") -> Path:
-    """An empty temporary file beside ``path`` (hidden name), with the umask's mode."""
+def temp_beside(path: Path, suffix: str = ".part") -> Path:
+    """An empty temporary file beside ``path`` (hidden name ``.<name>.<random><suffix>``), with
+    the umask's mode."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     os.fchmod(fd, _umask_mode())
     os.close(fd)
@@ -133,7 +134,7 @@ def write_results(path, attrs: dict, series: dict, bodies: dict | None = None, f
     path.parent.mkdir(parents=True, exist_ok=True)
     if attrs["status"] not in COMPLETE_STATUSES and is_complete(path):
         path = attempt_path(path, attrs["status"])
-    tmp = private_temp(path)
+    tmp = temp_beside(path)
     try:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"] = FORMAT

@@ -110,9 +110,9 @@ def reusable(path: Path, key: dict, statuses=None) -> bool:
 
 def remember(path: Path, key: dict) -> None:
     """Write the key file of a results file just made (atomically: a stale key never survives)."""
-    from demval.results import private_temp
+    from demval.results import temp_beside
 
-    tmp = private_temp(key_path(path), ".tmp")
+    tmp = temp_beside(key_path(path), ".tmp")
     tmp.write_text(json.dumps(key))
     os.replace(tmp, key_path(path))
 

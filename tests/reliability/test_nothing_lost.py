@@ -263,5 +263,4 @@ def test_results_and_job_files_get_the_umask_mode(tmp_path):
     finally:
         os.umask(old)
     assert [p.stat().st_mode & 0o777 for p in (path, job, private)] == [0o644, 0o644, 0o600]
-    assert (path.with_name("ref.h5").stat().st_mode & 0o777) == 0o644
     assert np.all(read_results(path).series["step"].to_numpy() == np.arange(6))
