@@ -40,6 +40,7 @@ class Task:
     seed: int
     engine: str  # "prepare", "ref" or "yade"
     root: str  # ROOT/<case label>
+    packing: str | None = None  # a laboratory run from this packing file instead of its own preparation
 
     @property
     def out_dir(self) -> Path:
@@ -82,8 +83,14 @@ def code_fingerprint() -> str:
 
 def cache_key(case, engine: str) -> dict:
     """What a cached results file must have been made from: the resolved case's content hash, the
-    engine and the engines' source (:func:`code_fingerprint`)."""
-    return {"case_sha256": case.sha256(), "engine": engine, "code": code_fingerprint()}
+    engine, the engines' source (:func:`code_fingerprint`) and a sample file's bytes."""
+    from demval.lab import sample_file_sha256
+
+    key = {"case_sha256": case.sha256(), "engine": engine, "code": code_fingerprint()}
+    sample_file = sample_file_sha256(case)
+    if sample_file is not None:  # a sample read from a file: its bytes too
+        key["sample_file_sha256"] = sample_file
+    return key
 
 
 def key_path(path: Path) -> Path:
@@ -120,7 +127,7 @@ def remember(path: Path, key: dict) -> None:
 def execute(task: Task, fresh: bool = False) -> Outcome:
     """Run one task in this process (worker entry point); failures are returned, not raised."""
     from demval.engines import resolve_case, result_path, run_engine
-    from demval.lab import is_lab, prepare_packing
+    from demval.lab import has_preparation, is_lab, prepare_packing
     from demval.lock import output_lock
 
     t0, c0 = time.perf_counter(), _cpu()
@@ -131,7 +138,7 @@ def execute(task: Task, fresh: bool = False) -> Outcome:
     try:
         case = task.load()
         if task.engine == "prepare":
-            if is_lab(case):
+            if is_lab(case) and has_preparation(case):
                 prepare_packing(case, task.out_dir, progress=False)
             return spent()
         path = result_path(task.out_dir, case.name, task.engine)
@@ -139,7 +146,7 @@ def execute(task: Task, fresh: bool = False) -> Outcome:
         with output_lock(path, wait=True):  # a concurrent report making this file: wait, then reuse it
             if not fresh and reusable(path, key):
                 return Outcome(path=path, cached=True)
-            resolved = resolve_case(case, task.out_dir, progress=False)
+            resolved = resolve_case(case, task.out_dir, packing=task.packing, progress=False)
             path = run_engine(task.engine, resolved, task.out_dir, progress=False)
             remember(path, key)
         return spent(path=path)
@@ -211,15 +218,18 @@ def run_tasks(tasks, *, jobs: int = 2, progress: bool = True, fresh: bool = Fals
 
 
 def case_tasks(name: str, root, *, overrides=(), seeds=(0,), engines=("ref", "yade"), noise_seeds=(),
-               packing: bool = True) -> list[Task]:
+               packing: bool = True, packing_file=None) -> list[Task]:
     """Tasks of one case: for each seed a preparation (``packing``: laboratory cases) and a run per
-    engine; for each of ``noise_seeds`` a preparation and a YADE run (the second YADE ensemble)."""
+    engine; for each of ``noise_seeds`` a preparation and a YADE run (the second YADE ensemble).
+    ``packing_file``: the runs load this packing and nothing is prepared."""
     root = str(root)
     ov = tuple(overrides)
+    shipped = None if packing_file is None else str(Path(packing_file).resolve())
+    packing = packing and shipped is None
     out = []
     for s in seeds:
         out += [Task(name, ov, int(s), "prepare", root)] if packing else []
-        out += [Task(name, ov, int(s), e, root) for e in engines]
+        out += [Task(name, ov, int(s), e, root, shipped) for e in engines]
     if "yade" in engines:
         for s in noise_seeds:
             out += [Task(name, ov, int(s), "prepare", root)] if packing else []
