@@ -12,6 +12,7 @@ import numpy as np
 
 from refdem.physics_cohesive import RESTART_FIELDS as MOMENT_RESTART_FIELDS
 from refdem.physics_cohesive import cohesive_materials
+from refdem.physics_hertz import HERTZ_FIELDS
 from refdem.scene import MaterialTable, Scene, blocked_mask, pwave_time_step
 
 
@@ -39,8 +40,13 @@ class ResolvedRun:
 
 
 def material_table(case) -> MaterialTable:
+    """The case's materials as arrays (a key the law does not use is NaN), with the settings of
+    its contact model when that is not the linear law (refdem.laws.CONTACT_MODELS)."""
+    from refdem.laws import CONTACT_MODELS
+
     names = tuple(case.materials)
     mats = [case.materials[n] for n in names]
+    model = CONTACT_MODELS[case.contact.model]
     return MaterialTable(
         names=names,
         young=np.array([m.young for m in mats], float),
@@ -48,6 +54,8 @@ def material_table(case) -> MaterialTable:
         friction_angle=np.radians([m.friction_deg for m in mats]),
         density=np.array([m.density for m in mats], float),
         moments=cohesive_materials(mats),  # None unless some material has rolling / cohesion
+        poisson=np.array([m.poisson for m in mats], float),
+        contact=None if model is None else model.from_contact(case.contact),
     )
 
 
@@ -110,6 +118,7 @@ def resolve(case, state: dict | None = None, contacts: dict | None = None) -> Re
     if case.kind != "dynamics":
         raise ValueError(f"{case.name}: a {case.kind} case is resolved by demval.engines.resolve_case (it needs its packing)")
     materials = material_table(case)
+    check_restart_contacts(case, materials, contacts)
     state = initial_state(case, materials) if state is None else state
     num = case.numerics
     scene = build_scene(state, materials, 1.0, num)
@@ -149,7 +158,18 @@ class RestartError(ValueError):
 
 #: contact fields a restart needs (the rest are recomputed by the first step)
 RESTART_CONTACT_FIELDS = ("kind", "id1", "id2", "normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force", "contact_point",
-                          *MOMENT_RESTART_FIELDS)  # the moment-law state, where the file has it
+                          *MOMENT_RESTART_FIELDS,  # the moment-law state, where the file has it
+                          *HERTZ_FIELDS)  # the Hertz-Mindlin state, where the file has it
+
+
+def check_restart_contacts(case, materials, contacts) -> None:
+    """Restart contacts must carry the history fields of the case's contact law."""
+    model = materials.contact
+    if contacts and model is not None:
+        missing = [f for f in model.fields if f not in contacts]
+        if missing:
+            raise RestartError(f"{case.name}: the restart contacts lack the {case.contact.model} fields "
+                               f"{', '.join(missing)} (a results file of another contact law?)")
 
 
 def restart_state(results) -> tuple[dict, dict | None]:

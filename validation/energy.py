@@ -30,6 +30,8 @@ def balance(series) -> dict[str, np.ndarray]:
     s = series
     stored = s["kinetic_energy"] + s["elastic_energy_normal"] + s["elastic_energy_shear"]
     budget = stored + s["friction_dissipation"] + s["damping_dissipation"]
+    if "viscous_dissipation" in s:  # contact viscosity (Hertz–Mindlin damping)
+        budget = budget + s["viscous_dissipation"]
     e0 = float(stored.iloc[0] if hasattr(stored, "iloc") else stored[0])
     supplied = e0 + s["gravity_work"] + s["boundary_work"]
     scale = max(e0, float(np.max(np.abs(supplied))), 1e-300)
@@ -55,6 +57,8 @@ def centred_balance(results, gravity) -> dict[str, np.ndarray]:
     work_g = np.sum(np.where(free[None, :, :3], mass[None, :, None] * g * disp, 0.0), axis=(1, 2))
     # dissipation booked in step k straddles t_{k-1}: centre it like the kinetic energy
     booked = np.asarray(s["friction_dissipation"] + s["damping_dissipation"])
+    if "viscous_dissipation" in s:  # contact viscosity (Hertz–Mindlin damping)
+        booked = booked + np.asarray(s["viscous_dissipation"])
     dissipated = 0.5 * (booked[:-1] + booked[1:])
     budget = kin + elastic + dissipated
     boundary = np.asarray(s["boundary_work"])
