@@ -339,13 +339,11 @@ FINAL_STATUSES = ("ok", "unstable")
 
 def finished_status(path: Path) -> str | None:
     """The status of the results file at ``path``; None when there is none or it cannot be read."""
-    from demval.results import read_results
+    from demval.results import ResultsError, read_results
 
-    if not Path(path).exists():
-        return None
     try:
         return read_results(path).status
-    except (OSError, KeyError, ValueError):
+    except (FileNotFoundError, ResultsError):
         return None
 
 
@@ -384,20 +382,29 @@ def resolved_run(run: SweepRun, packing: str | None = None):
 
 
 def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -> dict:
-    """Run one engine on one grid point (skipped when its results file exists with a status of
-    :data:`FINAL_STATUSES`, else run again and the file replaced); the summary row."""
+    """Run one engine on one grid point; the summary row. Skipped when its results file is
+    reusable (:func:`validation.runner.reusable`: made from this very case content, engine and
+    engines' source, readable, its status one of :data:`FINAL_STATUSES`), else run again (a run
+    that does not complete never replaces a complete file). A concurrent sweep making the same
+    file is waited for, and what it finished is reused."""
     from demval.engines import run_engine
+    from demval.lock import output_lock
     from demval.results import read_results
+    from validation.runner import cache_key, remember, reusable
 
     out = Path(out)
     directory = run.directory(out)
     directory.mkdir(parents=True, exist_ok=True)
     (directory / "point.json").write_text(json.dumps({"case": run.case, "point": run.point, "overrides": list(run.overrides),
                                                       "loading_only": list(run.loading_only)}, indent=1))
+    case = load_case(run.case, list(run.overrides))
     path = result_file(run, out, engine)
-    reused = finished_status(path) in FINAL_STATUSES
-    if not reused:
-        path = run_engine(engine, resolved_run(run, packing), directory, progress=False)
+    key = cache_key(case, engine)
+    with output_lock(path, wait=True):
+        reused = reusable(path, key, FINAL_STATUSES)
+        if not reused:
+            path = run_engine(engine, resolved_run(run, packing), directory, progress=False)
+            remember(path, key)
     res = read_results(path)
     return dict(key=run.key(), engine=engine, **{f"axis:{k}": v for k, v in run.point.items()},
                 status=res.status, message=str(res.attrs.get("message", "")), steps=int(res.attrs["steps"]),
@@ -406,11 +413,19 @@ def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -
 
 # ------------------------------------------------------------------------------------------------
 # the sweep
+#: seconds to wait for a --scheduler to answer
+SCHEDULER_TIMEOUT_S = 10.0
+
+
 def _client(scheduler: str | None, workers: int | None):
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
-        return Client(scheduler), None
+        try:
+            return Client(scheduler, timeout=SCHEDULER_TIMEOUT_S), None
+        except (OSError, TimeoutError) as exc:
+            raise SweepError(f"--scheduler {scheduler}: no Dask scheduler answered within {SCHEDULER_TIMEOUT_S:g} s "
+                             f"({type(exc).__name__}: {exc})") from None
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
     return Client(cluster), cluster
@@ -532,6 +547,10 @@ def sweep_command(args) -> int:
             raise SweepError(f"{args.case}: no --grid given and no bundled grid for this case "
                              f"(bundled: {', '.join(BUNDLED) or 'none'})")
         base = (*bundled.get("base", ()), *(args.set or []))
+        settings = {tuple((k, repr(v)) for k, v in p.items() if k != "seed") for p in grid_points(grid)}
+        if len(settings) < 2:
+            raise SweepError(f"--grid {' '.join(args.grid or [])}: one setting only; a sweep compares two or more "
+                             "(give an axis two values or more, e.g. dt_factor=0.2,0.4)")
         runs = plan(args.case, grid, base)
     except SweepError as exc:
         print(f"demval: {exc}", flush=True)
