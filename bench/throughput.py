@@ -140,8 +140,11 @@ def scaling_exponent(ns, ms) -> float:
 
 def run_bench(sizes=DEFAULT_SIZES, steps: int = 200, out_dir="reports/latest", *, cache_dir=None,
               engines=("refdem", "refdem-numpy", "yade"), colliders: bool = True, progress: bool = True,
-              timeout_s: float = 3600.0, hertz_sizes=HERTZ_SIZES) -> dict:
+              timeout_s: float = 3600.0, hertz_sizes=HERTZ_SIZES, small: bool = False, small_steps: int | None = None) -> dict:
     """Run the benchmark and write ``<out_dir>/bench/{bench.json, bench.md, throughput.png}``.
+
+    ``small``: also the small-scene series (:mod:`bench.small_scenes`, ``small_steps`` timed steps
+    per run), on ``refdem`` and, when among ``engines``, ``yade``.
 
     ``hertz_sizes``: the sizes at which the Hertz–Mindlin law (``triaxial-hertz`` scaled) also runs,
     on ``refdem`` and ``yade`` (rows ``refdem-hertz``, ``yade-hertz``)."""
@@ -196,6 +199,11 @@ def run_bench(sizes=DEFAULT_SIZES, steps: int = 200, out_dir="reports/latest", *
                                                                       [r["ms_per_step"] for r in rows if r["engine"] == e])
                                                   for e in engines},
               "machine": machine_info()}
+    if small:
+        from bench.small_scenes import SMALL_STEPS, run_small
+
+        result["small"] = run_small(out / "small", steps=small_steps or SMALL_STEPS, progress=progress,
+                                    engines=tuple(e for e in engines if e in ("refdem", "yade")), timeout_s=timeout_s)
     (out / "bench.json").write_text(json.dumps(result, indent=1))
     (out / "bench.md").write_text(markdown(result))
     plot(result, out / "throughput.png")
@@ -254,6 +262,10 @@ def markdown(result: dict) -> str:
         for c in result["colliders"]:
             lines.append(f"| {c['n']} | {c['method']} | {c['pairs']} | {1e3 * c['search_s']:.2f} | "
                          f"{1e3 * c['check_s']:.3f} | {1e3 * c['per_step_s']:.3f} |")
+    if result.get("small"):
+        from bench.small_scenes import markdown as small_markdown
+
+        lines += ["", *small_markdown(result["small"])]
     m = result["machine"]
     lines += ["", f"Machine: {m['cpus']} cores, load average {m['load_average'][0]:.1f} at the end; "
               f"Python {m['python']}, NumPy {m['numpy']}, SciPy {m['scipy']}, YADE {m['yade']}.", ""]

@@ -126,7 +126,8 @@ def cmd_bench(args) -> int:
     engines = ("refdem", "refdem-numpy") + (() if args.no_yade else ("yade",))
     hertz_sizes = [int(x) for x in args.hertz_sizes.split(",") if x.strip()]
     result = run_bench(sizes, args.steps, args.out, cache_dir=args.cache, engines=engines,
-                       colliders=not args.no_colliders, progress=not args.quiet, hertz_sizes=hertz_sizes)
+                       colliders=not args.no_colliders, progress=not args.quiet, hertz_sizes=hertz_sizes,
+                       small=args.small, small_steps=args.small_steps)
     for n, ratio in result["ratios"].items():
         print(f"N = {n}: refdem / yade particle-steps/s = {ratio:.2f} "
               f"(NumPy reference path: {result['ratios_numpy'].get(n, float('nan')):.2f})")
@@ -238,6 +239,8 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--out", default="reports/latest", type=Path, help="writes OUT/bench/")
     be.add_argument("--cache", type=Path, default=None, help="packing cache (default OUT/bench/packings)")
     be.add_argument("--hertz-sizes", default="4000", help="sizes of the Hertz-Mindlin runs (triaxial-hertz scaled); '' for none")
+    be.add_argument("--small", action="store_true", help="also the small-scene series (1-1000 spheres; bench.small_scenes)")
+    be.add_argument("--small-steps", type=int, default=None, help="timed steps per small-scene run (default 1000)")
     be.add_argument("--no-yade", action="store_true", help="refdem only")
     be.add_argument("--no-colliders", action="store_true", help="skip the collider comparison")
     be.add_argument("--quiet", action="store_true")

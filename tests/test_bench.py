@@ -58,3 +58,29 @@ def test_bench_runs_from_a_relative_output_folder(tmp_path, monkeypatch):
     assert set(result["ratios_hertz"]) == {"40"}
     assert all(r["contacts"] > 0 for r in result["rows"])
     assert (tmp_path / "rel" / "bench" / "bench.md").is_file() and (tmp_path / "rel" / "bench" / "throughput.png").is_file()
+
+
+def test_small_scene_cases_load_and_touch(tmp_path):
+    """Every small scene is a valid case whose lattice neighbours (and floor) are contacts at the start."""
+    from bench.small_scenes import SCENES, resolved_case, write_case
+    from refdem.run import make_simulation
+
+    for scene in SCENES:
+        sim = make_simulation(resolved_case(write_case(scene, 8, tmp_path)))
+        sim.run(1)
+        real = {name: int(t.real.sum()) for name, t in sim.scene.contacts.items()}
+        assert real["sphere_sphere"] == 12, (scene, real)  # the 12 edges of a 2 x 2 x 2 cube
+        assert real.get("box_sphere", 0) == (0 if scene == "free" else 4), (scene, real)
+
+
+def test_small_scene_fixed_cost_and_page():
+    from bench.small_scenes import fixed_cost, markdown, small_ratio
+
+    assert math.isclose(fixed_cost([1, 10, 100], [52.0, 70.0, 250.0]), 50.0, rel_tol=1e-12)
+    rows = [dict(scene="walls", n=n, engine=e, us_per_step=u)
+            for n, e, u in ((1, "refdem", 30.0), (1, "yade", 10.0), (10, "refdem", 40.0), (10, "yade", 20.0))]
+    assert math.isclose(small_ratio(rows, "walls", 1), 3.0)
+    assert math.isnan(small_ratio(rows, "walls", 100))
+    page = "\n".join(markdown({"rows": rows, "sizes": [1, 10], "scenes": ["walls"], "steps": 5, "warmup": 1,
+                               "fixed_us": {"walls": {"refdem": 28.9, "yade": 8.9}}}))
+    assert "| walls | 30 / 10 (3.00) | 40 / 20 (2.00) | 29 / 9 |" in page
