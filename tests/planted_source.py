@@ -23,6 +23,10 @@ SOURCE_BUGS = {
                          [("h_ks[p] = 2.0 * ksa * ksb / (ksa + ksb)",
                            "h_ks[p] = 1.1 * (2.0 * ksa * ksb / (ksa + ksb))", 1)],
                          "shear stiffness of new contacts 10 % too large, in the compiled pass only"),
+    # issue 19: the compiled passes of rotated boxes (caught by tests/refdem/test_compiled.py)
+    "compiled_rotated_box_as_wall": ("refdem/compiled/sphere_contacts.py",
+                                     [("if closest.shape[0] > 0:  # rotated boxes", "if closest.shape[0] < 0:  # rotated boxes", 1)],
+                                     "a rotated box's closest points taken as an unrotated box's, in the compiled passes only"),
     "yade_friction_plus_1deg": ("yadebridge/runner_script.py",
                                 [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 1),
                                  ('math.radians(stage["friction_deg"])', 'math.radians(stage["friction_deg"] + 1.0)', 2)],

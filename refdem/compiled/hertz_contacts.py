@@ -15,13 +15,13 @@ import math
 
 import numpy as np
 
-from refdem.compiled.sphere_contacts import (BOX_SPHERE, SPHERE_SPHERE, _add_row, _add_sums, _box_sphere_inside,
+from refdem.compiled.sphere_contacts import (SPHERE_SPHERE, _add_row, _add_sums, _NO_ROWS, BoxPairs,
                                              _jit, _pair_geometry, _plane_rotation_and_shear)
 from refdem.timestep import StiffnessInput
 
 
 @_jit
-def _hertz_loop(kind, pos, vel, angvel, radius, half_size, mass, dynamic, material, young, poisson,
+def _hertz_loop(kind, pos, vel, angvel, radius, half_size, closest, mass, dynamic, material, young, poisson,
                 tan_phi_table, id1, id2, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp,
                 h_kno, h_kso, h_fe, dt, beta_n, beta_s, exponents, f_side1, f_side2, t_side1, t_side2,
                 out_idx, out_normal, out_kn, out_ks, out_loaded, out_r1, out_r2, slip, visc_n, visc_s):
@@ -44,7 +44,7 @@ def _hertz_loop(kind, pos, vel, angvel, radius, half_size, mass, dynamic, materi
         j = id2[p]
         is_new = not real[p]
         ok, un, n0, n1, n2, c0, c1, c2, v0, v1, v2, r1, r2, arm1, arm2 = _pair_geometry(
-            kind, i, j, is_new, pos, vel, angvel, radius, half_size)
+            kind, p, i, j, is_new, pos, vel, angvel, radius, half_size, closest)
         if not ok:
             continue
         o0, o1, o2, t0, t1, t2, u0, u1, u2 = _plane_rotation_and_shear(
@@ -171,6 +171,9 @@ class _HertzPass:
     def declines(self, scene, table) -> bool:
         return False
 
+    def closest_points(self, scene, table) -> np.ndarray:
+        return _NO_ROWS
+
     def __call__(self, scene, table) -> bool:
         n_pairs = len(table)
         if n_pairs == 0:
@@ -186,7 +189,7 @@ class _HertzPass:
                   np.empty(n_pairs, bool), np.empty(n_pairs), np.empty(n_pairs))
         slip, visc_n, visc_s = np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)
         kept, sliding, sticking = _hertz_loop(
-            self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, b.mass, b.dynamic, b.material,
+            self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.mass, b.dynamic, b.material,
             np.asarray(m.young, float), np.asarray(m.poisson, float), tan_phi_table,
             table.id1, table.id2, table.real, *(h[name] for name in HISTORY), float(scene.dt),
             self.beta_n, self.beta_s, EXPONENTS, *sums, *record, slip, visc_n, visc_s)
@@ -214,16 +217,6 @@ class HertzSpherePass(_HertzPass):
     kind = SPHERE_SPHERE
 
 
-class HertzBoxPass(_HertzPass):
-    """The same for ``box_sphere`` when every box is unrotated and no sphere centre is inside a box;
-    otherwise that step runs the reference functors."""
-
-    table = "box_sphere"
-    kind = BOX_SPHERE
-
-    def declines(self, scene, table) -> bool:
-        b = scene.bodies
-        q = b.ori[b.box_ids]
-        if not (np.all(q[:, 0] == 1.0) and not q[:, 1:].any()):
-            return True
-        return bool(_box_sphere_inside(b.pos, b.half_size, b.radius, table.id1, table.id2))
+class HertzBoxPass(BoxPairs, _HertzPass):
+    """The same for ``box_sphere`` (:class:`~refdem.compiled.sphere_contacts.BoxPairs`: the steps it
+    declines, rotated boxes)."""

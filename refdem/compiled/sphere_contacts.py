@@ -3,7 +3,7 @@
 Per potential pair, in table order, exactly what the NumPy reference does in three functors:
 
 1. geometry — sphere–sphere (:class:`refdem.geometry.SphereSphereGeometry`, yade-facts §1.1) or
-   box–sphere with unrotated boxes and the sphere centre outside (:class:`refdem.geometry.BoxSphereGeometry`,
+   box–sphere with the sphere centre outside (:class:`refdem.geometry.BoxSphereGeometry`,
    §1.3); then what every ScGeom shares (§1.5): plane rotation of the old normal, shear increment;
 2. physics of a new contact (:func:`refdem.physics.frictional_contact_physics`, yade-facts §2.1);
 3. the law (:class:`refdem.laws.CundallStrack`, seed Eq. 1–3): end a contact with ``un < 0``,
@@ -23,6 +23,7 @@ import math
 import numba
 import numpy as np
 
+from refdem.geometry.box_sphere import closest_box_points
 from refdem.timestep import StiffnessInput
 
 _jit = numba.njit(cache=True, fastmath=False, boundscheck=False, error_model="numpy")
@@ -43,9 +44,12 @@ _inline = numba.njit(cache=True, fastmath=False, boundscheck=False, error_model=
 
 
 @_inline
-def _pair_geometry(kind, i, j, is_new, pos, vel, angvel, radius, half_size):
-    """Geometry of pair (i, j) (``kind``): (contact?, un, n, contact point, relative velocity for the
-    shear increment, r1, r2, torque arms r_i - un/2); "contact?" is False for a new pair with un < 0."""
+def _pair_geometry(kind, p, i, j, is_new, pos, vel, angvel, radius, half_size, closest):
+    """Geometry of pair p = (i, j) (``kind``): (contact?, un, n, contact point, relative velocity for
+    the shear increment, r1, r2, torque arms r_i - un/2); "contact?" is False for a new pair with
+    un < 0. ``closest``: for box–sphere pairs with rotated boxes, each pair's closest box point
+    relative to the box centre (:func:`refdem.geometry.box_sphere.closest_box_points`); no rows when
+    every box has the identity orientation (the loop clamps in the global frame)."""
     wa0, wa1, wa2 = angvel[j, 0], angvel[j, 1], angvel[j, 2]
     wb0, wb1, wb2 = angvel[i, 0], angvel[i, 1], angvel[i, 2]
     if kind == SPHERE_SPHERE:  # yade-facts §1.1
@@ -70,13 +74,16 @@ def _pair_geometry(kind, i, j, is_new, pos, vel, angvel, radius, half_size):
         v0 = (alpha * (vel[j, 0] - vel[i, 0]) - (wa1 * a2 - wa2 * a1)) - (wb1 * b2 - wb2 * b1)
         v1 = (alpha * (vel[j, 1] - vel[i, 1]) - (wa2 * a0 - wa0 * a2)) - (wb2 * b0 - wb0 * b2)
         v2 = (alpha * (vel[j, 2] - vel[i, 2]) - (wa0 * a1 - wa1 * a0)) - (wb0 * b1 - wb1 * b0)
-    else:  # box i (unrotated), sphere j with its centre outside (yade-facts §1.3)
+    else:  # box i, sphere j with its centre outside (yade-facts §1.3)
         r1 = r2 = radius[j]
         x0, x1, x2 = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
-        e0, e1, e2 = half_size[i, 0], half_size[i, 1], half_size[i, 2]
-        k0 = min(max(x0, -e0), e0)  # closest box point, relative to the box centre
-        k1 = min(max(x1, -e1), e1)
-        k2 = min(max(x2, -e2), e2)
+        if closest.shape[0] > 0:  # rotated boxes: R clamp(R^T x), from the reference's function
+            k0, k1, k2 = closest[p, 0], closest[p, 1], closest[p, 2]
+        else:  # closest box point, relative to the box centre (R = I)
+            e0, e1, e2 = half_size[i, 0], half_size[i, 1], half_size[i, 2]
+            k0 = min(max(x0, -e0), e0)
+            k1 = min(max(x1, -e1), e1)
+            k2 = min(max(x2, -e2), e2)
         s0, s1, s2 = k0 - x0, k1 - x1, k2 - x2  # sphere centre -> that point
         gap = math.sqrt((s0 * s0 + s2 * s2) + s1 * s1)
         un = r2 - gap
@@ -117,7 +124,7 @@ def _plane_rotation_and_shear(is_new, h_normal, p, n0, n1, n2, v0, v1, v2, wb, w
 
 
 @_jit
-def _contact_loop(kind, pos, vel, angvel, radius, half_size, material, young, stiffness_ratio,
+def _contact_loop(kind, pos, vel, angvel, radius, half_size, closest, material, young, stiffness_ratio,
                   tan_phi_table, id1, id2, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp,
                   dt, f_side1, f_side2, t_side1, t_side2, kt_side1, kt_side2, kr_side1, kr_side2,
                   out_idx, out_normal, out_kn, out_ks, out_loaded, out_r1, out_r2, slip):
@@ -137,7 +144,7 @@ def _contact_loop(kind, pos, vel, angvel, radius, half_size, material, young, st
         j = id2[p]
         is_new = not real[p]
         ok, un, n0, n1, n2, c0, c1, c2, v0, v1, v2, r1, r2, arm1, arm2 = _pair_geometry(
-            kind, i, j, is_new, pos, vel, angvel, radius, half_size)
+            kind, p, i, j, is_new, pos, vel, angvel, radius, half_size, closest)
         if not ok:
             continue  # not (yet) a contact
         o0, o1, o2, t0, t1, t2, u0, u1, u2 = _plane_rotation_and_shear(
@@ -242,6 +249,8 @@ def _add_sums(out, side1, side2):
             out[b, k] = out[b, k] + side2[b, k]
 
 
+_NO_ROWS = np.empty((0, 3))
+
 HISTORY = ("normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force", "contact_point")
 
 
@@ -258,6 +267,10 @@ class _CompiledPass:
     def declines(self, scene, table) -> bool:
         """True when this step needs the reference functors (the geometry is not one the loop has)."""
         return False
+
+    def closest_points(self, scene, table) -> np.ndarray:
+        """The ``closest`` argument of :func:`_pair_geometry` for this step (no rows: none needed)."""
+        return _NO_ROWS
 
     def __call__(self, scene, table) -> bool:
         """Run the pass; False when it declines this step (then nothing was changed)."""
@@ -277,7 +290,7 @@ class _CompiledPass:
                   np.empty(n_pairs, bool), np.empty(n_pairs), np.empty(n_pairs))
         slip = np.empty(n_pairs)
         kept, sliding = _contact_loop(
-            self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, b.material,
+            self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.material,
             np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table,
             table.id1, table.id2, table.real, *(h[name] for name in HISTORY), float(scene.dt),
             *sums, *stiffness, *record, slip)
@@ -308,16 +321,30 @@ class SphereContactPass(_CompiledPass):
     kind = SPHERE_SPHERE
 
 
-class BoxContactPass(_CompiledPass):
-    """The same for the ``box_sphere`` table, when every box has the identity orientation (walls)
-    and no sphere centre is inside a box; otherwise that step runs the reference functors."""
+class BoxPairs:
+    """What a box–sphere pass does before its loop: decline a step where some sphere centre is
+    inside its box (the reference functors handle that), and with a rotated box take each pair's
+    closest box point from the reference's :func:`~refdem.geometry.box_sphere.closest_box_points`
+    (its two rotations, NumPy's einsum); with every box in the identity orientation (walls) the
+    loop clamps in the global frame itself."""
 
     table = "box_sphere"
     kind = BOX_SPHERE
+    _closest = None
 
     def declines(self, scene, table) -> bool:
         b = scene.bodies
         q = b.ori[b.box_ids]
-        if not (np.all(q[:, 0] == 1.0) and not q[:, 1:].any()):
-            return True
-        return bool(_box_sphere_inside(b.pos, b.half_size, b.radius, table.id1, table.id2))
+        self._closest = None
+        if np.all(q[:, 0] == 1.0) and not q[:, 1:].any():
+            return bool(_box_sphere_inside(b.pos, b.half_size, b.radius, table.id1, table.id2))
+        _, _, _, _, on_box, inside = closest_box_points(b, table.id1, table.id2)
+        self._closest = on_box
+        return bool(inside.any())
+
+    def closest_points(self, scene, table) -> np.ndarray:
+        return _NO_ROWS if self._closest is None else self._closest
+
+
+class BoxContactPass(BoxPairs, _CompiledPass):
+    """The same for the ``box_sphere`` table (:class:`BoxPairs`: the steps it declines, rotated boxes)."""

@@ -39,6 +39,28 @@ def _pair_rotations(bodies, boxes: np.ndarray, ib: np.ndarray) -> np.ndarray:
     return take_rows(bodies.rotation_matrices(boxes), slot[ib])
 
 
+def closest_box_points(bodies, ib: np.ndarray, js: np.ndarray):
+    """The closest point of box ``ib[p]`` to the centre of sphere ``js[p]``, per pair.
+
+    -> (rel, local, rot, ext, on_box, inside): sphere centre relative to the box centre, the same
+    in the box frame (R^T rel), the (P,3,3) rotations box -> global (None when every box has the
+    identity orientation), the box extents, the closest box point relative to the box centre
+    (R clamp(R^T rel, -ext, ext)) and whether the sphere centre is inside its box.
+    """
+    ext = take_rows(bodies.half_size, ib)
+    rel = take_rows(bodies.pos, js) - take_rows(bodies.pos, ib)
+    if _unrotated(bodies.ori, bodies.box_ids):  # every box frame is the global one (walls): R = I, R^T x = x exactly
+        rot = None
+        local = rel
+    else:  # one rotation matrix per box (a few), then one row per pair
+        rot = _pair_rotations(bodies, bodies.box_ids, ib)  # (P,3,3) box -> global
+        local = np.einsum("pji,pj->pi", rot, rel)  # R^T rel
+    clamped = np.clip(local, -ext, ext)
+    inside = (clamped[:, 0] == local[:, 0]) & (clamped[:, 1] == local[:, 1]) & (clamped[:, 2] == local[:, 2])
+    on_box = clamped if rot is None else np.einsum("pij,pj->pi", rot, clamped)
+    return rel, local, rot, ext, on_box, inside
+
+
 class BoxSphereGeometry:
     table = "box_sphere"
 
@@ -47,21 +69,9 @@ class BoxSphereGeometry:
             return None
         ib, js = table.id1, table.id2
         boxes = bodies.box_ids
-        aligned = _unrotated(bodies.ori, boxes)
-        ext = take_rows(bodies.half_size, ib)
         radius = bodies.radius[js]
         pos = bodies.pos
-        rel = take_rows(pos, js) - take_rows(pos, ib)
-        if aligned:  # every box frame is the global one (walls): R = I, and R^T x = x exactly
-            rot = None
-            local = rel
-        else:  # one rotation matrix per box (a few), then one row per pair
-            rot = _pair_rotations(bodies, boxes, ib)  # (P,3,3) box -> global
-            local = np.einsum("pji,pj->pi", rot, rel)  # R^T rel
-        clamped = np.clip(local, -ext, ext)
-        inside = (clamped[:, 0] == local[:, 0]) & (clamped[:, 1] == local[:, 1]) & (clamped[:, 2] == local[:, 2])
-        # closest box point, relative to the box centre
-        on_box = clamped if aligned else np.einsum("pij,pj->pi", rot, clamped)
+        rel, local, rot, ext, on_box, inside = closest_box_points(bodies, ib, js)
         to_box = on_box - rel  # from the sphere centre to that point
         gap = np.sqrt(dot3(to_box, to_box))
         un_all = np.where(inside, np.inf, radius - gap)

@@ -2,8 +2,8 @@
 
 Whole runs with both kernel choices on scenes that exercise every branch of the compiled loop:
 sphere–sphere and box–sphere contacts that start, slide and end, spinning bodies, damping,
-gravity, the global-stiffness time step (whose stiffness sums the loop computes), and the steps
-the box pass must leave to the reference (a rotated box, a sphere centre inside a box); and
+gravity, the global-stiffness time step (whose stiffness sums the loop computes), and rotated
+boxes, the steps the box pass must leave to the reference (a sphere centre inside a box); and
 Newton's compiled update with and without damping, gravity damped or not, blocked DOFs.
 """
 from __future__ import annotations
@@ -96,8 +96,9 @@ def run(kernels: str, steps: int = 120, **scene_kw):
 @pytest.mark.parametrize("seed, tilted, inside, materials, newton", [
     (1, False, False, 1, {}),  # both passes every step
     (2, False, False, 2, {}),  # two materials: the harmonic means and tan(min(phi1, phi2)) per pair
-    (3, True, False, 1, {}),   # rotated floor: the box pass declines, the reference does those steps
-    (4, False, True, 1, {}),   # a centre inside the floor: likewise
+    (3, True, False, 1, {}),   # rotated floor: closest points from the reference's rotations, the rest compiled
+    (4, False, True, 1, {}),   # a centre inside the floor: the box pass declines, the reference does those steps
+    (7, True, True, 1, {}),    # both: declined while the centre is inside the rotated floor
     (5, False, False, 1, dict(damping=0.0, blocked_spheres=True)),  # Newton: no damping, blocked DOFs
     (6, False, False, 1, dict(damp_gravity=False)),                # Newton: gravity added after damping
 ])
@@ -113,9 +114,7 @@ def test_compiled_runs_are_bit_identical_to_the_numpy_path(seed, tilted, inside,
     # the run exercised what it claims
     assert used["sphere_sphere"] == (120, 0)
     done, declined = used["box_sphere"]
-    if tilted:
-        assert declined == 120
-    elif inside:
+    if inside:
         assert 0 < declined < 120 and done == 120 - declined  # until the sphere is pushed out
     else:
         assert (done, declined) == (120, 0)
@@ -162,3 +161,29 @@ def test_scenes_with_contact_moments_keep_the_reference_law():
     scene.materials = dataclasses.replace(scene.materials, moments=moments)
     loop = build_pipeline(scene, skin=2e-4, kernels="compiled")[2]
     assert not loop.passes and isinstance(loop.law, CohesionMoment)
+
+
+_COMPARE_TILTED = """
+import sys
+sys.path.append({tests!r})
+import numpy as np
+import test_compiled as t
+kw = dict(seed=3, tilted=True, centre_inside=False)
+fast, used, _ = t.run("compiled", **kw)
+plain, _, _ = t.run("numpy", **kw)
+print(used["box_sphere"], sorted(k for k in fast if not np.array_equal(fast[k], plain[k])))
+"""
+
+
+def test_a_bug_planted_in_the_compiled_rotated_box_path_breaks_the_bits(tmp_path):
+    """The bit-identity test above catches a rotated box treated as a wall in the compiled loop only."""
+    from pathlib import Path
+
+    from planted_source import planted_copy, run_python
+
+    copy = planted_copy("compiled_rotated_box_as_wall", tmp_path / "copy")
+    out = run_python(copy, _COMPARE_TILTED.format(tests=str(Path(__file__).resolve().parent)))
+    assert out.returncode == 0, out.stderr[-3000:]
+    last = out.stdout.strip().splitlines()[-1]
+    assert last.startswith("(120, 0) ["), last  # the compiled box pass ran every step ...
+    assert "'pos'" in last and "'box_sphere.normal'" in last, last  # ... and its results differ

@@ -48,7 +48,7 @@ def test_compiled_hertz_is_bit_identical_to_the_numpy_path(monkeypatch, seed, ti
     for key in fast:
         assert np.array_equal(fast[key], plain[key]), key
     done, declined = used["box_sphere"]
-    assert (declined == 120) if tilted else (0 < declined < 120) if inside else (done, declined) == (120, 0)
+    assert (0 < declined < 120) if inside else (done, declined) == (120, 0)  # a rotated box: compiled too
     assert seen["sphere_contacts"] > 50 and seen["box_contacts"] > 5 and seen["ended"] > 0
     energy = dict(fast["energy"].tolist())
     assert energy["friction_dissipation"] > 0.0
