@@ -431,7 +431,10 @@ class VerletCollider:
         moved += np.maximum(radius - ref["radius"], 0.0)
         if len(moved) and not np.max(moved) <= self._threshold:  # NaN triggers a search (-> error)
             return "sphere moved"
-        if len(box_ids):
+        # boxes exactly where, as turned and as large as at the last search moved by 0 (each term
+        # below is exactly 0 then): the check is left out, with the same outcome
+        if len(box_ids) and not (np.array_equal(pos[box_ids], ref["box_centre"]) and np.array_equal(box_rot, ref["box_rot"])
+                                 and np.array_equal(box_half, ref["box_half"])):
             box_moved = (np.linalg.norm(pos[box_ids] - ref["box_centre"], axis=1)
                          + rotation_angle(box_rot, ref["box_rot"]) * np.linalg.norm(ref["box_half"], axis=1)
                          + np.linalg.norm(np.maximum(box_half - ref["box_half"], 0.0), axis=1))

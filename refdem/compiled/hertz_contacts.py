@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from refdem.compiled.sphere_contacts import (SPHERE_SPHERE, _add_row, _add_sums, _NO_ROWS, BoxPairs,
+from refdem.compiled.sphere_contacts import (SPHERE_SPHERE, _add_row, _add_sums, _NO_ROWS, BoxPairs, FrictionTable,
                                              _jit, _pair_geometry, _plane_rotation_and_shear)
 from refdem.timestep import StiffnessInput
 
@@ -167,6 +167,7 @@ class _HertzPass:
 
     def __init__(self, beta_n: float, beta_s: float):
         self.beta_n, self.beta_s = float(beta_n), float(beta_s)
+        self.friction_table = FrictionTable()
 
     def declines(self, scene, table) -> bool:
         return False
@@ -181,8 +182,7 @@ class _HertzPass:
         if self.declines(scene, table):
             return False
         b, m, h = scene.bodies, scene.materials, table.history
-        phi = np.asarray(m.friction_angle, float)
-        tan_phi_table = np.tan(np.minimum(phi[:, None], phi[None, :]))
+        tan_phi_table = self.friction_table(m)
         n = len(b)
         sums = [np.zeros((n, 3)) for _ in range(4)]
         record = (np.empty(n_pairs, np.int64), np.empty((n_pairs, 3)), np.empty(n_pairs), np.empty(n_pairs),

@@ -251,6 +251,20 @@ def _add_sums(out, side1, side2):
 
 _NO_ROWS = np.empty((0, 3))
 
+
+class FrictionTable:
+    """tan(min(phi1, phi2)) per material pair (yade-facts §2.1), computed again only when a friction
+    angle changed since the last step (a laboratory stage may change them)."""
+
+    def __init__(self):
+        self._phi = self._table = None
+
+    def __call__(self, materials) -> np.ndarray:
+        phi = np.asarray(materials.friction_angle, float)
+        if self._table is None or not np.array_equal(phi, self._phi):
+            self._phi, self._table = phi.copy(), np.tan(np.minimum(phi[:, None], phi[None, :]))
+        return self._table
+
 HISTORY = ("normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force", "contact_point")
 
 
@@ -263,6 +277,7 @@ class _CompiledPass:
     def __init__(self, stiffness_sums: bool = False):
         #: compute the per-body stiffness sums of the global-stiffness time step in the same loop
         self.stiffness_sums = bool(stiffness_sums)
+        self.friction_table = FrictionTable()
 
     def declines(self, scene, table) -> bool:
         """True when this step needs the reference functors (the geometry is not one the loop has)."""
@@ -280,8 +295,7 @@ class _CompiledPass:
         if self.declines(scene, table):
             return False
         b, m, h = scene.bodies, scene.materials, table.history
-        phi = np.asarray(m.friction_angle, float)
-        tan_phi_table = np.tan(np.minimum(phi[:, None], phi[None, :]))  # tan(min(phi1, phi2)), §2.1
+        tan_phi_table = self.friction_table(m)
         n = len(b)
         sums = [np.zeros((n, 3)) for _ in range(4)]  # force and torque, body sides 1 and 2
         side = (n, 3) if self.stiffness_sums else (0, 3)
