@@ -433,8 +433,8 @@ class VerletCollider:
             return "sphere moved"
         # boxes exactly where, as turned and as large as at the last search moved by 0 (each term
         # below is exactly 0 then): the check is left out, with the same outcome
-        if len(box_ids) and not (np.array_equal(pos[box_ids], ref["box_centre"]) and np.array_equal(box_rot, ref["box_rot"])
-                                 and np.array_equal(box_half, ref["box_half"])):
+        if len(box_ids) and not ((pos[box_ids] == ref["box_centre"]).all() and (box_rot == ref["box_rot"]).all()
+                                 and (box_half == ref["box_half"]).all()):
             box_moved = (np.linalg.norm(pos[box_ids] - ref["box_centre"], axis=1)
                          + rotation_angle(box_rot, ref["box_rot"]) * np.linalg.norm(ref["box_half"], axis=1)
                          + np.linalg.norm(np.maximum(box_half - ref["box_half"], 0.0), axis=1))

@@ -19,6 +19,7 @@ from refdem.integrator import NewtonIntegrator
 from refdem.interactions import BASE_FIELDS, ContactTable
 from refdem.laws import CundallStrack
 from refdem.physics import FrictionalPhysics
+from refdem.scene import BoxRotations
 from refdem.timestep import GlobalStiffnessTimeStepper
 
 
@@ -34,22 +35,13 @@ class Collider:
     def __init__(self, scene, skin: float):
         self.verlet = VerletCollider(skin=skin)
         self.has_boxes = not scene.bodies.is_sphere.all()
-        #: the boxes' orientations and rotation matrices of the last step (recomputed when one turns)
-        self._box_ori = self._box_rot = None
-
-    def box_rotations(self, bodies, box_ids) -> np.ndarray:
-        """The boxes' rotation matrices, the same as ``bodies.rotation_matrices(box_ids)``: computed
-        again only when a box orientation changed since the last step (walls do not turn)."""
-        ori = bodies.ori.take(box_ids, axis=0)
-        if self._box_rot is None or not np.array_equal(ori, self._box_ori):
-            self._box_ori, self._box_rot = ori, bodies.rotation_matrices(box_ids)
-        return self._box_rot
+        self.box_rotations = BoxRotations()
 
     def __call__(self, scene) -> None:
         b = scene.bodies
         box_ids = b.box_ids
         rebuilt = self.verlet.update(
-            b.pos, b.radius, b.is_sphere, box_ids, self.box_rotations(b, box_ids), b.half_size[box_ids]
+            b.pos, b.radius, b.is_sphere, box_ids, self.box_rotations(b), b.half_size[box_ids]
         )
         if rebuilt:
             scene.contacts["sphere_sphere"].set_pairs(self.verlet.sphere_pairs)

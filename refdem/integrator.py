@@ -127,7 +127,7 @@ class NewtonIntegrator:
 
         b, dt = scene.bodies, scene.dt
         self._boundary_work(scene)  # reads the velocities before the update, as above
-        works = [np.empty(b.vel.shape) for _ in range(3)]
+        works = np.empty((3, *b.vel.shape))
         advance_velocities(b.force, b.torque, b.mass, b.inertia, self.free_t, self.free_r, self.gravity,
                            self.has_gravity, self.damp_gravity, self.damping, float(dt), b.vel, b.angvel,
                            b.pos, *works)

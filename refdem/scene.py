@@ -7,6 +7,7 @@ the arrays; ``is_sphere`` tells them apart (a box has ``radius = 0`` and a ``hal
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -74,8 +75,9 @@ class Bodies:
     def sphere_ids(self) -> np.ndarray:
         return np.flatnonzero(self.is_sphere)
 
-    @property
+    @cached_property
     def box_ids(self) -> np.ndarray:
+        """Indices of the boxes (``is_sphere`` is fixed when the bodies are made)."""
         return np.flatnonzero(~self.is_sphere)
 
     @property
@@ -86,6 +88,21 @@ class Bodies:
     def rotation_matrices(self, ids: np.ndarray) -> np.ndarray:
         """(len(ids),3,3) rotation matrices of the given bodies."""
         return quaternion.to_matrix(self.ori[ids])
+
+
+class BoxRotations:
+    """``bodies.rotation_matrices(bodies.box_ids)``, computed again only when a box turned since the
+    last call (walls do not): the same matrices without a quaternion-to-matrix pass every step.
+    The array returned is shared: read it, do not write it."""
+
+    def __init__(self):
+        self._ori = self._rot = None
+
+    def __call__(self, bodies) -> np.ndarray:
+        ori = bodies.ori.take(bodies.box_ids, axis=0)
+        if self._rot is None or ori.shape != self._ori.shape or not (ori == self._ori).all():
+            self._ori, self._rot = ori, quaternion.to_matrix(ori)
+        return self._rot
 
 
 @dataclass(frozen=True)

@@ -184,7 +184,7 @@ class _HertzPass:
         b, m, h = scene.bodies, scene.materials, table.history
         tan_phi_table = self.friction_table(m)
         n = len(b)
-        sums = [np.zeros((n, 3)) for _ in range(4)]
+        sums = np.zeros((4, n, 3))  # force and torque, body sides 1 and 2 (one allocation)
         record = (np.empty(n_pairs, np.int64), np.empty((n_pairs, 3)), np.empty(n_pairs), np.empty(n_pairs),
                   np.empty(n_pairs, bool), np.empty(n_pairs), np.empty(n_pairs))
         slip, visc_n, visc_s = np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)

@@ -24,6 +24,7 @@ import numba
 import numpy as np
 
 from refdem.geometry.box_sphere import closest_box_points
+from refdem.scene import BoxRotations
 from refdem.timestep import StiffnessInput
 
 _jit = numba.njit(cache=True, fastmath=False, boundscheck=False, error_model="numpy")
@@ -297,9 +298,9 @@ class _CompiledPass:
         b, m, h = scene.bodies, scene.materials, table.history
         tan_phi_table = self.friction_table(m)
         n = len(b)
-        sums = [np.zeros((n, 3)) for _ in range(4)]  # force and torque, body sides 1 and 2
+        sums = np.zeros((4, n, 3))  # force and torque, body sides 1 and 2 (one allocation)
         side = (n, 3) if self.stiffness_sums else (0, 3)
-        stiffness = [np.zeros(side) for _ in range(4)]  # K_t and K_r, body sides 1 and 2
+        stiffness = np.zeros((4, *side))  # K_t and K_r, body sides 1 and 2
         record = (np.empty(n_pairs, np.int64), np.empty((n_pairs, 3)), np.empty(n_pairs), np.empty(n_pairs),
                   np.empty(n_pairs, bool), np.empty(n_pairs), np.empty(n_pairs))
         slip = np.empty(n_pairs)
@@ -345,6 +346,7 @@ class BoxPairs:
     table = "box_sphere"
     kind = BOX_SPHERE
     _closest = None
+    _box_rotations = None
 
     def declines(self, scene, table) -> bool:
         b = scene.bodies
@@ -352,7 +354,9 @@ class BoxPairs:
         self._closest = None
         if np.all(q[:, 0] == 1.0) and not q[:, 1:].any():
             return bool(_box_sphere_inside(b.pos, b.half_size, b.radius, table.id1, table.id2))
-        _, _, _, _, on_box, inside = closest_box_points(b, table.id1, table.id2)
+        if self._box_rotations is None:
+            self._box_rotations = BoxRotations()
+        _, _, _, _, on_box, inside = closest_box_points(b, table.id1, table.id2, self._box_rotations)
         self._closest = on_box
         return bool(inside.any())
 

@@ -23,6 +23,7 @@ from refdem.geometry.scgeom import (
     shear_increment,
 )
 from refdem.kernels import dot3, repeat3, scale_rows, take_rows
+from refdem.scene import BoxRotations
 
 
 def _unrotated(ori: np.ndarray, boxes: np.ndarray) -> bool:
@@ -32,19 +33,21 @@ def _unrotated(ori: np.ndarray, boxes: np.ndarray) -> bool:
     return bool(np.all(q[:, 0] == 1.0)) and not q[:, 1:].any()
 
 
-def _pair_rotations(bodies, boxes: np.ndarray, ib: np.ndarray) -> np.ndarray:
-    """(P,3,3) rotation matrices (box frame -> global) of the boxes ``ib`` of the pairs."""
+def _pair_rotations(bodies, box_rot: np.ndarray, ib: np.ndarray) -> np.ndarray:
+    """(P,3,3) rotation matrices (box frame -> global) of the boxes ``ib`` of the pairs, from the
+    boxes' (B,3,3) ``box_rot`` (:class:`refdem.scene.BoxRotations`)."""
+    boxes = bodies.box_ids
     slot = np.zeros(len(bodies), np.int64)
     slot[boxes] = np.arange(len(boxes))
-    return take_rows(bodies.rotation_matrices(boxes), slot[ib])
+    return take_rows(box_rot, slot[ib])
 
 
-def closest_box_points(bodies, ib: np.ndarray, js: np.ndarray):
+def closest_box_points(bodies, ib: np.ndarray, js: np.ndarray, box_rotations):
     """The closest point of box ``ib[p]`` to the centre of sphere ``js[p]``, per pair.
 
     -> (rel, local, rot, ext, on_box, inside): sphere centre relative to the box centre, the same
     in the box frame (R^T rel), the (P,3,3) rotations box -> global (None when every box has the
-    identity orientation), the box extents, the closest box point relative to the box centre
+    identity orientation; ``box_rotations`` a :class:`refdem.scene.BoxRotations`), the box extents, the closest box point relative to the box centre
     (R clamp(R^T rel, -ext, ext)) and whether the sphere centre is inside its box.
     """
     ext = take_rows(bodies.half_size, ib)
@@ -53,7 +56,7 @@ def closest_box_points(bodies, ib: np.ndarray, js: np.ndarray):
         rot = None
         local = rel
     else:  # one rotation matrix per box (a few), then one row per pair
-        rot = _pair_rotations(bodies, bodies.box_ids, ib)  # (P,3,3) box -> global
+        rot = _pair_rotations(bodies, box_rotations(bodies), ib)  # (P,3,3) box -> global
         local = np.einsum("pji,pj->pi", rot, rel)  # R^T rel
     clamped = np.clip(local, -ext, ext)
     inside = (clamped[:, 0] == local[:, 0]) & (clamped[:, 1] == local[:, 1]) & (clamped[:, 2] == local[:, 2])
@@ -64,14 +67,16 @@ def closest_box_points(bodies, ib: np.ndarray, js: np.ndarray):
 class BoxSphereGeometry:
     table = "box_sphere"
 
+    def __init__(self):
+        self.box_rotations = BoxRotations()
+
     def __call__(self, bodies, table, dt: float) -> ContactGeometry | None:
         if len(table) == 0:
             return None
         ib, js = table.id1, table.id2
-        boxes = bodies.box_ids
         radius = bodies.radius[js]
         pos = bodies.pos
-        rel, local, rot, ext, on_box, inside = closest_box_points(bodies, ib, js)
+        rel, local, rot, ext, on_box, inside = closest_box_points(bodies, ib, js, self.box_rotations)
         to_box = on_box - rel  # from the sphere centre to that point
         gap = np.sqrt(dot3(to_box, to_box))
         un_all = np.where(inside, np.inf, radius - gap)
@@ -91,7 +96,7 @@ class BoxSphereGeometry:
         if any_inside:  # centre inside the box: push out through the nearest face
             k = idx[inside]
             if rot is None:
-                rot = _pair_rotations(bodies, boxes, ib)
+                rot = _pair_rotations(bodies, self.box_rotations(bodies), ib)
             depth_to_face = ext[k] - np.abs(local[k])
             axis = np.argmin(depth_to_face, axis=1)
             rows = np.arange(len(k))
