@@ -16,8 +16,10 @@ the first step), released under gravity, in the scenes of :data:`SCENES`:
 For each scene and N in :data:`SMALL_SIZES` both engines run the same resolved case in a process
 of their own, ``warmup`` steps first (Numba's compilation, YADE's first collider pass) and then
 ``steps`` timed steps (the step loop alone, as :mod:`bench.refdem_steps` and :mod:`bench.yade_steps`
-time it). Reported: µs per step (CPU time of the loop), refdem / YADE, and the fixed cost per step,
-the intercept a of the least-squares line ``t_step = a + b N`` over the sizes of a scene.
+time it). Reported: µs per step (CPU time of the loop), refdem / YADE, and the fixed cost per step:
+the intercept a of the line ``t_step = a + b N`` through the smallest and the largest size of a
+scene (a least-squares line over all sizes is pulled by the largest one, whose cost is mostly per
+contact, to a negative intercept for YADE).
 """
 from __future__ import annotations
 
@@ -143,11 +145,14 @@ def run_yade(path: Path, steps: int, warmup: int, work: Path, timeout_s: float) 
 
 
 def fixed_cost(ns, us) -> float:
-    """Intercept a [µs] of the least-squares line ``us = a + b n``; NaN with fewer than two sizes."""
+    """Intercept a [µs] of the line ``us = a + b n`` through the smallest and the largest n; NaN with
+    fewer than two sizes."""
     ns, us = np.asarray(ns, float), np.asarray(us, float)
-    if len(ns) < 2:
+    if len(set(ns.tolist())) < 2:
         return float("nan")
-    return float(np.polyfit(ns, us, 1)[1])
+    lo, hi = int(np.argmin(ns)), int(np.argmax(ns))
+    slope = (us[hi] - us[lo]) / (ns[hi] - ns[lo])
+    return float(us[lo] - slope * ns[lo])
 
 
 def run_small(work: Path, sizes=SMALL_SIZES, scenes=SCENES, steps: int = SMALL_STEPS, warmup: int = 50,
@@ -186,7 +191,8 @@ def markdown(small: dict) -> list[str]:
     rows, sizes = small["rows"], small["sizes"]
     lines = ["## Small scenes: per-step cost (`demval bench --small`)", "",
              f"{small['steps']} timed steps after {small['warmup']} (CPU time of the step loop, µs per step; "
-             "refdem / YADE > 1: refdem is slower). Fixed cost: intercept a of t = a + b N over the sizes.", "",
+             "refdem / YADE > 1: refdem is slower). Fixed cost: intercept a of t = a + b N through the "
+             "smallest and the largest N.", "",
              "| scene | " + " | ".join(f"N = {n} refdem / YADE µs (ratio)" for n in sizes)
              + " | fixed µs refdem / YADE |", "|---|" + "---:|" * (len(sizes) + 1)]
     by = {(r["engine"], r["scene"], r["n"]): r["us_per_step"] for r in rows}

@@ -293,7 +293,8 @@ def plot(result: dict, path: Path) -> None:
         ax.set_yscale("log")
         ax.set_xlabel("N spheres")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
+        if ax.get_legend_handles_labels()[0]:  # a bench of small scenes only has no rows here
+            ax.legend()
     ax1.set_ylabel("particle-steps / s (one core)")
     ax2.set_ylabel("ms / step")
     fig.suptitle("Dense triaxial loading: refdem beside yade -j1")

@@ -76,7 +76,8 @@ def test_small_scene_cases_load_and_touch(tmp_path):
 def test_small_scene_fixed_cost_and_page():
     from bench.small_scenes import fixed_cost, markdown, small_ratio
 
-    assert math.isclose(fixed_cost([1, 10, 100], [52.0, 70.0, 250.0]), 50.0, rel_tol=1e-12)
+    assert math.isclose(fixed_cost([1, 10, 101], [52.0, 70.0, 252.0]), 50.0, rel_tol=1e-12)  # through 1 and 101
+    assert math.isnan(fixed_cost([10], [5.0]))
     rows = [dict(scene="walls", n=n, engine=e, us_per_step=u)
             for n, e, u in ((1, "refdem", 30.0), (1, "yade", 10.0), (10, "refdem", 40.0), (10, "yade", 20.0))]
     assert math.isclose(small_ratio(rows, "walls", 1), 3.0)
