@@ -7,7 +7,7 @@
     demval ensemble CASE [--seeds N]               ensemble agreement of a laboratory case
     demval baseline update [--subset fast|ci]      regression baselines into reports/baselines/
     demval check [--subset fast|ci] [--junit FILE] rerun a subset; exit 1 with a table of what drifted
-    demval bench [--sizes 1000,4000,16000] [--steps N]  throughput of refdem beside yade -j1
+    demval bench [--sizes 1000,4000,16000] [--steps N] [--small]  throughput of refdem beside yade -j1
     demval sweep CASE [--grid AXIS=v1,v2 ...] [--engine ...] [--out DIR] [--scheduler ADDRESS]
                                                    run time against error over a grid (docs/sweep.md)
     demval stability CASE --factors f1,f2,... [--engine ...]   time-step factor past critical
