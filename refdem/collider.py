@@ -431,15 +431,21 @@ class VerletCollider:
         moved += np.maximum(radius - ref["radius"], 0.0)
         if len(moved) and not np.max(moved) <= self._threshold:  # NaN triggers a search (-> error)
             return "sphere moved"
-        # boxes exactly where, as turned and as large as at the last search moved by 0 (each term
-        # below is exactly 0 then): the check is left out, with the same outcome
-        if len(box_ids) and not ((pos[box_ids] == ref["box_centre"]).all() and (box_rot == ref["box_rot"]).all()
-                                 and (box_half == ref["box_half"]).all()):
-            box_moved = (np.linalg.norm(pos[box_ids] - ref["box_centre"], axis=1)
-                         + rotation_angle(box_rot, ref["box_rot"]) * np.linalg.norm(ref["box_half"], axis=1)
-                         + np.linalg.norm(np.maximum(box_half - ref["box_half"], 0.0), axis=1))
-            if not np.max(box_moved) <= self._threshold:
-                return "box moved"
+        if len(box_ids):
+            # box bound |x - x_ref| + angle(R R_ref^T) |h_ref| + |max(h - h_ref, 0)|; a term whose
+            # inputs are exactly the reference's is exactly 0 and adding 0 to a norm changes nothing,
+            # so it is left out (walls that only translate, as servo walls do, skip the rotation term)
+            centre = pos[box_ids]
+            turned = not (box_rot == ref["box_rot"]).all()  # NaN counts as turned (-> the check)
+            grown = not (box_half == ref["box_half"]).all()
+            if turned or grown or not (centre == ref["box_centre"]).all():
+                box_moved = np.linalg.norm(centre - ref["box_centre"], axis=1)
+                if turned:
+                    box_moved = box_moved + rotation_angle(box_rot, ref["box_rot"]) * np.linalg.norm(ref["box_half"], axis=1)
+                if grown:
+                    box_moved = box_moved + np.linalg.norm(np.maximum(box_half - ref["box_half"], 0.0), axis=1)
+                if not np.max(box_moved) <= self._threshold:
+                    return "box moved"
         return None
 
     def _search(self, pos, radius, is_sphere, box_ids, box_rot, box_half) -> None:
