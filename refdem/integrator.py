@@ -137,7 +137,20 @@ class NewtonIntegrator:
             scene.energy["gravity_work"] += float(np.sum(works[1])) * dt
         if self.damping > 0.0:
             scene.energy["damping_dissipation"] += float(np.sum(works[2]) * dt)
-        advance_orientations(b.ori, b.angvel, dt)
+        self._compiled_orientations(b.ori, b.angvel, float(dt))
+
+    @staticmethod
+    def _compiled_orientations(ori, angvel, dt: float) -> None:
+        """:func:`advance_orientations` with its products compiled and NumPy's sin and cos (same bits)."""
+        from refdem.compiled.newton import rotation_halves, turn_orientations
+
+        angle, half = np.empty(len(ori)), np.empty(len(ori))
+        some, _ = rotation_halves(angvel, dt, angle, half)
+        if not some:
+            return
+        with np.errstate(invalid="ignore", divide="ignore"):
+            sin_half = np.sin(half)
+        turn_orientations(ori, angvel, dt, angle, sin_half, np.cos(half))
 
     def _boundary_work(self, scene) -> None:
         """Work of whatever imposes the velocity of blocked DOFs: -(contact force) . v dt.

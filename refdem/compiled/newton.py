@@ -3,10 +3,13 @@
 The arithmetic of :class:`refdem.integrator.NewtonIntegrator` (leapfrog with Cundall damping,
 yade-facts §4), element by element in its order; the per-DOF products of the work bookkeeping are
 written to arrays and summed by NumPy as the reference sums them, so the energies are the same
-bits too. The orientation update (sines and cosines) stays NumPy: whether a compiled ``sin``
-rounds as NumPy's does is not guaranteed on every machine.
+bits too. In the orientation update only the sines and cosines stay NumPy (whether a compiled
+``sin`` rounds as NumPy's does is not guaranteed on every machine): the angles before them and the
+quaternion products after them are compiled (:func:`rotation_halves`, :func:`turn_orientations`).
 """
 from __future__ import annotations
+
+import math
 
 import numba
 
@@ -62,3 +65,41 @@ def advance_velocities(force, torque, mass, inertia, free_t, free_r, gravity, ha
             angvel[b, k] = angvel[b, k] + dt * alpha
         for k in range(3):
             pos[b, k] = pos[b, k] + dt * vel[b, k]
+
+
+@_jit
+def rotation_halves(angvel, dt, angle, half):
+    """First half of :func:`refdem.integrator.advance_orientations`: ``angle`` = |w dt| and
+    ``half`` = angle/2 per body, in its order (products and sqrt, exact in IEEE arithmetic);
+    returns (some body spins, every body spins). The sines and cosines of ``half`` are NumPy's."""
+    some = False
+    every = True
+    for b in range(angvel.shape[0]):
+        w0, w1, w2 = angvel[b, 0], angvel[b, 1], angvel[b, 2]
+        spinning = ((w0 * w0 + w2 * w2) + w1 * w1) != 0.0
+        some = some or spinning
+        every = every and spinning
+        p0, p1, p2 = w0 * dt, w1 * dt, w2 * dt
+        angle[b] = math.sqrt((p0 * p0 + p1 * p1) + p2 * p2)
+        half[b] = 0.5 * angle[b]
+    return some, every
+
+
+@_jit
+def turn_orientations(ori, angvel, dt, angle, sin_half, cos_half):
+    """Second half: ``q <- normalize(q(|w| dt, w/|w|) q)`` for every spinning body, in place, with
+    the reference's products in its order (``sin_half``, ``cos_half``: NumPy's of ``half``)."""
+    for b in range(ori.shape[0]):
+        w0, w1, w2 = angvel[b, 0], angvel[b, 1], angvel[b, 2]
+        if not ((w0 * w0 + w2 * w2) + w1 * w1) != 0.0:
+            continue  # a body that does not spin keeps its orientation
+        scale = sin_half[b] / angle[b] if angle[b] > 0.0 else 0.0
+        aw = cos_half[b]
+        ax, ay, az = (w0 * dt) * scale, (w1 * dt) * scale, (w2 * dt) * scale
+        bw, bx, by, bz = ori[b, 0], ori[b, 1], ori[b, 2], ori[b, 3]
+        o0 = aw * bw - ax * bx - ay * by - az * bz
+        o1 = aw * bx + ax * bw + ay * bz - az * by
+        o2 = aw * by - ax * bz + ay * bw + az * bx
+        o3 = aw * bz + ax * by - ay * bx + az * bw
+        norm = math.sqrt(((o0 * o0 + o1 * o1) + o2 * o2) + o3 * o3)
+        ori[b, 0], ori[b, 1], ori[b, 2], ori[b, 3] = o0 / norm, o1 / norm, o2 / norm, o3 / norm

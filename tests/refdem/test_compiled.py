@@ -4,7 +4,8 @@ Whole runs with both kernel choices on scenes that exercise every branch of the 
 sphere–sphere and box–sphere contacts that start, slide and end, spinning bodies, damping,
 gravity, the global-stiffness time step (whose stiffness sums the loop computes), and rotated
 boxes, the steps the box pass must leave to the reference (a sphere centre inside a box); and
-Newton's compiled update with and without damping, gravity damped or not, blocked DOFs.
+Newton's compiled update (velocities, positions, orientations) with and without damping, gravity
+damped or not, blocked DOFs.
 """
 from __future__ import annotations
 
@@ -163,27 +164,31 @@ def test_scenes_with_contact_moments_keep_the_reference_law():
     assert not loop.passes and isinstance(loop.law, CohesionMoment)
 
 
-_COMPARE_TILTED = """
+_COMPARE = """
 import sys
 sys.path.append({tests!r})
 import numpy as np
 import test_compiled as t
-kw = dict(seed=3, tilted=True, centre_inside=False)
+kw = dict(seed={seed}, tilted={tilted}, centre_inside=False)
 fast, used, _ = t.run("compiled", **kw)
 plain, _, _ = t.run("numpy", **kw)
 print(used["box_sphere"], sorted(k for k in fast if not np.array_equal(fast[k], plain[k])))
 """
 
 
-def test_a_bug_planted_in_the_compiled_rotated_box_path_breaks_the_bits(tmp_path):
-    """The bit-identity test above catches a rotated box treated as a wall in the compiled loop only."""
+@pytest.mark.parametrize("bug, tilted, differing", [
+    ("compiled_rotated_box_as_wall", True, ("'pos'", "'box_sphere.normal'")),  # rotated box seen as a wall
+    ("compiled_orientation_sign", False, ("'ori'",)),                          # compiled orientation update
+])
+def test_a_bug_planted_in_a_compiled_path_only_breaks_the_bits(tmp_path, bug, tilted, differing):
+    """The bit-identity test above catches a bug planted in the compiled copy only."""
     from pathlib import Path
 
     from planted_source import planted_copy, run_python
 
-    copy = planted_copy("compiled_rotated_box_as_wall", tmp_path / "copy")
-    out = run_python(copy, _COMPARE_TILTED.format(tests=str(Path(__file__).resolve().parent)))
+    copy = planted_copy(bug, tmp_path / "copy")
+    out = run_python(copy, _COMPARE.format(tests=str(Path(__file__).resolve().parent), seed=3, tilted=tilted))
     assert out.returncode == 0, out.stderr[-3000:]
     last = out.stdout.strip().splitlines()[-1]
     assert last.startswith("(120, 0) ["), last  # the compiled box pass ran every step ...
-    assert "'pos'" in last and "'box_sphere.normal'" in last, last  # ... and its results differ
+    assert all(key in last for key in differing), last  # ... and the results differ where the bug is
