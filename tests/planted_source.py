@@ -23,7 +23,12 @@ SOURCE_BUGS = {
                          [("h_ks[p] = 2.0 * ksa * ksb / (ksa + ksb)",
                            "h_ks[p] = 1.1 * (2.0 * ksa * ksb / (ksa + ksb))", 1)],
                          "shear stiffness of new contacts 10 % too large, in the compiled pass only"),
-    # issue 19: the compiled passes of rotated boxes (caught by tests/refdem/test_compiled.py)
+    "compiled_shear_rotation_flipped": ("refdem/compiled/sphere_contacts.py",
+                                        [("o0, o1, o2 = m1 * n2 - m2 * n1, m2 * n0 - m0 * n2, m0 * n1 - m1 * n0",
+                                          "o0, o1, o2 = m2 * n1 - m1 * n2, m0 * n2 - m2 * n0, m1 * n0 - m0 * n1", 1)],
+                                        "the old shear force turned the wrong way onto the new contact plane, "
+                                        "in the compiled pass only"),
+    # the compiled rotated-box and orientation paths (caught by tests/refdem/test_compiled.py)
     "compiled_rotated_box_as_wall": ("refdem/compiled/sphere_contacts.py",
                                      [("if closest.shape[0] > 0:  # rotated boxes", "if closest.shape[0] < 0:  # rotated boxes", 1)],
                                      "a rotated box's closest points taken as an unrotated box's, in the compiled passes only"),

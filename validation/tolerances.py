@@ -1,7 +1,9 @@
 """Every tolerance of the comparisons and the ensemble plan of the bundled cases, in one place.
 
-Each tolerance says why it has its value; tests/test_tolerances_planted.py shows that each one
-catches a planted bug of refdem (tests/planted.py), i.e. that none is too loose to catch anything.
+Each tolerance says why it has its value, and a test shows that it catches a planted bug
+(tests/planted.py), i.e. that none is too loose to catch anything: every ``ANALYTIC`` entry in
+tests/test_tolerances_planted.py, ``EXACT`` in tests/crossengine/test_contact_law_matrix.py,
+``WINDOW`` in tests/lab/test_shared_state.py, ``BASELINE`` in tests/test_baseline.py.
 """
 from __future__ import annotations
 
@@ -42,14 +44,17 @@ ANALYTIC = {
                                       "1e-6 undamped); kn x1.1 shifts the duration by 5 %"),
     "oblique impact in gross sliding": Tolerance(1e-3, "leapfrog error at dt = t_c/1467 is "
                                                        "1.8e-4; friction +2 deg changes the spin by 11 %"),
-    "sphere on an incline with rolling resistance": Tolerance(1e-3, "measured 7.5e-5 over the bundled "
-                                                                   "0.1 s (both engines), 1.2e-4 over 0.03 s; "
-                                                                   "the moment cap at R/2 is off by ~50 %"),
+    "oblique impact in the stick regime": Tolerance(1e-3, "measured 3.5e-4 (Ks/Kn = 2/7) and 2.4e-5 "
+                                                         "(8/7) on both engines at dt = t_c/1467: the "
+                                                         "closed form takes the arm R, the contact's is "
+                                                         "R - un/2 (un/R <= 4.7e-4); ks x 1.1 moves "
+                                                         "v_t' by 5.8e-3 (2/7) and the spin by 1.6e-2 v_t/R (8/7)"),
     "sphere on an incline": Tolerance(1e-3, "the fitted acceleration's error with records every 10 "
                                             "steps is ~1e-5 (rolling) .. 1e-4 (sliding)"),
-    "sphere on an incline with rolling resistance": Tolerance(1e-3, "the fitted acceleration's error "
-                                                                    "is 7.5e-5 on both engines (the friction arm is R - un/2, the cap's R); "
-                                                                    "the cap at R/2 moves it by > 10 %"),
+    "sphere on an incline with rolling resistance": Tolerance(1e-3, "measured 7.5e-5 over the bundled "
+                                                                   "0.1 s (both engines; the friction arm "
+                                                                   "is R - un/2, the cap's R), 1.2e-4 over "
+                                                                   "0.03 s; the moment cap at R/2 is off by ~50 %"),
     "hertz head-on impact": Tolerance(1e-3, "the fit of Thornton et al. (2013) B7 behind e_n: measured "
                                             "|e - e_n| <= 2e-4 for e_n = 0.9 .. 0.2; undamped, d_max, t_c "
                                             "and F_max agree to 1.5e-7 at dt = t_c/1830; damping growing "
@@ -89,6 +94,13 @@ BASELINE = Tolerance(1e-6, "the subset's runs are deterministic and the windows 
 #: sample: peak q 16 %, residual q 12 %, E50 10 % (sd): the ensembles resolve shifts of ~40 % there,
 #: gross errors only; finer judgement needs larger samples or more packings.
 ENSEMBLE_ALPHA = 0.01
+
+#: fewer members than this in an ensemble and its comparison is shown, not judged: with the
+#: scatter s of the packings, the limit of validation.ensemble.judge for equal ensembles of n is
+#: 6.6 s at n = 2 (Welch's dof 2.7), 3.2 s at n = 3, 2.0 s at n = 5 (tests/test_ensemble.py); at
+#: n = 2 a shift must exceed ~100 % of the bundled dense sample's peak q (s = 16 %) to fail: a
+#: limit that cannot fail.
+ENSEMBLE_MIN_MEMBERS = 3
 
 #: ensemble sizes (number of packings, seeds seed, seed+1, ...) of the bundled cases; the report
 #: also runs a second YADE ensemble (seeds + 1000) as the noise floor (validation/ensemble.py).
