@@ -65,7 +65,9 @@ def plant(monkeypatch, bug: str) -> None:
 
         monkeypatch.setenv("REFDEM_KERNELS", "compiled")
         original = compiled._contact_loop
-        ratio_arg = 8  # kind, pos, vel, angvel, radius, half_size, material, young, stiffness_ratio
+        import inspect
+
+        ratio_arg = list(inspect.signature(original.py_func).parameters).index("stiffness_ratio")
 
         def wrong(*args):
             args = list(args)
