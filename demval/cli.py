@@ -7,7 +7,7 @@
     demval ensemble CASE [--seeds N]               ensemble agreement of a laboratory case
     demval baseline update [--subset fast|ci]      regression baselines into reports/baselines/
     demval check [--subset fast|ci] [--junit FILE] rerun a subset; exit 1 with a table of what drifted
-    demval bench [--sizes 1000,4000,16000] [--steps N]  throughput of refdem beside yade -j1
+    demval bench [--sizes 1000,4000,16000] [--steps N] [--small]  throughput of refdem beside yade -j1
     demval sweep CASE [--grid AXIS=v1,v2 ...] [--engine ...] [--out DIR] [--scheduler ADDRESS]
                                                    run time against error over a grid (docs/sweep.md)
     demval stability CASE --factors f1,f2,... [--engine ...]   time-step factor past critical
@@ -203,7 +203,8 @@ def cmd_bench(args) -> int:
     engines = ("refdem", "refdem-numpy") + (() if args.no_yade else ("yade",))
     hertz_sizes = [int(x) for x in args.hertz_sizes.split(",") if x.strip()]
     result = run_bench(sizes, args.steps, args.out, cache_dir=args.cache, engines=engines,
-                       colliders=not args.no_colliders, progress=not args.quiet, hertz_sizes=hertz_sizes)
+                       colliders=not args.no_colliders, progress=not args.quiet, hertz_sizes=hertz_sizes,
+                       small=args.small, small_steps=args.small_steps)
     for n, ratio in result["ratios"].items():
         print(f"N = {n}: refdem / yade particle-steps/s = {ratio:.2f} "
               f"(NumPy reference path: {result['ratios_numpy'].get(n, float('nan')):.2f})")
@@ -315,6 +316,8 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--out", default="reports/latest", type=output_dir, help="writes OUT/bench/")
     be.add_argument("--cache", type=Path, default=None, help="packing cache (default OUT/bench/packings)")
     be.add_argument("--hertz-sizes", default="4000", help="sizes of the Hertz-Mindlin runs (triaxial-hertz scaled); '' for none")
+    be.add_argument("--small", action="store_true", help="also the small-scene series (1-1000 spheres; bench.small_scenes)")
+    be.add_argument("--small-steps", type=int, default=None, help="timed steps per small-scene run (default 1000)")
     be.add_argument("--no-yade", action="store_true", help="refdem only")
     be.add_argument("--no-colliders", action="store_true", help="skip the collider comparison")
     be.add_argument("--quiet", action="store_true")

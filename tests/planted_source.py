@@ -28,6 +28,13 @@ SOURCE_BUGS = {
                                           "o0, o1, o2 = m2 * n1 - m1 * n2, m0 * n2 - m2 * n0, m1 * n0 - m0 * n1", 1)],
                                         "the old shear force turned the wrong way onto the new contact plane, "
                                         "in the compiled pass only"),
+    # the compiled rotated-box and orientation paths (caught by tests/refdem/test_compiled.py)
+    "compiled_rotated_box_as_wall": ("refdem/compiled/sphere_contacts.py",
+                                     [("if closest.shape[0] > 0:  # rotated boxes", "if closest.shape[0] < 0:  # rotated boxes", 1)],
+                                     "a rotated box's closest points taken as an unrotated box's, in the compiled passes only"),
+    "compiled_orientation_sign": ("refdem/compiled/newton.py",
+                                  [("o3 = aw * bz + ax * by - ay * bx + az * bw", "o3 = aw * bz + ax * by + ay * bx + az * bw", 1)],
+                                  "one sign of the quaternion product of the orientation update, compiled Newton only"),
     "yade_friction_plus_1deg": ("yadebridge/runner_script.py",
                                 [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 1),
                                  ('math.radians(stage["friction_deg"])', 'math.radians(stage["friction_deg"] + 1.0)', 2)],
