@@ -15,9 +15,8 @@ import math
 
 import numpy as np
 
-from refdem.compiled.sphere_contacts import (SPHERE_SPHERE, _add_row, _add_sums, _NO_ROWS, BoxPairs, FrictionTable,
-                                             _jit, _pair_geometry, _plane_rotation_and_shear)
-from refdem.timestep import StiffnessInput
+from refdem.compiled.sphere_contacts import (SPHERE_SPHERE, _add_row, _NO_ROWS, BoxPairs, FrictionTable, _jit,
+                                             _pair_geometry, _plane_rotation_and_shear, kept_record, publish)
 
 
 @_jit
@@ -185,8 +184,7 @@ class _HertzPass:
         tan_phi_table = self.friction_table(m)
         n = len(b)
         sums = np.zeros((4, n, 3))  # force and torque, body sides 1 and 2 (one allocation)
-        record = (np.empty(n_pairs, np.int64), np.empty((n_pairs, 3)), np.empty(n_pairs), np.empty(n_pairs),
-                  np.empty(n_pairs, bool), np.empty(n_pairs), np.empty(n_pairs))
+        record = kept_record(n_pairs)
         slip, visc_n, visc_s = np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)
         kept, sliding, sticking = _hertz_loop(
             self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.mass, b.dynamic, b.material,
@@ -201,12 +199,7 @@ class _HertzPass:
             work = float(np.sum(visc_n[:kept]))
             work += float(np.sum(visc_s[:sticking]))
             scene.energy["viscous_dissipation"] += work
-        _add_sums(b.force, sums[0], sums[1])
-        _add_sums(b.torque, sums[2], sums[3])
-        idx, normal, kn, ks, loaded, r1, r2 = (a[:kept] for a in record)
-        table.stiffness_input = StiffnessInput(
-            step=scene.step, pairs=table.id1, id1=table.id1.take(idx), id2=table.id2.take(idx),
-            normal=normal, kn=kn, ks=ks, loaded=loaded, radius1=r1, radius2=r2)
+        publish(scene, table, sums, record, kept)
         return True
 
 

@@ -253,6 +253,24 @@ def _add_sums(out, side1, side2):
 _NO_ROWS = np.empty((0, 3))
 
 
+def kept_record(n_pairs: int) -> tuple:
+    """The loop's record of the contacts it keeps: index, normal, kn, ks, loaded, radius1, radius2."""
+    return (np.empty(n_pairs, np.int64), np.empty((n_pairs, 3)), np.empty(n_pairs), np.empty(n_pairs),
+            np.empty(n_pairs, bool), np.empty(n_pairs), np.empty(n_pairs))
+
+
+def publish(scene, table, sums, record, kept: int, stiffness=None) -> None:
+    """After a compiled pass: its per-side sums into the bodies' force and torque, and its ``kept``
+    contacts (with the per-body stiffness sums, where it made them) for the time stepper."""
+    b = scene.bodies
+    _add_sums(b.force, sums[0], sums[1])
+    _add_sums(b.torque, sums[2], sums[3])
+    idx, normal, kn, ks, loaded, r1, r2 = (a[:kept] for a in record)
+    table.stiffness_input = StiffnessInput(
+        step=scene.step, pairs=table.id1, id1=table.id1.take(idx), id2=table.id2.take(idx),
+        normal=normal, kn=kn, ks=ks, loaded=loaded, radius1=r1, radius2=r2, sums=stiffness)
+
+
 class FrictionTable:
     """tan(min(phi1, phi2)) per material pair (yade-facts §2.1), computed again only when a friction
     angle changed since the last step (a laboratory stage may change them)."""
@@ -301,8 +319,7 @@ class _CompiledPass:
         sums = np.zeros((4, n, 3))  # force and torque, body sides 1 and 2 (one allocation)
         side = (n, 3) if self.stiffness_sums else (0, 3)
         stiffness = np.zeros((4, *side))  # K_t and K_r, body sides 1 and 2
-        record = (np.empty(n_pairs, np.int64), np.empty((n_pairs, 3)), np.empty(n_pairs), np.empty(n_pairs),
-                  np.empty(n_pairs, bool), np.empty(n_pairs), np.empty(n_pairs))
+        record = kept_record(n_pairs)
         slip = np.empty(n_pairs)
         kept, sliding = _contact_loop(
             self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.material,
@@ -314,13 +331,7 @@ class _CompiledPass:
                                                     + float(slip[:sliding].sum()))
         if kept == 0:
             return True
-        _add_sums(b.force, sums[0], sums[1])
-        _add_sums(b.torque, sums[2], sums[3])
-        idx, normal, kn, ks, loaded, r1, r2 = (a[:kept] for a in record)
-        table.stiffness_input = StiffnessInput(
-            step=scene.step, pairs=table.id1, id1=table.id1.take(idx), id2=table.id2.take(idx),
-            normal=normal, kn=kn, ks=ks, loaded=loaded, radius1=r1, radius2=r2,
-            sums=tuple(stiffness) if self.stiffness_sums else None)
+        publish(scene, table, sums, record, kept, tuple(stiffness) if self.stiffness_sums else None)
         return True
 
 
