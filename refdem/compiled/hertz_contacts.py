@@ -15,8 +15,8 @@ import math
 
 import numpy as np
 
-from refdem.compiled.sphere_contacts import (SPHERE_SPHERE, _add_row, _NO_ROWS, BoxPairs, FrictionTable, _jit,
-                                             _pair_geometry, _plane_rotation_and_shear, kept_record, publish)
+from refdem.compiled.sphere_contacts import (SPHERE_SPHERE, _add_row, BoxPairs, ContactPass, _jit, _pair_geometry,
+                                             _plane_rotation_and_shear, publish)
 
 
 @_jit
@@ -158,33 +158,16 @@ HISTORY = ("normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force",
            "shear_elastic")
 
 
-class _HertzPass:
+class _HertzPass(ContactPass):
     """A table's geometry, Hertz–Mindlin physics and law in :func:`_hertz_loop`."""
 
-    table = ""
-    kind = SPHERE_SPHERE
-
     def __init__(self, beta_n: float, beta_s: float):
+        super().__init__()
         self.beta_n, self.beta_s = float(beta_n), float(beta_s)
-        self.friction_table = FrictionTable()
 
-    def declines(self, scene, table) -> bool:
-        return False
-
-    def closest_points(self, scene, table) -> np.ndarray:
-        return _NO_ROWS
-
-    def __call__(self, scene, table) -> bool:
-        n_pairs = len(table)
-        if n_pairs == 0:
-            return True
-        if self.declines(scene, table):
-            return False
+    def run(self, scene, table, tan_phi_table, sums, record) -> None:
         b, m, h = scene.bodies, scene.materials, table.history
-        tan_phi_table = self.friction_table(m)
-        n = len(b)
-        sums = np.zeros((4, n, 3))  # force and torque, body sides 1 and 2 (one allocation)
-        record = kept_record(n_pairs)
+        n_pairs = len(table)
         slip, visc_n, visc_s = np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)
         kept, sliding, sticking = _hertz_loop(
             self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.mass, b.dynamic, b.material,
@@ -192,7 +175,7 @@ class _HertzPass:
             table.id1, table.id2, table.real, *(h[name] for name in HISTORY), float(scene.dt),
             self.beta_n, self.beta_s, EXPONENTS, *sums, *record, slip, visc_n, visc_s)
         if kept == 0:
-            return True
+            return
         if sliding:
             scene.energy["friction_dissipation"] += float(slip[:sliding].sum())
         if self.beta_n != 0.0 or self.beta_s != 0.0:  # the reference's two np.sum, in its order
@@ -200,7 +183,6 @@ class _HertzPass:
             work += float(np.sum(visc_s[:sticking]))
             scene.energy["viscous_dissipation"] += work
         publish(scene, table, sums, record, kept)
-        return True
 
 
 class HertzSpherePass(_HertzPass):

@@ -287,15 +287,15 @@ class FrictionTable:
 HISTORY = ("normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force", "contact_point")
 
 
-class _CompiledPass:
-    """A table's geometry, physics and law in :func:`_contact_loop`; the record and sums it leaves."""
+class ContactPass:
+    """What every compiled contact pass shares: its table and geometry kind, when it declines a
+    step, the closest box points it is given, the friction table and the gate of a call. A law's
+    pass implements :meth:`run`."""
 
     table = ""
     kind = SPHERE_SPHERE
 
-    def __init__(self, stiffness_sums: bool = False):
-        #: compute the per-body stiffness sums of the global-stiffness time step in the same loop
-        self.stiffness_sums = bool(stiffness_sums)
+    def __init__(self):
         self.friction_table = FrictionTable()
 
     def declines(self, scene, table) -> bool:
@@ -313,14 +313,27 @@ class _CompiledPass:
             return True
         if self.declines(scene, table):
             return False
+        sums = np.zeros((4, len(scene.bodies), 3))  # force and torque, body sides 1 and 2 (one allocation)
+        self.run(scene, table, self.friction_table(scene.materials), sums, kept_record(n_pairs))
+        return True
+
+    def run(self, scene, table, tan_phi_table, sums, record) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class _CompiledPass(ContactPass):
+    """A table's geometry, physics and law in :func:`_contact_loop`; the record and sums it leaves."""
+
+    def __init__(self, stiffness_sums: bool = False):
+        super().__init__()
+        #: compute the per-body stiffness sums of the global-stiffness time step in the same loop
+        self.stiffness_sums = bool(stiffness_sums)
+
+    def run(self, scene, table, tan_phi_table, sums, record) -> None:
         b, m, h = scene.bodies, scene.materials, table.history
-        tan_phi_table = self.friction_table(m)
-        n = len(b)
-        sums = np.zeros((4, n, 3))  # force and torque, body sides 1 and 2 (one allocation)
-        side = (n, 3) if self.stiffness_sums else (0, 3)
+        side = (len(b), 3) if self.stiffness_sums else (0, 3)
         stiffness = np.zeros((4, *side))  # K_t and K_r, body sides 1 and 2
-        record = kept_record(n_pairs)
-        slip = np.empty(n_pairs)
+        slip = np.empty(len(table))
         kept, sliding = _contact_loop(
             self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.material,
             np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table,
@@ -329,10 +342,8 @@ class _CompiledPass:
         if sliding:
             scene.energy["friction_dissipation"] = (scene.energy.get("friction_dissipation", 0.0)
                                                     + float(slip[:sliding].sum()))
-        if kept == 0:
-            return True
-        publish(scene, table, sums, record, kept, tuple(stiffness) if self.stiffness_sums else None)
-        return True
+        if kept:
+            publish(scene, table, sums, record, kept, tuple(stiffness) if self.stiffness_sums else None)
 
 
 class SphereContactPass(_CompiledPass):
