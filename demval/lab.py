@@ -14,6 +14,7 @@ at z = +-depth/2 with depth = 1 m, so that stresses are forces per unit length.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import json
@@ -22,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from demval.resolve import ResolvedRun, build_scene, material_table, restart_state
-from refdem.scene import blocked_mask, box_mass_inertia, disc_mass_inertia, pwave_time_step
+from demval.contract.bodies import BodyState, blocked_mask, disc_mass_inertia, shape_mass_inertia
+from demval.contract.fields import WALL_NAMES
+from demval.resolve import ResolvedRun, material_table, restart_state, time_step
 
-WALL_NAMES = ("left", "right", "bottom", "top", "back", "front")
 BIAXIAL_DEPTH = 1.0
 #: solid fraction above which random insertion is hopeless
 MAX_CLOUD_FRACTION = {"triaxial": 0.3, "biaxial": 0.45}  # random sequential insertion jams near 0.38 (3D) and 0.55 (2D)
@@ -135,12 +136,12 @@ def wall_boxes(size, thickness: float, planar: bool) -> tuple[np.ndarray, np.nda
     return np.array(centres), np.array(halves)
 
 
-def initial_state(case) -> dict:
+def initial_state(case) -> BodyState:
     """Walls (ids 0-5) and the spheres of the sample, as the body arrays of :mod:`demval.resolve`."""
     return sample_state(case)[0]
 
 
-def sample_state(case) -> tuple[dict, dict | None]:
+def sample_state(case) -> tuple[BodyState, dict | None]:
     """The sample's body arrays and live contacts (None but for an ``.h5`` sample file): a random
     cloud in six walls, or the spheres of ``sample.file`` (:func:`read_sample_file`)."""
     if case.kind == "shear":
@@ -164,7 +165,7 @@ def sample_state(case) -> tuple[dict, dict | None]:
     return _walled_state(case, size, random_cloud(radii, box, rng, planar=planar), radii), None
 
 
-def _walled_state(case, size, pos: np.ndarray, radii: np.ndarray) -> dict:
+def _walled_state(case, size, pos: np.ndarray, radii: np.ndarray) -> BodyState:
     """Six walls around [0, w] x [0, h] x [0, d] (ids 0-5), then the spheres at ``pos``."""
     sample = sample_of(case)
     planar = case.kind == "biaxial"
@@ -178,7 +179,7 @@ def _walled_state(case, size, pos: np.ndarray, radii: np.ndarray) -> dict:
     blocked[:n_w] = True
     if planar:
         blocked[n_w:] = blocked_mask("zXY")
-    return dict(
+    return BodyState(
         pos=np.concatenate((wc, pos)),
         radius=np.concatenate((np.zeros(n_w), radii)),
         half_size=np.concatenate((wh, np.zeros((n_s, 3)))),
@@ -261,7 +262,7 @@ def write_sphere_text(path, pos: np.ndarray, radius: np.ndarray) -> Path:
     return path
 
 
-def read_sample_file(case) -> tuple[dict, dict | None]:
+def read_sample_file(case) -> tuple[BodyState, dict | None]:
     """The body arrays (and, from an ``.h5`` packing, the live contacts) of ``sample.file``,
     checked: sphere count, overlaps and the walls (:data:`FILE_OVERLAP_TOL`), the plane of a
     biaxial sample. The case's materials apply: ``sample.wall_material`` to the walls,
@@ -291,11 +292,11 @@ def read_sample_file(case) -> tuple[dict, dict | None]:
                               f"than {FILE_OVERLAP_TOL:g} r (the first: sphere {k} at {pos[k].tolist()}, r = {radii[k]:g}); "
                               "the walls bound [0, w] x [0, h] x [0, d]")
         state, contacts = _walled_state(case, size, pos, radii), None
-    spheres = state["radius"] > 0
+    spheres = state.radius > 0
     n = int(spheres.sum())
     if n != _get(sample, "count"):
         raise SampleError(f"{where} = {path} holds {n} spheres; sample.count = {_get(sample, 'count')} (make them agree)")
-    _check_overlaps(state["pos"][spheres], state["radius"][spheres], f"{where} = {path}")
+    _check_overlaps(state.pos[spheres], state.radius[spheres], f"{where} = {path}")
     return state, contacts
 
 
@@ -314,7 +315,7 @@ def _check_overlaps(pos: np.ndarray, radii: np.ndarray, where: str) -> None:
                           f"smaller radius (worst: spheres {i[k]} and {j[k]}, overlap {overlap[k]:.3g} m)")
 
 
-def _packing_file_state(case, path: Path, where: str) -> tuple[dict, dict | None]:
+def _packing_file_state(case, path: Path, where: str) -> tuple[BodyState, dict | None]:
     """Walls, spheres and contacts of a laboratory packing or results file, with the case's materials."""
     from demval.results import read_results
 
@@ -323,18 +324,18 @@ def _packing_file_state(case, path: Path, where: str) -> tuple[dict, dict | None
         state, contacts = restart_state(res)
     except (OSError, KeyError, ValueError) as exc:
         raise SampleError(f"{where} = {path}: not a readable demval packing or results file ({type(exc).__name__}: {exc})") from None
-    walls = np.flatnonzero(state["radius"] <= 0)
+    walls = np.flatnonzero(state.radius <= 0)
     if not np.array_equal(walls, np.arange(len(WALL_NAMES))):
         raise SampleError(f"{where} = {path}: not a laboratory packing (its bodies 0-5 must be the six walls, then spheres)")
     planar = case.kind == "biaxial"
-    free = state["blocked"][len(WALL_NAMES):]
+    free = state.blocked[len(WALL_NAMES):]
     if planar != bool(np.all(free == blocked_mask("zXY"))):
         raise SampleError(f"{where} = {path}: a {'3D' if planar else 'biaxial (2D)'} packing, the case is of kind {case.kind!r}")
     index = {name: i for i, name in enumerate(case.materials)}
     sample = sample_of(case)
-    material = np.full(len(state["pos"]), index[_get(sample, "material")], np.int64)
+    material = np.full(len(state), index[_get(sample, "material")], np.int64)
     material[walls] = index[_get(sample, "wall_material") or _get(sample, "material")]
-    return {**state, "material": material}, contacts
+    return dataclasses.replace(state, material=material), contacts
 
 
 # --- the protocol --------------------------------------------------------------------------------------
@@ -386,29 +387,20 @@ def lab_dict(case, stages) -> dict:
     }
 
 
-def with_disc_masses(case, state: dict, materials) -> dict:
+def with_disc_masses(case, state: BodyState, materials) -> BodyState:
     """Biaxial ``sample.disc_mass``: spheres get the mass and inertia of unit-thickness discs."""
     if not (case.kind == "biaxial" and _get(sample_of(case), "disc_mass", False)):
         return state
-    s = state["radius"] > 0
-    density = materials.density[state["material"]]
-    mass, inertia = np.zeros(len(s)), np.zeros((len(s), 3))
-    mass[s], inertia[s] = disc_mass_inertia(state["radius"][s], density[s])
-    mass[~s], inertia[~s] = box_mass_inertia(state["half_size"][~s], density[~s])
-    return {**state, "mass": mass, "inertia": inertia}
+    density = materials.density[state.material]
+    return state.with_masses(*shape_mass_inertia(state.radius, state.half_size, density, disc_mass_inertia))
 
 
-def resolved_lab(case, state: dict, contacts, stages) -> ResolvedRun:
+def resolved_lab(case, state: BodyState, contacts, stages) -> ResolvedRun:
     """A resolved run of ``stages`` from ``state`` (walls first, then spheres)."""
     materials = material_table(case)
     state = with_disc_masses(case, state, materials)
     num = case.numerics
-    scene = build_scene(state, materials, 1.0, num)
-    skin = num.skin * float(scene.bodies.radius[scene.bodies.is_sphere].min())
-    if num.dt is not None:
-        dt, safety = float(num.dt), 0.8
-    else:
-        dt, safety = float(num.dt_factor) * pwave_time_step(scene.bodies, materials), float(num.dt_factor)
+    dt, safety, skin = time_step(state, materials, num)
     return ResolvedRun(
         case=case, materials=materials, state=state, dt=dt, steps=None, duration=None,
         timestepper=num.timestepper, safety=safety, skin=skin, contacts=contacts,
@@ -514,7 +506,7 @@ def expected_sphere_dofs(case) -> str:
     return "zXY" if case.kind == "biaxial" else ""
 
 
-def check_lab_start(case, res, state: dict) -> None:
+def check_lab_start(case, res, state: BodyState) -> None:
     """Can the loading of ``case`` start from the final state of ``res``? The same case (name),
     kind (the spheres' blocked DOFs: discs of a biaxial test block zXY), six fixed walls first,
     then ``sample.count`` spheres; raises :class:`demval.resolve.RestartError` saying what differs."""
@@ -527,19 +519,19 @@ def check_lab_start(case, res, state: dict) -> None:
         raise RestartError(f"{where}: results of case {other!r}, not of {case.name!r} (a {case.kind} test)")
     n_w = len(WALL_NAMES)
     count = int(_get(sample_of(case), "count"))
-    if len(state["pos"]) != count + n_w:
-        raise RestartError(f"{where}: {len(state['pos'])} bodies, the case has {count + n_w} ({n_w} walls + {count} spheres)")
-    walls_ok = np.all(state["radius"][:n_w] == 0) and np.all(state["half_size"][:n_w] > 0) and state["blocked"][:n_w].all()
+    if len(state) != count + n_w:
+        raise RestartError(f"{where}: {len(state)} bodies, the case has {count + n_w} ({n_w} walls + {count} spheres)")
+    walls_ok = np.all(state.radius[:n_w] == 0) and np.all(state.half_size[:n_w] > 0) and state.blocked[:n_w].all()
     if not walls_ok:
         raise RestartError(f"{where}: bodies 0-{n_w - 1} are not six fixed walls ({', '.join(WALL_NAMES)}) as a "
                            f"{case.kind} test has them")
-    if not np.all(state["radius"][n_w:] > 0):
+    if not np.all(state.radius[n_w:] > 0):
         raise RestartError(f"{where}: bodies {n_w}.. are not all spheres")
     want = blocked_mask(expected_sphere_dofs(case))
-    differ = ~np.all(state["blocked"][n_w:] == want, axis=1)
+    differ = ~np.all(state.blocked[n_w:] == want, axis=1)
     if differ.any():
         i = n_w + int(np.flatnonzero(differ)[0])
-        have = "".join(d for d, b in zip(DOF_LETTERS, state["blocked"][i]) if b) or "none"
+        have = "".join(d for d, b in zip(DOF_LETTERS, state.blocked[i]) if b) or "none"
         raise RestartError(f"{where}: sphere {i} has blocked DOFs {have!r}; the spheres of a {case.kind} test have "
                            f"{expected_sphere_dofs(case) or 'none'!r} (a packing of another kind)")
 
@@ -560,9 +552,9 @@ def refit_moment_contacts(resolved: ResolvedRun) -> None:
     if not c or moments is None:
         return
     id1, id2 = np.asarray(c["id1"]), np.asarray(c["id2"])
-    r2 = st["radius"][id2]
-    r1 = np.where(np.asarray(c["kind"]).astype(str) == "box_sphere", r2, st["radius"][id1])
-    mat = st["material"]
+    r2 = st.radius[id2]
+    r1 = np.where(np.asarray(c["kind"]).astype(str) == "box_sphere", r2, st.radius[id1])
+    mat = st.material
     (c["kr"], c["ktw"], c["max_roll"], c["max_twist"], c["moment_law"]) = rotational_physics(
         moments, mat[id1], mat[id2], r1, r2, np.asarray(c["ks"], float))
 

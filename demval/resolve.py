@@ -6,37 +6,15 @@ refdem builds its scene from it), so neither engine interprets the case file on 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from refdem.physics_cohesive import RESTART_FIELDS as MOMENT_RESTART_FIELDS
-from refdem.physics_cohesive import cohesive_materials
-from refdem.physics_hertz import HERTZ_FIELDS
-from refdem.scene import MaterialTable, Scene, blocked_mask, pwave_time_step
+from demval.contract.bodies import BodyState, blocked_mask, pwave_time_step, sphere_mass_inertia
+from demval.contract.fields import RESTART_CONTACT_FIELDS
+from demval.contract.materials import MaterialTable, cohesive_materials
+from demval.contract.run import ResolvedRun
 
-
-@dataclass
-class ResolvedRun:
-    """Everything an engine needs, explicit.
-
-    state : body arrays (pos, radius, half_size, ori, vel, angvel, material, blocked), case order
-    contacts : live contacts to restart from (arrays keyed by field), or None
-    dt : the time step [s] (the initial/default one for the global-stiffness stepper)
-    steps : number of steps, or None to run until ``duration``
-    """
-
-    case: object
-    materials: MaterialTable
-    state: dict
-    dt: float
-    steps: int | None
-    duration: float | None
-    timestepper: str
-    safety: float
-    skin: float
-    contacts: dict | None = None
-    extra: dict = field(default_factory=dict)
+__all__ = ["ResolvedRun", "material_table", "initial_state", "time_step", "resolve", "RestartError",
+           "RESTART_CONTACT_FIELDS", "restart_state", "check_restart_state", "resolve_restart"]
 
 
 def material_table(case) -> MaterialTable:
@@ -59,12 +37,12 @@ def material_table(case) -> MaterialTable:
     )
 
 
-def initial_state(case, materials: MaterialTable) -> dict:
+def initial_state(case, materials: MaterialTable) -> BodyState:
     """Body arrays in case order from the case's body list."""
     index = {name: i for i, name in enumerate(materials.names)}
     bodies = case.bodies
     sphere = [b.shape == "sphere" for b in bodies]
-    return dict(
+    return BodyState(
         pos=np.array([b.center for b in bodies], float),
         radius=np.array([b.radius if s else 0.0 for b, s in zip(bodies, sphere)], float),
         half_size=np.array([b.half_size if not s else (0.0, 0.0, 0.0) for b, s in zip(bodies, sphere)], float),
@@ -76,22 +54,19 @@ def initial_state(case, materials: MaterialTable) -> dict:
     )
 
 
-def build_scene(state: dict, materials: MaterialTable, dt: float, numerics) -> Scene:
-    return Scene.from_arrays(
-        pos=state["pos"],
-        radius=state["radius"],
-        half_size=state["half_size"],
-        material=state["material"],
-        materials=materials,
-        dt=dt,
-        vel=state["vel"],
-        angvel=state["angvel"],
-        ori=state["ori"],
-        blocked=state["blocked"],
-        gravity=numerics.gravity,
-        damping=numerics.damping,
-        damp_gravity=numerics.damp_gravity,
-    )
+def time_step(state: BodyState, materials: MaterialTable, numerics) -> tuple[float, float, float]:
+    """(dt, safety, skin) of a run from ``state``: the case's dt, or ``dt_factor`` x the P-wave step
+    of the spheres (their masses from the material densities); the global-stiffness stepper's
+    safety; the collider's skin, ``numerics.skin`` x the smallest sphere radius."""
+    s = state.radius > 0.0
+    radius = state.radius[s]
+    skin = numerics.skin * float(radius.min())
+    if numerics.dt is not None:
+        return float(numerics.dt), 0.8, skin
+    # fixed: dt = factor x P-wave step; global stiffness: YADE's default first step, safety x P-wave
+    mat = state.material[s]
+    mass, _ = sphere_mass_inertia(radius, materials.density[mat])
+    return float(numerics.dt_factor) * pwave_time_step(radius, mass, materials.young[mat]), float(numerics.dt_factor), skin
 
 
 def check_run_length(case, dt: float) -> None:
@@ -113,7 +88,7 @@ def check_run_length(case, dt: float) -> None:
                         ("run.duration",))
 
 
-def resolve(case, state: dict | None = None, contacts: dict | None = None) -> ResolvedRun:
+def resolve(case, state: BodyState | None = None, contacts: dict | None = None) -> ResolvedRun:
     """Resolve ``case`` (optionally from an explicit restart ``state`` and ``contacts``)."""
     if case.kind != "dynamics":
         raise ValueError(f"{case.name}: a {case.kind} case is resolved by demval.engines.resolve_case (it needs its packing)")
@@ -121,15 +96,7 @@ def resolve(case, state: dict | None = None, contacts: dict | None = None) -> Re
     check_restart_contacts(case, materials, contacts)
     state = initial_state(case, materials) if state is None else state
     num = case.numerics
-    scene = build_scene(state, materials, 1.0, num)
-    skin = num.skin * float(scene.bodies.radius[scene.bodies.is_sphere].min())
-    if num.dt is not None:
-        dt = float(num.dt)
-        safety = 0.8
-    else:
-        # fixed: dt = factor x P-wave step; global stiffness: YADE's default first step, safety x P-wave
-        dt = float(num.dt_factor) * pwave_time_step(scene.bodies, materials)
-        safety = float(num.dt_factor)
+    dt, safety, skin = time_step(state, materials, num)
     check_run_length(case, dt)
     run = case.run
     if run.steps is not None:
@@ -156,12 +123,6 @@ class RestartError(ValueError):
     """A results file that cannot start the requested case."""
 
 
-#: contact fields a restart needs (the rest are recomputed by the first step)
-RESTART_CONTACT_FIELDS = ("kind", "id1", "id2", "normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force", "contact_point",
-                          *MOMENT_RESTART_FIELDS,  # the moment-law state, where the file has it
-                          *HERTZ_FIELDS)  # the Hertz-Mindlin state, where the file has it
-
-
 def check_restart_contacts(case, materials, contacts) -> None:
     """Restart contacts must carry the history fields of the case's contact law."""
     model = materials.contact
@@ -172,7 +133,7 @@ def check_restart_contacts(case, materials, contacts) -> None:
                                f"{', '.join(missing)} (a results file of another contact law?)")
 
 
-def restart_state(results) -> tuple[dict, dict | None]:
+def restart_state(results) -> tuple[BodyState, dict | None]:
     """Body arrays and live contacts of a results file's ``final/`` group (either engine's).
 
     Pass them to :func:`resolve` to continue that run on any engine: positions, mid-step
@@ -182,31 +143,26 @@ def restart_state(results) -> tuple[dict, dict | None]:
     fin = results.final
     if not fin or "bodies" not in fin:
         raise RestartError(f"{results.path}: no final state to restart from (status {results.status})")
-    b = fin["bodies"]
-    state = dict(
-        pos=np.asarray(b["pos"], float), radius=np.asarray(b["radius"], float),
-        half_size=np.asarray(b["half_size"], float), ori=np.asarray(b["orientation"], float),
-        vel=np.asarray(b["vel"], float), angvel=np.asarray(b["angvel"], float),
-        material=np.asarray(b["material"], np.int64), blocked=np.asarray(b["blocked"], bool),
-    )
+    state = BodyState.from_final(fin["bodies"])
     c = fin.get("contacts") or {}
     contacts = {k: np.asarray(c[k]) for k in RESTART_CONTACT_FIELDS if k in c} if len(c.get("id1", ())) else None
     return state, contacts
 
 
-def check_restart_state(results, state: dict, n_materials: int) -> None:
+def check_restart_state(results, state: BodyState, n_materials: int) -> None:
     """Refuse a final state no run can start from: a ``failed`` run's, non-finite numbers (names
     the body and the quantity), material indices the case does not have."""
     if results.status == "failed":
         said = (str(results.attrs.get("message", "")).strip().splitlines() or ["no message"])[0][:200]
         raise RestartError(f"{results.path}: the run ended failed; its final state is not one to continue ({said})")
     for name in ("pos", "vel", "angvel", "ori", "radius", "half_size"):
-        bad = ~np.isfinite(np.reshape(state[name], (len(state["pos"]), -1))).all(axis=1)
+        value = getattr(state, name)
+        bad = ~np.isfinite(np.reshape(value, (len(state), -1))).all(axis=1)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise RestartError(f"{results.path}: final/bodies: body {i} has a non-finite {name} {np.asarray(state[name])[i].tolist()}")
-    if len(state["material"]) and not (0 <= state["material"].min() and state["material"].max() < n_materials):
-        raise RestartError(f"{results.path}: final/bodies/material holds indices up to {int(state['material'].max())}; "
+            raise RestartError(f"{results.path}: final/bodies: body {i} has a non-finite {name} {np.asarray(value)[i].tolist()}")
+    if len(state.material) and not (0 <= state.material.min() and state.material.max() < n_materials):
+        raise RestartError(f"{results.path}: final/bodies/material holds indices up to {int(state.material.max())}; "
                            f"the case has {n_materials} material(s) (indices 0..{n_materials - 1})")
 
 
@@ -223,8 +179,8 @@ def resolve_restart(case, results_path) -> ResolvedRun:
         raise RestartError(f"{results_path}: results of case {res.attrs.get('case_name')!r}, not {case.name!r}")
     state, contacts = restart_state(res)
     check_restart_state(res, state, len(case.materials))
-    if len(state["pos"]) != len(case.bodies):
-        raise RestartError(f"{results_path}: {len(state['pos'])} bodies, the case has {len(case.bodies)}")
+    if len(state) != len(case.bodies):
+        raise RestartError(f"{results_path}: {len(state)} bodies, the case has {len(case.bodies)}")
     resolved = resolve(case, state, contacts)
     if case.numerics.timestepper == "fixed" and case.numerics.dt is None:
         resolved.dt = float(res.final["dt"])  # the same step as the run it continues

@@ -25,24 +25,13 @@ import h5py
 import numpy as np
 import pandas as pd
 
-FORMAT = "demval-results/1"
-STATUSES = ("ok", "unstable", "timeout", "failed")
-#: endings that are whole results: the run went to its end or a monitor stopped it (a rerun
-#: reproduces both); ``timeout`` and ``failed`` are runs cut short
-COMPLETE_STATUSES = ("ok", "unstable")
-#: the series every results file has (docs/results.md, "series/")
-REQUIRED_SERIES = ("time", "step", "dt", "kinetic_energy", "n_contacts")
-#: final/bodies arrays and their trailing shapes (docs/results.md, "final/")
-FINAL_BODY_SHAPES = {"pos": (3,), "radius": (), "half_size": (3,), "vel": (3,), "angvel": (3,),
-                     "orientation": (4,), "material": (), "blocked": (6,), "mass": (), "inertia": (3,)}
-#: bodies/ arrays (records x bodies x k)
-BODY_SERIES_WIDTH = {"pos": 3, "vel": 3, "angvel": 3, "force": 3, "torque": 3, "orientation": 4}
+from demval.contract.fields import BODY_SERIES_WIDTH, FINAL_BODY_SHAPES, REQUIRED_SERIES
+from demval.contract.results_format import COMPLETE_STATUSES, FORMAT, REQUIRED_ATTRS, STATUSES  # noqa: F401
 
 
 class ResultsError(ValueError):
     """A file that is not a readable results file of docs/results.md (the message names the path
     and what is wrong)."""
-REQUIRED_ATTRS = ("engine", "engine_version", "case_name", "case_sha256", "seed", "dt", "steps", "wall_time_s", "status", "message")
 
 
 @dataclass

@@ -19,9 +19,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from demval.contract.bodies import BodyState
+from demval.contract.fields import WALL_NAMES  # noqa: F401
 from demval.resolve import material_table
 
-WALL_NAMES = ("left", "right", "bottom", "top", "back", "front")
 #: solid fraction of the initial cloud above which random insertion is hopeless (3D)
 MAX_CLOUD_FRACTION = 0.3
 
@@ -45,7 +46,7 @@ def shear_box_plates(size, thickness: float) -> tuple[np.ndarray, np.ndarray]:
     return centres, halves
 
 
-def shear_initial_state(case) -> dict:
+def shear_initial_state(case) -> BodyState:
     """Plates (ids 0-5) and a random cloud of spheres in the initial box (arrays of
     :mod:`demval.resolve`)."""
     from demval.lab import SampleError, draw_radii, random_cloud, sample_of
@@ -72,7 +73,7 @@ def shear_initial_state(case) -> dict:
     blocked = np.zeros((n, 6), bool)
     blocked[:n_w] = True
     plate_materials = [wall, wall, plate, plate, wall, wall]
-    return dict(
+    return BodyState(
         pos=np.concatenate((centres, pos)),
         radius=np.concatenate((np.zeros(n_w), radii)),
         half_size=np.concatenate((halves, np.zeros((n_s, 3)))),

@@ -93,6 +93,7 @@ def run_rk4(resolved, out_path, *, progress: bool = False) -> Path:
 
     The attribute ``force_evaluations`` holds the cost in force evaluations (4 per step).
     """
+    from demval.contract.fields import records_bodies
     from demval.results import write_results
     from refdem.monitors import Instability, StabilityMonitor
     from refdem.recorders import Recorder
@@ -105,8 +106,7 @@ def run_rk4(resolved, out_path, *, progress: bool = False) -> Path:
     scene = sim.scene
     force_engines = [e for e in sim.engines if not isinstance(e, NewtonIntegrator)]
     step = RK4Step(scene, force_engines)
-    record_bodies = case.run.record_bodies
-    recorder = Recorder(bool(len(scene.bodies) <= 100 if record_bodies == "auto" else record_bodies))
+    recorder = Recorder(records_bodies(case.run.record_bodies, len(scene.bodies)))
     monitor = StabilityMonitor(case.monitors.check_every, case.monitors.max_overlap_fraction, case.monitors.energy_growth_factor)
     status, message = "ok", ""
     start = _time.perf_counter()

@@ -26,98 +26,19 @@ beta_r = r^2 Ks / Kr, alpha_kr = 1 / beta_r (r^2 = R1 R2 either way, yade-facts 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+# the field table and the material arrays are the run contract's (demval.contract)
+from demval.contract.fields import MOMENT_FIELDS  # noqa: F401
+from demval.contract.fields import MOMENT_RESTART_FIELDS as RESTART_FIELDS  # noqa: F401
+from demval.contract.materials import COHESION_SET_ON, FORMS, CohesiveMaterials, cohesive_materials  # noqa: F401
 from refdem.physics import frictional_contact_physics, harmonic_mean2
 
-#: history fields a contact of the moment law has besides ``interactions.BASE_FIELDS``
-#: (booleans stored as 0.0 / 1.0: an erased contact reads as non-cohesive, no moment law)
-MOMENT_FIELDS: dict[str, tuple[int, ...]] = {
-    "ori1_0": (4,),  # orientation of body 1 when the contact (or its cohesion) was created
-    "ori2_0": (4,),  # orientation of body 2 then
-    "moment_bending": (3,),  # Mb on body 2 [N m]
-    "moment_twist": (3,),  # Mt on body 2 [N m]
-    "kr": (),  # rolling stiffness [N m/rad]
-    "ktw": (),  # twist stiffness [N m/rad]
-    "max_roll": (),  # rolling cap per unit |Fn| [m] (< 0: none)
-    "max_twist": (),  # twist cap per unit |Fn| [m] (< 0: none)
-    "moment_law": (),  # 1.0 where both materials have a rolling block
-    "cohesive": (),  # 1.0 while cohesion is intact (YADE: not cohesionBroken)
-    "normal_adhesion": (),  # [N]
-    "shear_adhesion": (),  # [N]
-    "fragile": (),  # 1.0: cohesion lost for good once exceeded (YADE's default, also non-cohesive)
-    "unp": (),  # plastic normal displacement of non-fragile cohesive contacts [m]
-    "disables_friction": (),  # 1.0: shear strength = adhesion only while cohesive
-    "rolling_energy": (),  # elastic energy of the moments of the last update [J]
-}
 
-#: how a restart carries the moment-law state (fields of ``MOMENT_FIELDS`` to restore)
-RESTART_FIELDS = tuple(MOMENT_FIELDS)
-
-FORMS = ("total", "incremental")
-COHESION_SET_ON = ("new_contacts", "initial")
-
-
-@dataclass(frozen=True)
-class CohesiveMaterials:
-    """Per-material rolling and cohesion parameters, shape ``(M,)`` each, plus scene-wide choices.
-
-    alpha_kr, alpha_ktw : dimensionless rolling / twist stiffness (0 without a rolling block)
-    eta_roll, eta_twist : dimensionless strengths (-1: elastic)
-    rolling : bool, the material has a rolling block (YADE ``momentRotationLaw``)
-    cohesive : bool, the material has a cohesion block (YADE ``isCohesive``)
-    normal_cohesion, shear_cohesion : [Pa] (0 without cohesion)
-    fragile, disables_friction : bool
-    form : "total" (seed Eq. 4, YADE's default) or "incremental" (``useIncrementalForm``)
-    set_on : "new_contacts" or "initial" (see the module docstring)
-    """
-
-    alpha_kr: np.ndarray
-    alpha_ktw: np.ndarray
-    eta_roll: np.ndarray
-    eta_twist: np.ndarray
-    rolling: np.ndarray
-    cohesive: np.ndarray
-    normal_cohesion: np.ndarray
-    shear_cohesion: np.ndarray
-    fragile: np.ndarray
-    disables_friction: np.ndarray
-    form: str = "total"
-    set_on: str = "new_contacts"
-
-    @property
-    def incremental(self) -> bool:
-        return self.form == "incremental"
-
-
-def cohesive_materials(materials: list) -> CohesiveMaterials | None:
-    """The table of case materials (``demval.case.Material`` objects, in material-index order),
-    or None when no material has a rolling or cohesion block (then no moment code runs)."""
-    if not any(m.rolling is not None or m.cohesion is not None for m in materials):
-        return None
-    rolls = [m.rolling for m in materials]
-    cohs = [m.cohesion for m in materials]
-    forms = {r.form for r in rolls if r is not None}
-    set_on = {c.set_on for c in cohs if c is not None}
-    if len(forms) > 1 or len(set_on) > 1:  # the case validation refuses this first
-        raise ValueError("all rolling blocks must share one form and all cohesion blocks one set_on")
-    arr = lambda values: np.array(values, float)  # noqa: E731
-    return CohesiveMaterials(
-        alpha_kr=arr([r.alpha_kr if r else 0.0 for r in rolls]),
-        alpha_ktw=arr([r.alpha_ktw if r else 0.0 for r in rolls]),
-        eta_roll=arr([r.eta_roll if r and r.eta_roll is not None else -1.0 for r in rolls]),
-        eta_twist=arr([r.eta_twist if r and r.eta_twist is not None else -1.0 for r in rolls]),
-        rolling=np.array([r is not None for r in rolls]),
-        cohesive=np.array([c is not None for c in cohs]),
-        normal_cohesion=arr([c.normal if c else 0.0 for c in cohs]),
-        shear_cohesion=arr([c.shear if c else 0.0 for c in cohs]),
-        fragile=np.array([c.fragile if c else True for c in cohs]),
-        disables_friction=np.array([c.disables_friction if c else False for c in cohs]),
-        form=forms.pop() if forms else "total",
-        set_on=set_on.pop() if set_on else "new_contacts",
-    )
+def cap_lengths(eta) -> np.ndarray:
+    """(M,) strengths per material with -1 where there is no cap (``None``): the ``< 0: none``
+    convention of the contact fields ``max_roll`` / ``max_twist``."""
+    return np.array([-1.0 if e is None else e for e in eta], float)
 
 
 def harmonic_or_zero(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -130,8 +51,9 @@ def rotational_physics(cm: CohesiveMaterials, mat1, mat2, radius1, radius2, ks):
     """kr, ktw, max_roll, max_twist, moment_law of new contacts; all (A,) arrays."""
     kr = radius1 * radius2 * ks * harmonic_or_zero(cm.alpha_kr[mat1], cm.alpha_kr[mat2])
     ktw = radius1 * radius2 * ks * harmonic_or_zero(cm.alpha_ktw[mat1], cm.alpha_ktw[mat2])
-    max_roll = np.minimum(cm.eta_roll[mat1] * radius1, cm.eta_roll[mat2] * radius2)
-    max_twist = np.minimum(cm.eta_twist[mat1] * radius1, cm.eta_twist[mat2] * radius2)
+    eta_roll, eta_twist = cap_lengths(cm.eta_roll), cap_lengths(cm.eta_twist)
+    max_roll = np.minimum(eta_roll[mat1] * radius1, eta_roll[mat2] * radius2)
+    max_twist = np.minimum(eta_twist[mat1] * radius1, eta_twist[mat2] * radius2)
     moment_law = (cm.rolling[mat1] & cm.rolling[mat2]).astype(float)
     return kr, ktw, max_roll, max_twist, moment_law
 

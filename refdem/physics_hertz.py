@@ -33,13 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: history fields of a Hertz–Mindlin contact besides ``interactions.BASE_FIELDS``; ``kn``/``ks`` of
-#: the base fields hold the *tangent* stiffnesses of the last update (the time stepper reads them)
-HERTZ_FIELDS: dict[str, tuple[int, ...]] = {
-    "kno": (),  # Fn = kno un^1.5 [N/m^1.5]
-    "kso": (),  # ks = kso un^0.5 [N/m^1.5]
-    "shear_elastic": (3,),  # elastic (spring) part of the shear force on body 2 [N]
-}
+from demval.contract.fields import HERTZ_FIELDS
 
 #: Thornton et al. (2013) Table 2: coefficients h1..h10 of the fit (B7)
 THORNTON_H = (-6.918798, -16.41105, 146.8049, -796.4559, 2928.711, -7206.864, 11494.29, -11342.18,

@@ -8,18 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: series every engine records, in this order
-ENERGY_SERIES = (
-    "kinetic_energy",
-    "elastic_energy_normal",
-    "elastic_energy_shear",
-    "friction_dissipation",
-    "damping_dissipation",
-    "gravity_work",
-    "boundary_work",
-)
-SERIES = ("time", "step", "dt", *ENERGY_SERIES, "n_contacts")
-BODY_FIELDS = ("pos", "vel", "angvel", "force", "torque", "orientation")
+from demval.contract.fields import BODY_FIELDS, ENERGY_SERIES, SERIES  # noqa: F401
 
 
 def kinetic_energy(bodies) -> float:

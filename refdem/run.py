@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from demval.resolve import ResolvedRun, build_scene
+from demval.contract.fields import records_bodies
+from demval.contract.results_format import root_attrs
+from demval.contract.run import ResolvedRun
 from demval.results import write_results
 from refdem import __version__
 from refdem.engines import Simulation, build_pipeline, contact_arrays
@@ -17,6 +19,7 @@ from refdem.interactions import ContactTable
 from refdem.lab.protocol import LabRun, LabStabilityMonitor, lab_engine, parse_lab
 from refdem.monitors import Instability, SentinelEngine, StabilityMonitor
 from refdem.recorders import Recorder, elastic_energies, kinetic_energy
+from refdem.scene import scene_from_state
 
 
 def seed_contacts(scene, contacts: dict) -> None:
@@ -41,11 +44,9 @@ def make_simulation(resolved: ResolvedRun, boundary_engines=()) -> Simulation:
     A state carrying ``mass`` (N,) / ``inertia`` (N,3) overrides the masses computed from the
     shapes (e.g. discs of unit thickness in a biaxial test).
     """
-    case = resolved.case
-    scene = build_scene(resolved.state, resolved.materials, resolved.dt, case.numerics)
-    for key in ("mass", "inertia"):
-        if key in resolved.state:
-            getattr(scene.bodies, key)[:] = np.asarray(resolved.state[key], float)
+    num = resolved.case.numerics
+    scene = scene_from_state(resolved.state, resolved.materials, resolved.dt, gravity=num.gravity,
+                             damping=num.damping, damp_gravity=num.damp_gravity)
     engines = build_pipeline(scene, skin=resolved.skin, timestepper=resolved.timestepper, safety=resolved.safety,
                              boundary_engines=boundary_engines)
     if resolved.contacts:
@@ -69,11 +70,8 @@ def final_state(scene) -> dict:
 
 def results_attrs(case, scene, wall_time_s: float, status: str, message: str, **extra) -> dict:
     """The root attributes of a refdem results file (docs/results.md)."""
-    return dict(
-        engine="refdem", engine_version=__version__, case_name=case.name, case_sha256=case.sha256(),
-        seed=case.seed, dt=scene.dt, steps=scene.step, wall_time_s=wall_time_s, status=status,
-        message=message, **extra,
-    )
+    return root_attrs(case, engine="refdem", engine_version=__version__, dt=scene.dt, steps=scene.step,
+                      wall_time_s=wall_time_s, status=status, message=message, **extra)
 
 
 def run_resolved(resolved: ResolvedRun, out_path, *, progress: bool = True) -> Path:
@@ -86,10 +84,7 @@ def run_resolved(resolved: ResolvedRun, out_path, *, progress: bool = True) -> P
     case = resolved.case
     sim = make_simulation(resolved)
     scene = sim.scene
-    record_bodies = case.run.record_bodies
-    if record_bodies == "auto":
-        record_bodies = len(scene.bodies) <= 100
-    recorder = Recorder(bool(record_bodies))
+    recorder = Recorder(records_bodies(case.run.record_bodies, len(scene.bodies)))
     monitor = StabilityMonitor(case.monitors.check_every, case.monitors.max_overlap_fraction, case.monitors.energy_growth_factor)
     every = case.run.record_every
     status, message = "ok", ""
@@ -147,10 +142,7 @@ def run_lab(resolved: ResolvedRun, out_path, *, progress: bool = True) -> Path:
     sim = make_simulation(resolved, boundary_engines=[lab_engine(spec)])
     scene = sim.scene
     lab = LabRun(sim, spec, source)
-    record_bodies = case.run.record_bodies
-    if record_bodies == "auto":
-        record_bodies = len(scene.bodies) <= 100
-    recorder = Recorder(bool(record_bodies), extra=lab.record_values)
+    recorder = Recorder(records_bodies(case.run.record_bodies, len(scene.bodies)), extra=lab.record_values)
     monitor = LabStabilityMonitor(case.monitors.check_every, case.monitors.max_overlap_fraction, case.monitors.energy_growth_factor)
     sim.engines.insert(0, SentinelEngine(monitor))  # the per-step checks between the stage loop's full ones
     start = _time.perf_counter()

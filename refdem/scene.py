@@ -11,32 +11,13 @@ from functools import cached_property
 
 import numpy as np
 
+from demval.contract.bodies import BodyState
+from demval.contract.bodies import (blocked_mask, box_mass_inertia, disc_mass_inertia,  # noqa: F401
+                                    sphere_mass_inertia)
+from demval.contract.bodies import pwave_time_step as contract_pwave_time_step
+from demval.contract.fields import DOF_LETTERS  # noqa: F401
+from demval.contract.materials import MaterialTable
 from refdem import quaternion
-
-#: order of the degrees of freedom in ``Bodies.blocked`` (YADE ``State.blockedDOFs`` letters)
-DOF_LETTERS = "xyzXYZ"
-
-
-def sphere_mass_inertia(radius: np.ndarray, density: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mass ``4/3 pi R^3 rho`` and principal inertia ``2/5 m R^2`` of solid spheres (YADE utils.sphere)."""
-    mass = 4.0 / 3.0 * np.pi * radius**3 * density
-    inertia = 0.4 * mass * radius**2
-    return mass, np.repeat(inertia[:, None], 3, axis=1)
-
-
-def disc_mass_inertia(radius: np.ndarray, density: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mass ``rho pi R^2`` (unit thickness) and inertia ``m R^2 / 2`` on every axis of discs (2D tests;
-    only I_z acts when X, Y rotations are blocked)."""
-    mass = np.pi * radius**2 * density
-    return mass, np.repeat((0.5 * mass * radius**2)[:, None], 3, axis=1)
-
-
-def box_mass_inertia(half_size: np.ndarray, density: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mass ``8 ex ey ez rho`` and principal inertia ``m/3 (ey^2+ez^2, ...)`` of cuboids (YADE utils.box)."""
-    ex, ey, ez = half_size.T
-    mass = 8.0 * ex * ey * ez * density
-    inertia = mass[:, None] / 3.0 * np.stack((ey**2 + ez**2, ex**2 + ez**2, ex**2 + ey**2), axis=1)
-    return mass, inertia
 
 
 @dataclass
@@ -103,29 +84,6 @@ class BoxRotations:
         if self._rot is None or ori.shape != self._ori.shape or not (ori == self._ori).all():
             self._ori, self._rot = ori, quaternion.to_matrix(ori)
         return self._rot
-
-
-@dataclass(frozen=True)
-class MaterialTable:
-    """Frictional elastic materials (YADE FrictMat), one row per material.
-
-    young : contact modulus E [Pa];  stiffness_ratio : Ks/Kn (YADE ``poisson``) [-];
-    friction_angle : [rad];  density : [kg/m3]
-    moments : rolling / cohesion parameters (``refdem.physics_cohesive.CohesiveMaterials``,
-        YADE CohFrictMat) when some material has them, else None (plain FrictMat)
-    poisson : the real Poisson's ratio [-] (NaN where not given; Hertz–Mindlin only)
-    contact : settings of the contact model when it is not the linear law (an entry of
-        ``refdem.laws.CONTACT_MODELS``, e.g. ``HertzMindlinSettings``), else None
-    """
-
-    names: tuple[str, ...]
-    young: np.ndarray
-    stiffness_ratio: np.ndarray
-    friction_angle: np.ndarray
-    density: np.ndarray
-    moments: object = None
-    poisson: np.ndarray | None = None
-    contact: object = None
 
 
 @dataclass
@@ -199,21 +157,20 @@ class Scene:
         )
 
 
-def blocked_mask(dofs: str) -> np.ndarray:
-    """``"xyzXYZ"``-style string -> (6,) bool mask in ``DOF_LETTERS`` order."""
-    return np.array([letter in dofs for letter in DOF_LETTERS])
+def scene_from_state(state: BodyState, materials: MaterialTable, dt: float, **loads) -> Scene:
+    """The scene of a run's body state (``loads``: gravity, damping, damp_gravity); masses and
+    inertias the state carries replace those of the shapes (discs of a biaxial test)."""
+    scene = Scene.from_arrays(pos=state.pos, radius=state.radius, half_size=state.half_size, material=state.material,
+                              materials=materials, dt=dt, vel=state.vel, angvel=state.angvel, ori=state.ori,
+                              blocked=state.blocked, **loads)
+    for key in ("mass", "inertia"):
+        if getattr(state, key) is not None:
+            getattr(scene.bodies, key)[:] = np.asarray(getattr(state, key), float)
+    return scene
 
 
 def pwave_time_step(bodies: Bodies, materials: MaterialTable) -> float:
-    """Elastic critical step ``min_spheres R / sqrt(E/rho)`` (YADE ``PWaveTimeStep``, yade-facts §5).
-
-    rho is recomputed from the current mass as YADE does (it differs from the material density
-    only after radius growth).
-    """
+    """Elastic critical step ``min_spheres R / sqrt(E/rho)`` of the scene's spheres
+    (:func:`demval.contract.bodies.pwave_time_step`, YADE ``PWaveTimeStep``)."""
     s = bodies.is_sphere
-    if not s.any():
-        raise ValueError("the P-wave time step needs at least one sphere")
-    r = bodies.radius[s]
-    rho = bodies.mass[s] / (4.0 / 3.0 * np.pi * r**3)
-    young = materials.young[bodies.material[s]]
-    return float(np.min(r / np.sqrt(young / rho)))
+    return contract_pwave_time_step(bodies.radius[s], bodies.mass[s], materials.young[bodies.material[s]])

@@ -172,7 +172,8 @@ def plant(monkeypatch, bug: str) -> None:
             if bug == "kr_x1.1":
                 kr = 1.1 * kr
             elif bug == "roll_cap_half":
-                max_roll = np.minimum(cm.eta_roll[mat1], cm.eta_roll[mat2]) * radius1 * radius2 / (radius1 + radius2)
+                eta = refdem.physics_cohesive.cap_lengths(cm.eta_roll)
+                max_roll = np.minimum(eta[mat1], eta[mat2]) * radius1 * radius2 / (radius1 + radius2)
             elif bug == "twist_ignored":
                 ktw = 0.0 * ktw
             else:
@@ -336,8 +337,8 @@ def plant_fault(monkeypatch, fault: str) -> None:
         def old(case, res, state):
             from demval.resolve import RestartError
 
-            if len(state["pos"]) != demval.lab._get(demval.lab.sample_of(case), "count") + len(demval.lab.WALL_NAMES):
-                raise RestartError(f"{res.path}: {len(state['pos'])} bodies")
+            if len(state.pos) != demval.lab._get(demval.lab.sample_of(case), "count") + len(demval.lab.WALL_NAMES):
+                raise RestartError(f"{res.path}: {len(state.pos)} bodies")
 
         monkeypatch.setattr(demval.lab, "check_lab_start", old)
     elif fault == "no_lock":

@@ -201,7 +201,7 @@ def test_runs_differing_only_in_a_loading_only_alpha_kr_share_one_packing_and_ge
     assert _kr_factor(state.final["contacts"], np.asarray(state.final["bodies"]["radius"])) == pytest.approx(0.3, rel=1e-12)
     for run, row, alpha in zip(runs, rows, (0.3, 2.0)):
         resolved = resolved_run(run, str(packing))
-        c, radius = resolved.contacts, resolved.state["radius"]
+        c, radius = resolved.contacts, resolved.state.radius
         np.testing.assert_allclose(_kr_factor(c, radius), alpha, rtol=1e-12)
         ss = np.asarray(c["kind"]).astype(str) == "sphere_sphere"
         np.testing.assert_allclose(c["max_roll"][ss], 0.1 * np.minimum(radius[c["id1"][ss]], radius[c["id2"][ss]]),

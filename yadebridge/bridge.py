@@ -31,16 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
+from demval.contract.bodies import shape_mass_inertia
+from demval.contract.fields import DOF_LETTERS, HERTZ_FIELDS, MOMENT_FIELDS, MOMENT_JOB_FIELDS, dof_text, records_bodies
+from demval.contract.results_format import root_attrs
 from demval.results import write_results
-from refdem.physics_cohesive import MOMENT_FIELDS
-from refdem.physics_hertz import HERTZ_FIELDS
-from refdem.scene import DOF_LETTERS, box_mass_inertia, sphere_mass_inertia
 from yadebridge.job import write_job
 from yadebridge.process import run_yade_job, yade_version
-
-
-def _dofs(mask) -> str:
-    return "".join(letter for letter, b in zip(DOF_LETTERS, mask) if b)
 
 
 def _moment_blocks(mats, k: int) -> dict:
@@ -50,9 +46,8 @@ def _moment_blocks(mats, k: int) -> dict:
         return {}
     out = {}
     if cm.rolling[k]:
-        eta = lambda v: None if v < 0 else float(v)  # noqa: E731
         out["rolling"] = dict(alpha_kr=float(cm.alpha_kr[k]), alpha_ktw=float(cm.alpha_ktw[k]),
-                              eta_roll=eta(cm.eta_roll[k]), eta_twist=eta(cm.eta_twist[k]), form=cm.form)
+                              eta_roll=cm.eta_roll[k], eta_twist=cm.eta_twist[k], form=cm.form)
     if cm.cohesive[k]:
         if cm.disables_friction[k]:
             raise ValueError(f"material {mats.names[k]!r}: cohesion.disables_friction is not supported by the YADE "
@@ -61,13 +56,6 @@ def _moment_blocks(mats, k: int) -> dict:
         out["cohesion"] = dict(normal=float(cm.normal_cohesion[k]), shear=float(cm.shear_cohesion[k]),
                                fragile=bool(cm.fragile[k]), set_on=cm.set_on)
     return out
-
-
-#: restart-contact fields of the moment law passed to the job (the stiffnesses are recomputed)
-_MOMENT_JOB_FIELDS = ("ori1_0", "ori2_0", "moment_bending", "moment_twist", "cohesive", "normal_adhesion",
-                      "shear_adhesion", "fragile", "unp")
-#: restart-contact fields of the Hertz-Mindlin law (refdem.physics_hertz.HERTZ_FIELDS)
-_HERTZ_JOB_FIELDS = tuple(HERTZ_FIELDS)
 
 
 def job_from_resolved(resolved, output_dir) -> dict:
@@ -81,19 +69,19 @@ def job_from_resolved(resolved, output_dir) -> dict:
         for k, name in enumerate(mats.names)
     ]
     bodies = []
-    for k in range(len(st["pos"])):
+    for k in range(len(st)):
         body = dict(
-            center=st["pos"][k].tolist(),
-            orientation=st["ori"][k].tolist(),
-            velocity=st["vel"][k].tolist(),
-            angular_velocity=st["angvel"][k].tolist(),
-            material=int(st["material"][k]),
-            blocked_dofs=_dofs(st["blocked"][k]),
+            center=st.pos[k].tolist(),
+            orientation=st.ori[k].tolist(),
+            velocity=st.vel[k].tolist(),
+            angular_velocity=st.angvel[k].tolist(),
+            material=int(st.material[k]),
+            blocked_dofs=dof_text(st.blocked[k]),
         )
-        if st["radius"][k] > 0:
-            body.update(shape="sphere", radius=float(st["radius"][k]))
+        if st.radius[k] > 0:
+            body.update(shape="sphere", radius=float(st.radius[k]))
         else:
-            body.update(shape="box", half_size=st["half_size"][k].tolist())
+            body.update(shape="box", half_size=st.half_size[k].tolist())
         bodies.append(body)
     contacts = []
     if resolved.contacts:
@@ -103,13 +91,10 @@ def job_from_resolved(resolved, output_dir) -> dict:
                 id1=int(c["id1"][k]), id2=int(c["id2"][k]), normal=np.asarray(c["normal"][k]).tolist(),
                 shear_force=np.asarray(c["shear_force"][k]).tolist(), kn=float(c["kn"][k]),
                 ks=float(c["ks"][k]), tan_phi=float(c["tan_phi"][k]),
-                **{key: np.asarray(c[key][k], float).tolist() for key in _MOMENT_JOB_FIELDS + _HERTZ_JOB_FIELDS
+                **{key: np.asarray(c[key][k], float).tolist() for key in MOMENT_JOB_FIELDS + tuple(HERTZ_FIELDS)
                    if key in c},
             ))
     num, run, mon = case.numerics, case.run, case.monitors
-    record_bodies = run.record_bodies
-    if record_bodies == "auto":
-        record_bodies = len(bodies) <= 100
     return {
         "format": "demval-yade-job/1",
         "case_name": case.name,
@@ -130,7 +115,7 @@ def job_from_resolved(resolved, output_dir) -> dict:
             "steps": resolved.steps,
             "duration": resolved.duration,
             "record_every": int(run.record_every),
-            "record_bodies": bool(record_bodies),
+            "record_bodies": records_bodies(run.record_bodies, len(bodies)),
             "flush_every_s": 2.0,
             "monitors": {
                 "check_every": int(mon.check_every),
@@ -179,11 +164,7 @@ def final_from_yade(final_state: dict, resolved) -> dict:
     radius = np.array([b.get("radius", 0.0) for b in bodies], float)
     half = np.array([b.get("half_size", (0.0, 0.0, 0.0)) for b in bodies], float)
     material = np.array([b["material"] for b in bodies], np.int64)
-    density = resolved.materials.density[material]
-    mass, inertia = np.zeros(len(bodies)), np.zeros((len(bodies), 3))
-    s = radius > 0
-    mass[s], inertia[s] = sphere_mass_inertia(radius[s], density[s])
-    mass[~s], inertia[~s] = box_mass_inertia(half[~s], density[~s])
+    mass, inertia = shape_mass_inertia(radius, half, resolved.materials.density[material])
     contacts = final_state["contacts"]
     c = {
         "kind": np.array(["sphere_sphere" if radius[ct["id1"]] > 0 else "box_sphere" for ct in contacts], dtype=str),
@@ -230,15 +211,13 @@ def run_resolved(resolved, out_path, *, progress: bool = True, threads: int = 1)
     bodies = None
     if "pos" in run.records:
         bodies = {k: run.records[k] for k in ("pos", "vel", "angvel", "force", "torque", "orientation") if k in run.records}
-        bodies["radius"] = resolved.state["radius"].copy()
+        bodies["radius"] = resolved.state.radius.copy()
     final = final_from_yade(run.final_state, resolved) if run.final_state else {}
     steps = int(series["step"][-1]) if len(series["step"]) else 0
-    attrs = dict(
+    attrs = root_attrs(
+        resolved.case,
         engine="yade",
         engine_version=yade_version(),
-        case_name=resolved.case.name,
-        case_sha256=resolved.case.sha256(),
-        seed=resolved.case.seed,
         dt=float(series["dt"][-1]) if len(series["dt"]) else resolved.dt,
         steps=steps,
         wall_time_s=float(wall if wall is not None else _time.perf_counter() - start),

@@ -1,20 +1,20 @@
 """Small wall-box samples built in code (tests, benchmarks): a jittered lattice of spheres inside
 six fixed boxes in TSC order.
 
-The arrays follow the resolved-state layout of :func:`demval.resolve.initial_state` (``pos, radius,
-half_size, ori, vel, angvel, material, blocked``), walls first (ids 0..5 = left, right, bottom,
+The bodies are a :class:`demval.contract.bodies.BodyState`, walls first (ids 0..5 = left, right, bottom,
 top, back, front), spheres after them.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from demval.contract.bodies import BodyState
 from refdem.lab.triaxial import WALL_AXIS, WALL_NAMES, WALL_SIGN
 
 
 def lattice_sample(counts=(4, 4, 4), radius: float = 0.005, spread: float = 0.1, spacing: float = 2.4,
                    thickness: float = 0.01, seed: int = 0, kind: str = "triaxial", sphere_material: int = 0,
-                   wall_material: int = 0, gap: float = 0.2, jitter: float = 0.1) -> tuple[dict, dict]:
+                   wall_material: int = 0, gap: float = 0.2, jitter: float = 0.1) -> tuple[BodyState, dict]:
     """Spheres on a cubic lattice (pitch ``spacing * radius``) with radii uniform in
     ``radius (1 ± spread)``, centres jittered by up to ``jitter * radius``, in a box whose inner faces are
     ``gap * radius`` from the outermost spheres.
@@ -22,7 +22,7 @@ def lattice_sample(counts=(4, 4, 4), radius: float = 0.005, spread: float = 0.1,
     kind "biaxial": one layer in z = 0 (``counts[2]`` ignored), spheres with DOFs ``zXY`` blocked, the
     z walls placed so that the inner depth is exactly 1 m.
 
-    Returns ``(state, walls)``: state arrays (N = 6 + spheres) and ``{"left": 0, ...}``.
+    Returns ``(state, walls)``: the body state (N = 6 + spheres) and ``{"left": 0, ...}``.
     """
     rng = np.random.default_rng(seed)
     nx, ny, nz = counts
@@ -51,7 +51,7 @@ def lattice_sample(counts=(4, 4, 4), radius: float = 0.005, spread: float = 0.1,
     blocked[:6] = True
     if kind == "biaxial":
         blocked[6:, [2, 3, 4]] = True
-    state = dict(
+    state = BodyState(
         pos=np.concatenate((wall_pos, centres)),
         radius=np.concatenate((np.zeros(6), radii)),
         half_size=np.concatenate((wall_half, np.zeros((m, 3)))),
@@ -64,7 +64,7 @@ def lattice_sample(counts=(4, 4, 4), radius: float = 0.005, spread: float = 0.1,
     return state, dict(zip(WALL_NAMES, range(6)))
 
 
-def lab_simulation(state: dict, materials, lab: dict, *, dt: float, damping: float = 0.0,
+def lab_simulation(state: BodyState, materials, lab: dict, *, dt: float, damping: float = 0.0,
                    gravity=(0.0, 0.0, 0.0), skin: float | None = None, timestepper: str = "fixed"):
     """A :class:`~refdem.lab.protocol.LabRun` on a scene built from state arrays (no case file).
 
@@ -73,13 +73,10 @@ def lab_simulation(state: dict, materials, lab: dict, *, dt: float, damping: flo
     """
     from refdem.engines import Simulation, build_pipeline
     from refdem.lab.protocol import LabRun, lab_engine, parse_lab
-    from refdem.scene import Scene
+    from refdem.scene import scene_from_state
 
     spec = parse_lab(lab)
-    scene = Scene.from_arrays(
-        pos=state["pos"], radius=state["radius"], half_size=state["half_size"], material=state["material"],
-        materials=materials, dt=dt, vel=state["vel"], angvel=state["angvel"], ori=state["ori"],
-        blocked=state["blocked"], gravity=gravity, damping=damping)
+    scene = scene_from_state(state, materials, dt, gravity=gravity, damping=damping)
     if skin is None:
         skin = 0.5 * float(scene.bodies.radius[scene.bodies.is_sphere].min())
     engines = build_pipeline(scene, skin=skin, timestepper=timestepper, boundary_engines=[lab_engine(spec)])

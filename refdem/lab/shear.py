@@ -37,6 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from demval.contract.bodies import BodyState
+from demval.contract.fields import records_bodies
 from refdem.lab.measures import coordination, love_weber_stress, unbalanced_force
 from refdem.lab.protocol import (LabRun, LabSpecError, StageLog, _Fields, check_scene,
                                  set_contact_friction)
@@ -449,10 +451,7 @@ def run_shear(resolved, out_path, *, progress: bool = True):
     sim.engines.append(SimpleShearBox(spec.walls))  # after NewtonIntegrator, as in SimpleShear
     scene = sim.scene
     lab = ShearRun(sim, spec, source)
-    record_bodies = case.run.record_bodies
-    if record_bodies == "auto":
-        record_bodies = len(scene.bodies) <= 100
-    recorder = Recorder(bool(record_bodies), extra=lab.record_values)
+    recorder = Recorder(records_bodies(case.run.record_bodies, len(scene.bodies)), extra=lab.record_values)
     monitor = LabStabilityMonitor(case.monitors.check_every, case.monitors.max_overlap_fraction,
                                   case.monitors.energy_growth_factor)
     start = _time.perf_counter()
@@ -468,17 +467,14 @@ def run_shear(resolved, out_path, *, progress: bool = True):
     return write_results(out_path, attrs, recorder.series(), recorder.bodies(scene.bodies.radius), final_state(scene))
 
 
-def shear_simulation(state: dict, materials, lab: dict, *, dt: float, damping: float = 0.0, skin: float | None = None,
+def shear_simulation(state: BodyState, materials, lab: dict, *, dt: float, damping: float = 0.0, skin: float | None = None,
                      timestepper: str = "fixed") -> ShearRun:
     """A :class:`ShearRun` on a scene built from state arrays (tests; no case file)."""
     from refdem.engines import Simulation, build_pipeline
-    from refdem.scene import Scene
+    from refdem.scene import scene_from_state
 
     spec = parse_shear_lab(lab)
-    scene = Scene.from_arrays(
-        pos=state["pos"], radius=state["radius"], half_size=state["half_size"], material=state["material"],
-        materials=materials, dt=dt, vel=state["vel"], angvel=state["angvel"], ori=state["ori"],
-        blocked=state["blocked"], damping=damping)
+    scene = scene_from_state(state, materials, dt, damping=damping)
     if skin is None:
         skin = 0.5 * float(scene.bodies.radius[scene.bodies.is_sphere].min())
     engines = build_pipeline(scene, skin=skin, timestepper=timestepper)

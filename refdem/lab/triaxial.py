@@ -39,8 +39,8 @@ from __future__ import annotations
 
 import numpy as np
 
-#: TSC wall order (``TriaxialStressController`` internal indices)
-WALL_NAMES = ("left", "right", "bottom", "top", "back", "front")
+from demval.contract.fields import WALL_NAMES  # noqa: F401  (TriaxialStressController's wall order)
+
 #: axis of each wall
 WALL_AXIS = np.array([0, 0, 1, 1, 2, 2])
 #: sign of each wall's inward normal along its axis

@@ -104,7 +104,7 @@ def test_restart_without_the_moment_history_is_detectably_wrong(tmp_path, drop):
         resolved.contacts["moment_bending"] = np.zeros_like(resolved.contacts["moment_bending"])
     else:  # reference orientations taken at the restart instead of at contact creation
         ids = resolved.contacts["id1"], resolved.contacts["id2"]
-        resolved.contacts["ori1_0"] = resolved.state["ori"][ids[0]].copy()
-        resolved.contacts["ori2_0"] = resolved.state["ori"][ids[1]].copy()
+        resolved.contacts["ori1_0"] = resolved.state.ori[ids[0]].copy()
+        resolved.contacts["ori2_0"] = resolved.state.ori[ids[1]].copy()
     cont = read_results(run_engine("ref", resolved, tmp_path / "second", progress=False))
     assert max(worst(cont, full, n).values()) > 1e3 * TOLERANCE

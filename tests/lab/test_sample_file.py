@@ -50,12 +50,12 @@ def test_the_bundled_text_case_loads_the_file_s_spheres_in_its_walls():
     case = load_case("triaxial-from-text")
     state, contacts = sample_state(case)
     pos, radii = _spheres()
-    assert contacts is None and len(state["pos"]) == 126
-    assert np.array_equal(state["pos"][6:], pos) and np.array_equal(state["radius"][6:], radii)
-    inner = np.array([state["pos"][1, 0] - state["half_size"][1, 0], state["pos"][3, 1] - state["half_size"][3, 1],
-                      state["pos"][5, 2] - state["half_size"][5, 2]])
+    assert contacts is None and len(state.pos) == 126
+    assert np.array_equal(state.pos[6:], pos) and np.array_equal(state.radius[6:], radii)
+    inner = np.array([state.pos[1, 0] - state.half_size[1, 0], state.pos[3, 1] - state.half_size[3, 1],
+                      state.pos[5, 2] - state.half_size[5, 2]])
     assert np.allclose(inner, case.sample.box, rtol=0, atol=1e-15)  # walls at [0, box]
-    assert np.all(state["material"][:6] == 1) and np.all(state["material"][6:] == 0)  # wall, sand
+    assert np.all(state.material[:6] == 1) and np.all(state.material[6:] == 0)  # wall, sand
 
 
 def test_text_round_trip_is_bit_exact_and_yade_s_header_is_read(tmp_path):
@@ -69,7 +69,7 @@ def test_a_packing_file_starts_the_loading_from_its_state_and_contacts(tmp_path)
     case = _case(tmp_path, file=str(PACKING), box=None)
     state, contacts = sample_state(case)
     final = read_results(PACKING).final
-    assert np.array_equal(state["pos"], final["bodies"]["pos"])
+    assert np.array_equal(state.pos, final["bodies"]["pos"])
     assert np.array_equal(contacts["shear_force"], final["contacts"]["shear_force"])
     assert np.array_equal(contacts["id1"], final["contacts"]["id1"])
 
@@ -93,7 +93,7 @@ def test_a_case_without_preparation_runs_from_the_file(tmp_path):
     d["stages"][0]["stop"] = {"steps": 20}
     case = Case.from_dict(d, source=tmp_path / "case.toml")
     resolved = resolve_case(case, tmp_path / "out", progress=False)
-    assert np.array_equal(resolved.state["pos"][6:], _spheres()[0]) and resolved.contacts is None
+    assert np.array_equal(resolved.state.pos[6:], _spheres()[0]) and resolved.contacts is None
 
 
 # --- bad files: one clear error each --------------------------------------------------------------------

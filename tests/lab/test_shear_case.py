@@ -28,9 +28,9 @@ def _error(d, *fragments):
 
 def _job_bodies(st):
     """The bodies of a YADE job (as yadebridge writes them) for the runner's schema."""
-    return [dict(shape="box" if k < 6 else "sphere", half_size=st["half_size"][k].tolist(),
+    return [dict(shape="box" if k < 6 else "sphere", half_size=st.half_size[k].tolist(),
                  blocked_dofs="xyzXYZ" if k < 6 else "", orientation=[1, 0, 0, 0],
-                 center=st["pos"][k].tolist()) for k in range(len(st["pos"]))]
+                 center=st.pos[k].tolist()) for k in range(len(st.pos))]
 
 
 @pytest.fixture
@@ -50,12 +50,12 @@ def test_initial_state_is_the_simple_shear_geometry():
     st = initial_state(case)
     L, H, W = case.sample.box
     t = case.sample.wall_thickness
-    assert st["pos"][3].tolist() == pytest.approx([L / 2, H + t / 2, W / 2])
-    assert st["half_size"][0].tolist() == pytest.approx([t / 2, 5 * (H / 2 + t), W / 2])
-    spheres = st["pos"][6:]
-    r = st["radius"][6:]
+    assert st.pos[3].tolist() == pytest.approx([L / 2, H + t / 2, W / 2])
+    assert st.half_size[0].tolist() == pytest.approx([t / 2, 5 * (H / 2 + t), W / 2])
+    spheres = st.pos[6:]
+    r = st.radius[6:]
     assert (spheres - r[:, None] >= 0).all() and (spheres + r[:, None] <= [L, H, W]).all()
-    assert st["material"][2] == st["material"][3] != st["material"][0]
+    assert st.material[2] == st.material[3] != st.material[0]
     lab = lab_dict(case, case.stages)
     assert parse_shear_lab(lab).stages[2].control == "cnl"
     _validate_shear_lab(_Checker("job"), lab, _job_bodies(st))

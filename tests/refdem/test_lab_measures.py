@@ -29,12 +29,12 @@ def box_run(centres, radii, half_inner, kind="triaxial", gravity=(0.0, 0.0, 0.0)
     (walls practically still), so contact forces exist."""
     n = len(centres)
     state, _ = lattice_sample((n, 1, 1), radius=R, spread=0.0, kind=kind)
-    state["pos"][6:] = centres
-    state["radius"][6:] = radii
+    state.pos[6:] = centres
+    state.radius[6:] = radii
     for w in range(6):
         a = WALL_AXIS[w]
-        state["pos"][w, a] = -WALL_SIGN[w] * (half_inner[a] + 0.005)
-    state["half_size"][:6] = np.where(np.eye(3)[WALL_AXIS] > 0, 0.005, 1.0)
+        state.pos[w, a] = -WALL_SIGN[w] * (half_inner[a] + 0.005)
+    state.half_size[:6] = np.where(np.eye(3)[WALL_AXIS] > 0, 0.005, 1.0)
     run = lab_simulation(state, MATS, lab(kind), dt=1e-9, gravity=gravity)
     run.start_stage(0)
     run.sim.step()

@@ -112,11 +112,11 @@ def squeezed_sphere_run(overlap=1e-5, goal=1e4, max_vel=1.0):
     are far (a box 4R x 6R x 8R inside)."""
     r = 0.005
     state, _ = lattice_sample((1, 1, 1), radius=r, spread=0.0, gap=0.0, wall_material=1)
-    state["pos"][6] = 0.0
+    state.pos[6] = 0.0
     half_inner = np.array([r - overlap, 3 * r, 4 * r])
     for w in range(6):
         a = WALL_AXIS[w]
-        state["pos"][w, a] = -WALL_SIGN[w] * (half_inner[a] + 0.005)
+        state.pos[w, a] = -WALL_SIGN[w] * (half_inner[a] + 0.005)
     run = lab_simulation(state, MATS, lab([["stress", goal]] * 3, max_vel=max_vel), dt=1e-7)
     run.start_stage(0)
     return run, half_inner

@@ -100,12 +100,12 @@ def test_scene_checks_walls_thickness_and_biaxial_dofs():
     lab_simulation(state, MATS, lab_dict(), dt=1e-5)  # accepted as built
 
     thick = copy.deepcopy(state)
-    thick["half_size"][3, 1] = 0.006
+    thick.half_size[3, 1] = 0.006
     with pytest.raises(LabSpecError, match=r"lab.thickness: 0.01 m differs from the top wall's 2 x half_size\[y\] = 0.012 m \(body 3\)"):
         lab_simulation(thick, MATS, lab_dict(), dt=1e-5)
 
     loose = copy.deepcopy(state)
-    loose["blocked"][0] = False
+    loose.blocked[0] = False
     with pytest.raises(LabSpecError, match=r"lab.walls.left: body 0 must be fixed"):
         lab_simulation(loose, MATS, lab_dict(), dt=1e-5)
 
@@ -119,13 +119,13 @@ def test_scene_checks_walls_thickness_and_biaxial_dofs():
 
     flat, _ = lattice_sample((2, 2, 1), kind="biaxial")
     lab_simulation(flat, MATS, lab_dict("biaxial"), dt=1e-5)
-    flat["blocked"][7, 2] = False
+    flat.blocked[7, 2] = False
     with pytest.raises(LabSpecError, match=r"biaxial spheres must have the DOFs 'zXY' blocked; bodies \[7\]"):
         lab_simulation(flat, MATS, lab_dict("biaxial"), dt=1e-5)
 
 
 def test_check_scene_rejects_crossed_walls():
     state, _ = lattice_sample((2, 2, 2))
-    state["pos"][[0, 1]] = state["pos"][[1, 0]]
+    state.pos[[0, 1]] = state.pos[[1, 0]]
     with pytest.raises(LabSpecError, match=r"lab.walls: inner box size .* must be > 0 on every axis"):
         lab_simulation(state, MATS, lab_dict(), dt=1e-5)

@@ -117,11 +117,11 @@ from demval.results import write_results
 from refdem.scene import blocked_mask
 case = load_case("triaxial-small")
 st = initial_state(case)
-blocked, radius, name = st["blocked"].copy(), st["radius"].copy(), "triaxial-small"
+blocked, radius, name = st.blocked.copy(), st.radius.copy(), "triaxial-small"
 {change}
-final = dict(bodies=dict(pos=st["pos"], radius=radius, half_size=st["half_size"], vel=st["vel"], angvel=st["angvel"],
-             orientation=st["ori"], material=st["material"], blocked=blocked, mass=st["radius"] * 0 + 1.0,
-             inertia=st["pos"] * 0 + 1.0), time=0.0, step=0, dt=1e-6)
+final = dict(bodies=dict(pos=st.pos, radius=radius, half_size=st.half_size, vel=st.vel, angvel=st.angvel,
+             orientation=st.ori, material=st.material, blocked=blocked, mass=st.radius * 0 + 1.0,
+             inertia=st.pos * 0 + 1.0), time=0.0, step=0, dt=1e-6)
 attrs = dict(engine="refdem", engine_version="x", case_name=name, case_sha256="0", seed=0, dt=1e-6, steps=0,
              wall_time_s=0.0, status="ok", message="")
 write_results("{path}", attrs, dict(time=[0.0], step=[0], dt=[1e-6], kinetic_energy=[0.0], n_contacts=[0]), None, final)

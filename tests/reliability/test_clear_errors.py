@@ -139,12 +139,12 @@ def lab_file(tmp_path, name="triaxial-small", sphere_dofs="", wall_radius=0.0) -
 
     case = load_case("triaxial-small")
     st = initial_state(case)
-    blocked = st["blocked"].copy()
+    blocked = st.blocked.copy()
     blocked[6:] = blocked_mask(sphere_dofs)
-    radius = st["radius"].copy()
+    radius = st.radius.copy()
     radius[0] = wall_radius or radius[0]
-    final = dict(bodies=dict(pos=st["pos"], radius=radius, half_size=st["half_size"], vel=st["vel"], angvel=st["angvel"],
-                             orientation=st["ori"], material=st["material"], blocked=blocked), time=0.0, step=0, dt=1e-6)
+    final = dict(bodies=dict(pos=st.pos, radius=radius, half_size=st.half_size, vel=st.vel, angvel=st.angvel,
+                             orientation=st.ori, material=st.material, blocked=blocked), time=0.0, step=0, dt=1e-6)
     attrs = dict(engine="refdem", engine_version="x", case_name=name, case_sha256="0", seed=0, dt=1e-6, steps=0,
                  wall_time_s=0.0, status="ok", message="")
     series = dict(time=[0.0], step=[0], dt=[1e-6], kinetic_energy=[0.0], n_contacts=[0])
@@ -180,7 +180,7 @@ def test_a_laboratory_restart_from_its_own_kind_is_accepted(tmp_path):
     from demval.lab import resolve_loading
 
     resolved = resolve_loading(load_case("triaxial-small"), lab_file(tmp_path))
-    assert len(resolved.state["pos"]) == 206
+    assert len(resolved.state.pos) == 206
 
 
 @pytest.mark.parametrize("kind", list(LAB_STARTS))

@@ -123,9 +123,9 @@ def test_a_packing_is_reused_only_when_whole_and_made_by_this_source(tmp_path, m
 
         made.append(path)
         st = resolved.state
-        final = dict(bodies=dict(pos=st["pos"], radius=st["radius"], half_size=st["half_size"], vel=st["vel"],
-                                 angvel=st["angvel"], orientation=st["ori"], material=st["material"],
-                                 blocked=st["blocked"]), time=0.0, step=0, dt=1e-6)
+        final = dict(bodies=dict(pos=st.pos, radius=st.radius, half_size=st.half_size, vel=st.vel,
+                                 angvel=st.angvel, orientation=st.ori, material=st.material,
+                                 blocked=st.blocked), time=0.0, step=0, dt=1e-6)
         attrs = dict(engine="refdem", engine_version="x", case_name=case.name, case_sha256=case.sha256(), seed=0,
                      dt=1e-6, steps=0, wall_time_s=0.0, status="ok", message="")
         series = dict(time=[0.0], step=[0], dt=[1e-6], kinetic_energy=[0.0], n_contacts=[0])

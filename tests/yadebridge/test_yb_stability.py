@@ -109,8 +109,8 @@ def test_an_open_corner_is_not_closed():
     """Neither rule calls a floor with one side wall closed (the old one did: a bounding box)."""
     case = _open_corner()
     st = resolve(case).state
-    ref = EscapeDomain(st["pos"], st["radius"], st["half_size"], st["ori"], st["radius"] > 0)
-    yade = rs.EscapeDomain(_job_bodies(st["pos"], st["radius"], st["half_size"], st["ori"]))
+    ref = EscapeDomain(st.pos, st.radius, st.half_size, st.ori, st.radius > 0)
+    yade = rs.EscapeDomain(_job_bodies(st.pos, st.radius, st.half_size, st.ori))
     assert not ref.contained and not yade.contained
     walls = _closed_box()
     pos = np.array([[0, 0, 0]] + [w["center"] for w in walls], float)
@@ -132,8 +132,8 @@ def test_planted_bounding_box_rule_is_caught(monkeypatch):
 
     plant_fault(monkeypatch, "escape_bounding_box")
     st = resolve(_open_corner()).state
-    assert EscapeDomain(st["pos"], st["radius"], st["half_size"], st["ori"], st["radius"] > 0).contained
-    assert rs.EscapeDomain(_job_bodies(st["pos"], st["radius"], st["half_size"], st["ori"])).contained
+    assert EscapeDomain(st.pos, st.radius, st.half_size, st.ori, st.radius > 0).contained
+    assert rs.EscapeDomain(_job_bodies(st.pos, st.radius, st.half_size, st.ori)).contained
 
 
 @on_yade
