@@ -25,7 +25,8 @@ def max_rss_bytes() -> int:
 def loading_simulation(n: int, cache_dir, law: str = "linear"):
     """The simulation of the loading stage of the bench case with ``n`` spheres (its stage started)."""
     from bench.throughput import bench_case
-    from demval.lab import prepare_packing, resolve_loading
+    from demval.lab import resolve_loading
+    from demval.runs import prepare_packing
     from refdem.lab.protocol import LabRun, lab_engine, parse_lab
     from refdem.run import make_simulation
 

@@ -2,7 +2,7 @@
 
 For each N: the bundled ``triaxial-dense`` case scaled to N spheres (box side grown as N^(1/3), so
 the cloud has the same solid fraction), compacted once on refdem (cached by the packing key, see
-:func:`demval.lab.prepare_packing`), then ``steps`` steps of its loading stage (servo walls,
+:func:`demval.runs.prepare_packing`), then ``steps`` steps of its loading stage (servo walls,
 strain-rate axial loading, friction 30 deg, global-stiffness time step) on each engine, each in a
 process of its own (:mod:`bench.refdem_steps`, :mod:`bench.yade_steps`). Both time only their step
 loop: no recording, no monitors.
@@ -66,7 +66,7 @@ def engine_label(engine: str, law: str) -> str:
 
 
 def prepare(n: int, cache_dir, progress: bool = True, law: str = "linear") -> Path:
-    from demval.lab import prepare_packing
+    from demval.runs import prepare_packing
 
     return prepare_packing(bench_case(n, law), cache_dir, progress=progress)
 

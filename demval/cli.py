@@ -25,7 +25,8 @@ import sys
 from pathlib import Path
 
 from demval.case import CaseError, list_bundled_cases, load_case
-from demval.engines import ENGINES, resolve_case, result_path, run_engine
+from demval.engines import ENGINES, result_path, run_engine
+from demval.runs import resolve_case
 from demval.lab import SampleError
 from demval.lock import OutputBusy, output_lock
 from demval.resolve import RestartError

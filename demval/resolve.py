@@ -8,23 +8,23 @@ from __future__ import annotations
 import math
 import numpy as np
 
+from demval.case import CaseError
+from demval.case.model import MAX_STEPS
 from demval.contract.bodies import BodyState, blocked_mask, pwave_time_step, sphere_mass_inertia
 from demval.contract.fields import RESTART_CONTACT_FIELDS
-from demval.contract.materials import MaterialTable, cohesive_materials
+from demval.contract.materials import MaterialTable, cohesive_materials, contact_choice
 from demval.contract.run import ResolvedRun
+from demval.results import read_results
 
 __all__ = ["ResolvedRun", "material_table", "initial_state", "time_step", "resolve", "RestartError",
            "RESTART_CONTACT_FIELDS", "restart_state", "check_restart_state", "resolve_restart"]
 
 
 def material_table(case) -> MaterialTable:
-    """The case's materials as arrays (a key the law does not use is NaN), with the settings of
-    its contact model when that is not the linear law (refdem.laws.CONTACT_MODELS)."""
-    from refdem.laws import CONTACT_MODELS
-
+    """The case's materials as arrays (a key the law does not use is NaN), with its contact model
+    when that is not the linear law (the case's damping keys as given, in the schema's order)."""
     names = tuple(case.materials)
     mats = [case.materials[n] for n in names]
-    model = CONTACT_MODELS[case.contact.model]
     return MaterialTable(
         names=names,
         young=np.array([m.young for m in mats], float),
@@ -33,7 +33,7 @@ def material_table(case) -> MaterialTable:
         density=np.array([m.density for m in mats], float),
         moments=cohesive_materials(mats),  # None unless some material has rolling / cohesion
         poisson=np.array([m.poisson for m in mats], float),
-        contact=None if model is None else model.from_contact(case.contact),
+        contact=contact_choice(case.contact),
     )
 
 
@@ -72,9 +72,6 @@ def time_step(state: BodyState, materials: MaterialTable, numerics) -> tuple[flo
 def check_run_length(case, dt: float) -> None:
     """``run.duration`` must last one step of ``dt`` at least and at most MAX_STEPS of them
     (:class:`demval.case.CaseError` naming the key otherwise)."""
-    from demval.case import CaseError
-    from demval.case.model import MAX_STEPS
-
     duration = case.run.duration
     if duration is None:
         return
@@ -91,7 +88,7 @@ def check_run_length(case, dt: float) -> None:
 def resolve(case, state: BodyState | None = None, contacts: dict | None = None) -> ResolvedRun:
     """Resolve ``case`` (optionally from an explicit restart ``state`` and ``contacts``)."""
     if case.kind != "dynamics":
-        raise ValueError(f"{case.name}: a {case.kind} case is resolved by demval.engines.resolve_case (it needs its packing)")
+        raise ValueError(f"{case.name}: a {case.kind} case is resolved by demval.runs.resolve_case (it needs its packing)")
     materials = material_table(case)
     check_restart_contacts(case, materials, contacts)
     state = initial_state(case, materials) if state is None else state
@@ -168,13 +165,10 @@ def check_restart_state(results, state: BodyState, n_materials: int) -> None:
 
 def resolve_restart(case, results_path) -> ResolvedRun:
     """``case`` continued from the final state of the results file at ``results_path``."""
-    from demval.results import read_results
-
+    if case.kind != "dynamics":
+        raise ValueError(f"{case.name}: a {case.kind} case continues with its loading stages "
+                         "(demval.runs.resolve_case, restart=...)")
     res = read_results(results_path)
-    if case.kind != "dynamics":  # a laboratory test continues with its loading stages
-        from demval.lab import resolve_loading
-
-        return resolve_loading(case, results_path)
     if res.attrs.get("case_name") != case.name:
         raise RestartError(f"{results_path}: results of case {res.attrs.get('case_name')!r}, not {case.name!r}")
     state, contacts = restart_state(res)

@@ -22,13 +22,10 @@ import numpy as np
 from demval.contract.bodies import BodyState
 from demval.contract.fields import WALL_NAMES  # noqa: F401
 from demval.resolve import material_table
+from demval.sample import SampleError, draw_radii, field_of, random_cloud, sample_of
 
 #: solid fraction of the initial cloud above which random insertion is hopeless (3D)
 MAX_CLOUD_FRACTION = 0.3
-
-
-def _get(obj, name, default=None):
-    return obj.get(name, default) if isinstance(obj, dict) else getattr(obj, name, default)
 
 
 def shear_box_plates(size, thickness: float) -> tuple[np.ndarray, np.ndarray]:
@@ -49,11 +46,9 @@ def shear_box_plates(size, thickness: float) -> tuple[np.ndarray, np.ndarray]:
 def shear_initial_state(case) -> BodyState:
     """Plates (ids 0-5) and a random cloud of spheres in the initial box (arrays of
     :mod:`demval.resolve`)."""
-    from demval.lab import SampleError, draw_radii, random_cloud, sample_of
-
     sample = sample_of(case)
     rng = np.random.default_rng(case.seed)
-    box = np.array(list(map(float, _get(sample, "box"))))
+    box = np.array(list(map(float, field_of(sample, "box"))))
     radii = draw_radii(sample, rng)
     fraction = float(np.sum(4.0 / 3.0 * np.pi * radii**3) / np.prod(box))
     if fraction > MAX_CLOUD_FRACTION:
@@ -64,10 +59,10 @@ def shear_initial_state(case) -> BodyState:
     pos = random_cloud(radii, box, rng)
     materials = material_table(case)
     index = {name: i for i, name in enumerate(materials.names)}
-    sphere = index[_get(sample, "material")]
-    plate = index[_get(sample, "plate_material") or _get(sample, "material")]
-    wall = index[_get(sample, "wall_material") or _get(sample, "material")]
-    centres, halves = shear_box_plates(box, float(_get(sample, "wall_thickness", 0.001)))
+    sphere = index[field_of(sample, "material")]
+    plate = index[field_of(sample, "plate_material") or field_of(sample, "material")]
+    wall = index[field_of(sample, "wall_material") or field_of(sample, "material")]
+    centres, halves = shear_box_plates(box, float(field_of(sample, "wall_thickness", 0.001)))
     n_w, n_s = len(centres), len(radii)
     n = n_w + n_s
     blocked = np.zeros((n, 6), bool)
@@ -87,20 +82,20 @@ def shear_initial_state(case) -> BodyState:
 
 def shear_stage_dict(stage) -> dict:
     """One stage of the lab dict (the JSON-able form both engines read)."""
-    stop = _get(stage, "stop")
+    stop = field_of(stage, "stop")
     out = {
-        "name": _get(stage, "name"),
-        "control": _get(stage, "control"),
-        "normal_stress": _get(stage, "normal_stress"),
-        "speed": _get(stage, "speed"),
-        "shear_speed": _get(stage, "shear_speed"),
-        "max_vel": float(_get(stage, "max_vel", 1.0)),
-        "wall_damping": float(_get(stage, "wall_damping", 0.2)),
-        "record_every": int(_get(stage, "record_every", 100)),
-        "stop": {k: _get(stop, k) for k in ("max_steps", "steps", "shear_strain", "unbalanced",
+        "name": field_of(stage, "name"),
+        "control": field_of(stage, "control"),
+        "normal_stress": field_of(stage, "normal_stress"),
+        "speed": field_of(stage, "speed"),
+        "shear_speed": field_of(stage, "shear_speed"),
+        "max_vel": float(field_of(stage, "max_vel", 1.0)),
+        "wall_damping": float(field_of(stage, "wall_damping", 0.2)),
+        "record_every": int(field_of(stage, "record_every", 100)),
+        "stop": {k: field_of(stop, k) for k in ("max_steps", "steps", "shear_strain", "unbalanced",
                                              "stress_tolerance")},
     }
-    phi = _get(stage, "friction_deg")
+    phi = field_of(stage, "friction_deg")
     if phi is not None:
         out["friction_deg"] = float(phi)
     return out
@@ -108,11 +103,9 @@ def shear_stage_dict(stage) -> dict:
 
 def shear_lab_dict(case, stages) -> dict:
     """The lab dict of a shear case: ``kind``, plate ids, thickness, stages."""
-    from demval.lab import sample_of
-
     return {
         "kind": "shear",
         "walls": {name: i for i, name in enumerate(WALL_NAMES)},
-        "thickness": float(_get(sample_of(case), "wall_thickness", 0.001)),
+        "thickness": float(field_of(sample_of(case), "wall_thickness", 0.001)),
         "stages": [shear_stage_dict(s) for s in stages],
     }

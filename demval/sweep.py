@@ -56,7 +56,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
+from demval import cache, lock
 from demval.case import load_case
+from demval.sample import field_of
 
 #: the short axis names and the ``--set`` key each stands for
 SET_ALIASES = {"dt_factor": "numerics.dt_factor", "damping": "numerics.damping", "skin": "numerics.skin",
@@ -131,22 +133,18 @@ def grid_points(grid: dict[str, list]) -> list[dict]:
 
 # ------------------------------------------------------------------------------------------------
 # derived axes
-def _get(obj, name, default=None):
-    return obj.get(name, default) if isinstance(obj, dict) else getattr(obj, name, default)
-
-
 def _fmt(x: float) -> str:
     return repr(float(x))
 
 
 def mean_diameter(sample) -> float:
     """Mean diameter d of the sample's spheres [m] (sieve: the volume-fraction-weighted mean)."""
-    sieve = _get(sample, "sieve")
+    sieve = field_of(sample, "sieve")
     if sieve:
         r = [row[0] for row in sieve]
         f = [row[1] for row in sieve]
         return 2.0 * sum(a * b for a, b in zip(r, f)) / sum(f)
-    return 2.0 * float(_get(sample, "radius"))
+    return 2.0 * float(field_of(sample, "radius"))
 
 
 def inertial_rate_factor(case, stage) -> float:
@@ -355,7 +353,8 @@ def is_done(run: SweepRun, out: Path, engine: str) -> bool:
 
 def prepare(run: SweepRun, out: Path) -> str | None:
     """Prepare (or reuse) the packing of a laboratory run; returns its path (None: not a lab case)."""
-    from demval.lab import is_lab, prepare_packing
+    from demval.lab import is_lab
+    from demval.runs import prepare_packing
 
     case = load_case(run.case, list(run.packing_overrides()))
     if not is_lab(case):
@@ -383,14 +382,12 @@ def resolved_run(run: SweepRun, packing: str | None = None):
 
 def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -> dict:
     """Run one engine on one grid point; the summary row. Skipped when its results file is
-    reusable (:func:`validation.runner.reusable`: made from this very case content, engine and
+    reusable (:func:`demval.cache.reusable`: made from this very case content, engine and
     engines' source, readable, its status one of :data:`FINAL_STATUSES`), else run again (a run
     that does not complete never replaces a complete file). A concurrent sweep making the same
     file is waited for, and what it finished is reused."""
     from demval.engines import run_engine
-    from demval.lock import output_lock
     from demval.results import read_results
-    from validation.runner import cache_key, remember, reusable
 
     out = Path(out)
     directory = run.directory(out)
@@ -399,12 +396,12 @@ def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -
                                                       "loading_only": list(run.loading_only)}, indent=1))
     case = load_case(run.case, list(run.overrides))
     path = result_file(run, out, engine)
-    key = cache_key(case, engine)
-    with output_lock(path, wait=True):
-        reused = reusable(path, key, FINAL_STATUSES)
+    key = cache.cache_key(case, engine)
+    with lock.output_lock(path, wait=True):
+        reused = cache.reusable(path, key, FINAL_STATUSES)
         if not reused:
             path = run_engine(engine, resolved_run(run, packing), directory, progress=False)
-            remember(path, key)
+            cache.remember(path, key)
     res = read_results(path)
     return dict(key=run.key(), engine=engine, **{f"axis:{k}": v for k, v in run.point.items()},
                 status=res.status, message=str(res.attrs.get("message", "")), steps=int(res.attrs["steps"]),

@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from demval.contract.materials import ContactChoice
 from refdem.collider import VerletCollider
 from refdem.geometry import BoxSphereGeometry, SphereSphereGeometry
 from refdem.integrator import NewtonIntegrator
 from refdem.interactions import BASE_FIELDS, ContactTable
-from refdem.laws import CundallStrack
+from refdem.laws import CONTACT_MODELS, CundallStrack
 from refdem.physics import FrictionalPhysics
 from refdem.scene import BoxRotations
 from refdem.timestep import GlobalStiffnessTimeStepper
@@ -99,6 +100,14 @@ def build_pipeline(scene, *, skin: float, timestepper: str = "fixed", safety: fl
     return engines
 
 
+def contact_settings(choice):
+    """The law settings of a contact model (:data:`refdem.laws.CONTACT_MODELS`) from the contract's
+    :class:`~demval.contract.materials.ContactChoice` (settings given directly pass through); None: linear."""
+    if choice is None or not isinstance(choice, ContactChoice):
+        return choice
+    return CONTACT_MODELS[choice.model].from_given(choice.given)
+
+
 def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool = False) -> InteractionLoop:
     """Cundall–Strack for plain frictional scenes; the cohesion-moment law (and its history fields)
     only when some material has a rolling or cohesion block (YADE CohFrictMat, yade-facts §3.2).
@@ -108,7 +117,7 @@ def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool
     sum the time stepper's stiffnesses when ``stiffness_sums``. A case of another contact model
     (``scene.materials.contact``, see :data:`refdem.laws.CONTACT_MODELS`) runs that model's
     physics and law (its compiled passes with compiled kernels)."""
-    model = getattr(scene.materials, "contact", None)
+    model = contact_settings(getattr(scene.materials, "contact", None))
     if model is not None:
         for functor in geometries:
             for name, shape in model.fields.items():

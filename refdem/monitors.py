@@ -33,7 +33,7 @@ CONTAINED_MARGIN_DIAMETERS = 1.0
 def box_half_extents(half_size: np.ndarray, ori: np.ndarray) -> np.ndarray:
     """(B,3) half extents along the global axes of boxes of half sizes (B,3) and orientations (B,4):
     sum_j |R_ij| h_j."""
-    from refdem import quaternion
+    from demval.contract import quaternion
 
     return np.einsum("bij,bj->bi", np.abs(quaternion.to_matrix(ori)), half_size)
 

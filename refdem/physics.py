@@ -13,23 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def harmonic_mean2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """2ab/(a+b), elementwise."""
-    return 2.0 * a * b / (a + b)
-
-
-def frictional_contact_physics(materials, mat1, mat2, radius1, radius2):
-    """kn, ks, tan_phi of contacts between materials ``mat1``/``mat2`` with YADE radii ``radius1/2``.
-
-    All arguments (A,) arrays; returns three (A,) arrays.
-    """
-    kna = materials.young[mat1] * radius1
-    knb = materials.young[mat2] * radius2
-    kn = harmonic_mean2(kna, knb)
-    ks = harmonic_mean2(kna * materials.stiffness_ratio[mat1], knb * materials.stiffness_ratio[mat2])
-    tan_phi = np.tan(np.minimum(materials.friction_angle[mat1], materials.friction_angle[mat2]))
-    return kn, ks, tan_phi
+# the formulas are the contract's (one home for refdem, the resolution and validation)
+from demval.contract.contact_physics import frictional_contact_physics, harmonic_mean2  # noqa: F401
 
 
 class FrictionalPhysics:

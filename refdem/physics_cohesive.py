@@ -32,30 +32,8 @@ import numpy as np
 from demval.contract.fields import MOMENT_FIELDS  # noqa: F401
 from demval.contract.fields import MOMENT_RESTART_FIELDS as RESTART_FIELDS  # noqa: F401
 from demval.contract.materials import COHESION_SET_ON, FORMS, CohesiveMaterials, cohesive_materials  # noqa: F401
-from refdem.physics import frictional_contact_physics, harmonic_mean2
-
-
-def cap_lengths(eta) -> np.ndarray:
-    """(M,) strengths per material with -1 where there is no cap (``None``): the ``< 0: none``
-    convention of the contact fields ``max_roll`` / ``max_twist``."""
-    return np.array([-1.0 if e is None else e for e in eta], float)
-
-
-def harmonic_or_zero(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """2ab/(a+b) where both are nonzero, else 0 (YADE's rule for alpha_kr, alpha_ktw)."""
-    both = (a != 0.0) & (b != 0.0)
-    return np.where(both, harmonic_mean2(np.where(both, a, 1.0), np.where(both, b, 1.0)), 0.0)
-
-
-def rotational_physics(cm: CohesiveMaterials, mat1, mat2, radius1, radius2, ks):
-    """kr, ktw, max_roll, max_twist, moment_law of new contacts; all (A,) arrays."""
-    kr = radius1 * radius2 * ks * harmonic_or_zero(cm.alpha_kr[mat1], cm.alpha_kr[mat2])
-    ktw = radius1 * radius2 * ks * harmonic_or_zero(cm.alpha_ktw[mat1], cm.alpha_ktw[mat2])
-    eta_roll, eta_twist = cap_lengths(cm.eta_roll), cap_lengths(cm.eta_twist)
-    max_roll = np.minimum(eta_roll[mat1] * radius1, eta_roll[mat2] * radius2)
-    max_twist = np.minimum(eta_twist[mat1] * radius1, eta_twist[mat2] * radius2)
-    moment_law = (cm.rolling[mat1] & cm.rolling[mat2]).astype(float)
-    return kr, ktw, max_roll, max_twist, moment_law
+from demval.contract.contact_physics import (cap_lengths, frictional_contact_physics, harmonic_or_zero,  # noqa: F401
+                                             rotational_physics)
 
 
 def adhesions(cm: CohesiveMaterials, mat1, mat2, radius1, radius2):

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from demval.contract.fields import HERTZ_FIELDS
+from demval.contract.materials import contact_choice
 
 #: Thornton et al. (2013) Table 2: coefficients h1..h10 of the fit (B7)
 THORNTON_H = (-6.918798, -16.41105, 146.8049, -796.4559, 2928.711, -7206.864, 11494.29, -11342.18,
@@ -66,17 +67,23 @@ class HertzMindlinSettings:
     given: tuple = ()  # ((key, value), ...) of the case's [contact] damping keys
 
     @classmethod
+    def from_given(cls, given: tuple) -> "HertzMindlinSettings":
+        """From the case's damping keys as given (:class:`demval.contract.materials.ContactChoice`;
+        YADE's rules for missing keys)."""
+        keys = dict(given)
+        restitution, restitution_shear = keys.get("restitution"), keys.get("restitution_shear")
+        if restitution is not None or restitution_shear is not None:
+            en = restitution if restitution is not None else restitution_shear
+            es = restitution_shear if restitution_shear is not None else en
+            return cls(thornton_damping_ratio(en), thornton_damping_ratio(es), tuple(given))
+        beta_n = keys["beta_n"] if keys.get("beta_n") is not None else 0.0
+        beta_s = keys["beta_s"] if keys.get("beta_s") is not None else beta_n
+        return cls(float(beta_n), float(beta_s), tuple(given))
+
+    @classmethod
     def from_contact(cls, contact) -> "HertzMindlinSettings":
-        """From a case's :class:`demval.case.model.Contact` (YADE's rules for missing keys)."""
-        given = tuple((k, getattr(contact, k)) for k in ("restitution", "restitution_shear", "beta_n", "beta_s")
-                      if getattr(contact, k) is not None)
-        if contact.restitution is not None or contact.restitution_shear is not None:
-            en = contact.restitution if contact.restitution is not None else contact.restitution_shear
-            es = contact.restitution_shear if contact.restitution_shear is not None else en
-            return cls(thornton_damping_ratio(en), thornton_damping_ratio(es), given)
-        beta_n = contact.beta_n if contact.beta_n is not None else 0.0
-        beta_s = contact.beta_s if contact.beta_s is not None else beta_n
-        return cls(float(beta_n), float(beta_s), given)
+        """From a case's :class:`demval.case.model.Contact`."""
+        return cls.from_given(contact_choice(contact).given)
 
     @property
     def damped(self) -> bool:

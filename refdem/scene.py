@@ -17,7 +17,7 @@ from demval.contract.bodies import (blocked_mask, box_mass_inertia, disc_mass_in
 from demval.contract.bodies import pwave_time_step as contract_pwave_time_step
 from demval.contract.fields import DOF_LETTERS  # noqa: F401
 from demval.contract.materials import MaterialTable
-from refdem import quaternion
+from demval.contract import quaternion
 
 
 @dataclass

@@ -82,8 +82,8 @@ def job_hash(job: dict) -> str:
 def refdem_runs(tmp: Path, kernel: str) -> dict[str, dict[str, str]]:
     """{label: hashes} of the ci subset's refdem files with ``kernel``."""
     from demval.case import load_case
-    from demval.engines import resolve_case
-    from demval.lab import prepare_packing
+    from demval.runs import resolve_case
+    from demval.runs import prepare_packing
     from demval.resolve import resolve
     from refdem.integrators_rk4 import run_rk4
     from refdem.run import run_resolved
@@ -115,7 +115,7 @@ def refdem_runs(tmp: Path, kernel: str) -> dict[str, dict[str, str]]:
 def yade_jobs() -> dict[str, str]:
     """{label: hash} of the YADE job of every bundled case (module docstring)."""
     from demval.case import list_bundled_cases, load_case
-    from demval.engines import resolve_case
+    from demval.runs import resolve_case
     from demval.lab import is_lab, resolved_lab, sample_state, split_stages
     from validation.baseline import subset
     from yadebridge.bridge import job_from_resolved

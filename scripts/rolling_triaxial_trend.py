@@ -27,7 +27,8 @@ import numpy as np
 
 from demval.case import Case, load_case
 from demval.engines import run_engine
-from demval.lab import prepare_packing, refit_moment_contacts, resolve_loading
+from demval.lab import refit_moment_contacts, resolve_loading
+from demval.runs import prepare_packing
 from demval.results import read_results
 
 VARIANTS = {  # label -> rolling block on the sand

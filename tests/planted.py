@@ -10,6 +10,7 @@ import dataclasses
 
 import numpy as np
 
+import demval.contract.contact_physics
 import demval.lab
 import demval.resolve
 import demval.shearbox
@@ -102,7 +103,7 @@ def plant(monkeypatch, bug: str) -> None:
 
         monkeypatch.setattr(refdem.physics, "frictional_contact_physics", wrong)
     elif bug == "kn_arithmetic":
-        monkeypatch.setattr(refdem.physics, "harmonic_mean2", lambda a, b: 0.5 * (a + b))
+        monkeypatch.setattr(demval.contract.contact_physics, "harmonic_mean2", lambda a, b: 0.5 * (a + b))
     elif bug == "damping_sign_v_old":
         monkeypatch.setattr(refdem.integrator, "cundall_damping", lambda a, v, dt, lam: a * (1.0 - lam * np.sign(a * v)))
     elif bug == "no_ratcheting_correction":
@@ -305,7 +306,7 @@ def plant_fault(monkeypatch, fault: str) -> None:
     import demval.lock
     import demval.results
     import refdem.monitors
-    import validation.runner
+    import demval.cache
     from yadebridge import runner_script
 
     if fault == "reuse_by_status":
@@ -314,15 +315,15 @@ def plant_fault(monkeypatch, fault: str) -> None:
 
             return finished_status(path) in (statuses or ("ok", "unstable"))
 
-        monkeypatch.setattr(validation.runner, "reusable", old)
+        monkeypatch.setattr(demval.cache, "reusable", old)
     elif fault == "cache_by_key_file":
         def old(path, key, statuses=None):
             try:
-                return Path(path).exists() and json.loads(validation.runner.key_path(path).read_text()) == key
+                return Path(path).exists() and json.loads(demval.cache.key_path(path).read_text()) == key
             except (OSError, ValueError):
                 return False
 
-        monkeypatch.setattr(validation.runner, "reusable", old)
+        monkeypatch.setattr(demval.cache, "reusable", old)
     elif fault == "failed_replaces_complete":
         monkeypatch.setattr(demval.results, "is_complete", lambda path: False)
     elif fault == "energy_ratio_only":
@@ -337,7 +338,7 @@ def plant_fault(monkeypatch, fault: str) -> None:
         def old(case, res, state):
             from demval.resolve import RestartError
 
-            if len(state.pos) != demval.lab._get(demval.lab.sample_of(case), "count") + len(demval.lab.WALL_NAMES):
+            if len(state.pos) != demval.lab.field_of(demval.lab.sample_of(case), "count") + len(demval.lab.WALL_NAMES):
                 raise RestartError(f"{res.path}: {len(state.pos)} bodies")
 
         monkeypatch.setattr(demval.lab, "check_lab_start", old)

@@ -155,13 +155,13 @@ def test_the_small_cases_pass_on_both_engines(data):
 def test_a_second_build_comes_from_the_cache(report, tmp_path, monkeypatch):
     """Same cases, same engine source: nothing reruns (the fingerprint is pinned to the one the
     first build saw, since the source may change while the suite runs in a working tree)."""
-    import validation.runner
+    import demval.cache
     from validation.report import build_report
 
     out = tmp_path / "again"
     shutil.copytree(report, out)
     key = json.loads(next((out / "runs").rglob("ref.h5.key")).read_text())
-    monkeypatch.setattr(validation.runner, "code_fingerprint", lambda: key["code"])
+    monkeypatch.setattr(demval.cache, "code_fingerprint", lambda: key["code"])
     build_report(out, small_plan(), jobs=1, progress=False)
     again = json.loads((out / "report.json").read_text())
     first = json.loads((report / "report.json").read_text())
@@ -170,7 +170,7 @@ def test_a_second_build_comes_from_the_cache(report, tmp_path, monkeypatch):
 
 
 def test_a_changed_case_or_engine_source_is_not_taken_from_the_cache(report, data):
-    from validation.runner import reusable
+    from demval.cache import reusable
 
     path = report / data["rows"][0]["sources"]["ref"]
     key = json.loads(path.with_name(path.name + ".key").read_text())

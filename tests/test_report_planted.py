@@ -12,7 +12,8 @@ import shutil
 import pytest
 
 from demval.case import load_case
-from demval.engines import resolve_case, run_engine
+from demval.engines import run_engine
+from demval.runs import resolve_case
 from demval.results import read_results
 from planted import plant
 from report_fixture import small_plan, small_report

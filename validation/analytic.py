@@ -340,7 +340,7 @@ def _rolling_strength(case):
 def incline_errors(case, res) -> dict[str, float]:
     """A sphere released on a tilted box under gravity: the fitted acceleration down the slope
     (with rolling resistance when the contact has a capped moment, :func:`_rolling_strength`)."""
-    from refdem.quaternion import rotation_angle, to_matrix
+    from demval.contract.quaternion import rotation_angle, to_matrix
 
     box = case.bodies[1]
     q = np.array(box.orientation)

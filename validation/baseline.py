@@ -160,7 +160,7 @@ def preparation_interval(values, fresh: int = 1) -> tuple[float, float]:
 def prepare_shipped_packing(entry: Entry, directory=None, *, progress: bool = True) -> Path:
     """Prepare ``entry``'s packing on refdem (its case seed) and copy it to :meth:`Entry.packing_file`."""
     from demval.case import load_case
-    from demval.lab import prepare_packing
+    from demval.runs import prepare_packing
 
     target = entry.packing_file(directory)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -185,7 +185,8 @@ def run_subset(entries, root, *, directory=None, engines=None, jobs: int = 2, pr
     (``"preparation": {metric: [value per seed]}``).
     """
     from demval.case import load_case
-    from demval.lab import packing_key, prepare_packing
+    from demval.lab import packing_key
+    from demval.runs import prepare_packing
     from demval.results import read_results
     from validation.runner import Task, case_tasks, run_tasks
 

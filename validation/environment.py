@@ -75,7 +75,7 @@ def yade_version() -> str:
     """The installed YADE's version, or ``missing``."""
     if not shutil.which("yade"):
         return "missing"
-    from yadebridge.process import yade_version as ask
+    from demval.engines import yade_version as ask
 
     try:
         return ask()

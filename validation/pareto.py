@@ -315,16 +315,18 @@ def integrator_comparison(case_name: str, divisions=(4, 8, 16, 32, 64, 128, 256)
     the sampling (O(dt^2) for any integrator), not the integration.
     """
     from demval.case import load_case
-    from demval.resolve import resolve
+    from demval.contract.contact_physics import frictional_contact_physics
+    from demval.engines import run_rk4, run_to
+    from demval.resolve import material_table, resolve
     from demval.results import read_results
-    from refdem.integrators_rk4 import run_rk4
-    from refdem.run import run_resolved
     from validation import analytic
 
     base = load_case(case_name)
     b1, b2 = base.bodies[:2]
-    kn = 2 * base.materials[b1.material].young * b1.radius * base.materials[b2.material].young * b2.radius / (
-        base.materials[b1.material].young * b1.radius + base.materials[b2.material].young * b2.radius)
+    materials = material_table(base)
+    index = {name: i for i, name in enumerate(materials.names)}
+    kn = float(frictional_contact_physics(materials, np.array([index[b1.material]]), np.array([index[b2.material]]),
+                                          np.array([b1.radius]), np.array([b2.radius]))[0][0])
     m = [4 / 3 * np.pi * b.radius**3 * base.materials[b.material].density for b in (b1, b2)]
     t_c = analytic.contact_duration(analytic.effective_mass(*m), kn, base.numerics.damping)
     duration = float((base.run.steps or 0) * (base.numerics.dt or 0) or base.run.duration)
@@ -332,9 +334,9 @@ def integrator_comparison(case_name: str, divisions=(4, 8, 16, 32, 64, 128, 256)
     for n in divisions:
         dt = float(t_c / n)
         case = load_case(case_name, [f"numerics.dt={dt!r}", f"run.duration={duration!r}", "run.record_every=1"])
-        for name, runner in (("leapfrog", run_resolved), ("rk4", run_rk4)):
+        for name, runner in (("leapfrog", lambda r, p: run_to("ref", r, p, progress=False)), ("rk4", run_rk4)):
             path = Path(out_dir) / case_name / f"{name}-{n}.h5"
-            res = read_results(runner(resolve(case), path, progress=False))
+            res = read_results(runner(resolve(case), path))
             errors = analytic.reference_for(case)[1](case, res)
             steps = int(res.attrs["steps"])
             rows.append(dict(integrator=name, n=n, dt=dt, steps=steps,

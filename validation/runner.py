@@ -26,8 +26,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-#: packages whose source decides what a run computes
-ENGINE_PACKAGES = ("refdem", "yadebridge", "demval")
+from demval import cache, lock  # module references: a planted fault patches them in one place
+from demval.case import load_case
+from demval.engines import result_path, run_engine
+from demval.lab import has_preparation, is_lab
+from demval.runs import prepare_packing, resolve_case
+
 PHASES = ("prepare", "ref", "yade")
 
 
@@ -51,8 +55,6 @@ class Task:
         return f"{Path(self.root).name} seed {self.seed} {self.engine}"
 
     def load(self):
-        from demval.case import load_case
-
         return load_case(self.case, [*self.overrides, f"seed={self.seed}"])
 
 
@@ -69,67 +71,8 @@ class Outcome:
     extra: dict = field(default_factory=dict)
 
 
-@functools.cache
-def code_fingerprint() -> str:
-    """SHA-256 over the Python source of :data:`ENGINE_PACKAGES` (file names and contents)."""
-    top = Path(__file__).resolve().parent.parent
-    h = hashlib.sha256()
-    for pkg in ENGINE_PACKAGES:
-        for path in sorted((top / pkg).rglob("*.py")):
-            h.update(str(path.relative_to(top)).encode())
-            h.update(path.read_bytes())
-    return h.hexdigest()
-
-
-def cache_key(case, engine: str) -> dict:
-    """What a cached results file must have been made from: the resolved case's content hash, the
-    engine, the engines' source (:func:`code_fingerprint`) and a sample file's bytes."""
-    from demval.lab import sample_file_sha256
-
-    key = {"case_sha256": case.sha256(), "engine": engine, "code": code_fingerprint()}
-    sample_file = sample_file_sha256(case)
-    if sample_file is not None:  # a sample read from a file: its bytes too
-        key["sample_file_sha256"] = sample_file
-    return key
-
-
-def key_path(path: Path) -> Path:
-    return Path(path).with_name(Path(path).name + ".key")
-
-
-def reusable(path: Path, key: dict, statuses=None) -> bool:
-    """May the results file at ``path`` be served instead of a run? Only when its key file equals
-    ``key`` and the file itself is whole: readable (:func:`demval.results.read_results` checks the
-    layout), its ``case_sha256`` that of the key (when the key has one) and its status one of
-    ``statuses`` (default :data:`demval.results.COMPLETE_STATUSES`: ``ok``, ``unstable``).
-    Anything else is absent."""
-    from demval.results import COMPLETE_STATUSES, ResultsError, read_results
-
-    try:
-        if json.loads(key_path(path).read_text()) != key:
-            return False
-        res = read_results(path)
-    except (OSError, ValueError, ResultsError):
-        return False
-    same_case = "case_sha256" not in key or res.attrs.get("case_sha256") == key["case_sha256"]
-    return same_case and res.status in (statuses or COMPLETE_STATUSES)
-
-
-def remember(path: Path, key: dict) -> None:
-    """Write the key file of a results file just made (atomically: a stale key never survives)."""
-    from demval.results import temp_beside
-
-    tmp = temp_beside(key_path(path), ".tmp")
-    tmp.write_text(json.dumps(key))
-    os.replace(tmp, key_path(path))
-
-
 def execute(task: Task, fresh: bool = False) -> Outcome:
     """Run one task in this process (worker entry point); failures are returned, not raised."""
-    from demval.engines import resolve_case, result_path, run_engine
-    from demval.lab import has_preparation, is_lab, prepare_packing
-    from demval.lock import output_lock
-
     t0, c0 = time.perf_counter(), _cpu()
 
     def spent(**kw) -> Outcome:
@@ -142,13 +85,13 @@ def execute(task: Task, fresh: bool = False) -> Outcome:
                 prepare_packing(case, task.out_dir, progress=False)
             return spent()
         path = result_path(task.out_dir, case.name, task.engine)
-        key = cache_key(case, task.engine)
-        with output_lock(path, wait=True):  # a concurrent report making this file: wait, then reuse it
-            if not fresh and reusable(path, key):
+        key = cache.cache_key(case, task.engine)
+        with lock.output_lock(path, wait=True):  # a concurrent report making this file: wait, then reuse it
+            if not fresh and cache.reusable(path, key):
                 return Outcome(path=path, cached=True)
             resolved = resolve_case(case, task.out_dir, packing=task.packing, progress=False)
             path = run_engine(task.engine, resolved, task.out_dir, progress=False)
-            remember(path, key)
+            cache.remember(path, key)
         return spent(path=path)
     except Exception as exc:  # an engine's crash is recorded in its file; this is anything else
         return spent(error=f"{type(exc).__name__}: {exc}")

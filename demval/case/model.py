@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from demval.contract.fields import AUTO_RECORD_MAX_BODIES, records_bodies
+
 from .errors import CaseError, Invalid, display_path
 from .kinds import CORE_KEYS, get_kind, kind_names
 from .schema import (BOOL, DOFS, FLOAT, INT, STRING, STRING_OR_BOOL, VEC3, VEC4, Choice, DofString,
@@ -33,8 +35,6 @@ __all__ = ["Material", "Contact", "CONTACT", "CONTACT_MODELS", "Rolling", "Cohes
 
 Vec3 = tuple[float, float, float]
 
-#: ``run.record_bodies = "auto"`` records per-body data when the case has at most this many bodies.
-AUTO_RECORD_MAX_BODIES = 100
 
 
 # ----------------------------------------------------------------------------------------------
@@ -349,9 +349,7 @@ class Case:
     @property
     def records_bodies(self) -> bool:
         """``run.record_bodies`` resolved: "auto" means at most 100 bodies (:attr:`body_count`)."""
-        if self.run.record_bodies == "auto":
-            return self.body_count <= AUTO_RECORD_MAX_BODIES
-        return bool(self.run.record_bodies)
+        return records_bodies(self.run.record_bodies, self.body_count)
 
 
 def _drop_refused(d: dict, table: Table) -> None:

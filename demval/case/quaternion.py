@@ -29,6 +29,6 @@ def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if q.shape[-1] != 4:
         raise ValueError(f"quaternions must have shape (..., 4), got {q.shape}")
-    from refdem.quaternion import normalize, to_matrix  # the one home of the formula
+    from demval.contract.quaternion import normalize, to_matrix  # the one home of the formula
 
     return to_matrix(normalize(q))

@@ -87,6 +87,9 @@ HERTZ_FIELDS: dict[str, tuple[int, ...]] = {
     "shear_elastic": (3,),  # elastic (spring) part of the shear force on body 2 [N]
 }
 
+#: the contact models of a case's ``[contact] model`` and the history fields each adds to the base ones
+CONTACT_MODEL_FIELDS: dict[str, dict[str, tuple[int, ...]]] = {"linear": {}, "hertz_mindlin": HERTZ_FIELDS}
+
 #: contact fields a restart needs (the rest are recomputed by the first step)
 RESTART_CONTACT_FIELDS = ("kind", "id1", "id2", "normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force",
                           "contact_point",

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from demval.contract.fields import CONTACT_MODEL_FIELDS
+
 FORMS = ("total", "incremental")
 COHESION_SET_ON = ("new_contacts", "initial")
 
@@ -74,6 +76,34 @@ def cohesive_materials(materials: list) -> CohesiveMaterials | None:
 
 
 @dataclass(frozen=True)
+class ContactChoice:
+    """A contact model other than the linear law: its name (a key of
+    :data:`~demval.contract.fields.CONTACT_MODEL_FIELDS`) and the case's keys for it as given
+    (``((key, value), ...)``, e.g. the Hertz–Mindlin damping keys); each engine builds its law from it."""
+
+    model: str
+    given: tuple = ()
+
+    @property
+    def fields(self) -> dict[str, tuple[int, ...]]:
+        """The history fields the model's contacts carry besides the base ones."""
+        return CONTACT_MODEL_FIELDS[self.model]
+
+
+#: the case keys of a contact model the engines read, in the order a job lists them
+CONTACT_KEYS = {"hertz_mindlin": ("restitution", "restitution_shear", "beta_n", "beta_s")}
+
+
+def contact_choice(contact) -> ContactChoice | None:
+    """A case's ``[contact]`` table (the schema's ``Contact``) as the contract's choice (None: the
+    linear law)."""
+    if contact.model == "linear":
+        return None
+    given = tuple((k, getattr(contact, k)) for k in CONTACT_KEYS[contact.model] if getattr(contact, k) is not None)
+    return ContactChoice(contact.model, given)
+
+
+@dataclass(frozen=True)
 class MaterialTable:
     """Frictional elastic materials (YADE FrictMat), one row per material.
 
@@ -82,9 +112,7 @@ class MaterialTable:
     moments : rolling / cohesion parameters (:class:`CohesiveMaterials`) when some material has
         them, else None (plain FrictMat)
     poisson : the real Poisson's ratio [-] (NaN where not given; Hertz–Mindlin only)
-    contact : settings of the contact model when it is not the linear law (an entry of the
-        engine's registry, e.g. refdem's ``HertzMindlinSettings``, with ``given``: the case's
-        keys), else None
+    contact : the contact model when it is not the linear law (:class:`ContactChoice`), else None
     """
 
     names: tuple[str, ...]
@@ -94,4 +122,4 @@ class MaterialTable:
     density: np.ndarray
     moments: CohesiveMaterials | None = None
     poisson: np.ndarray | None = None
-    contact: object = None
+    contact: ContactChoice | None = None

@@ -12,7 +12,7 @@ import pytest
 
 from demval.case import Case, CaseError, load_case
 from demval.case.loader import CASES_DIR
-from demval.engines import resolve_case
+from demval.runs import resolve_case
 from demval.lab import (FILE_OVERLAP_TOL, SampleError, read_sphere_text, sample_file_sha256, sample_state,
                         write_sphere_text)
 from demval.results import read_results
@@ -81,7 +81,7 @@ def test_the_file_s_bytes_key_the_packing_and_the_cache(tmp_path):
     (tmp_path / "spheres.txt").write_text(_as_text(pos * (1 + 1e-12), radii))
     assert sample_file_sha256(case) != before
     from demval.lab import packing_key
-    from validation.runner import cache_key
+    from demval.cache import cache_key
 
     assert "sample_file_sha256" in cache_key(case, "ref")
     assert packing_key(case) != packing_key(load_case("triaxial-from-text"))

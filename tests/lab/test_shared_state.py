@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from demval.case import load_case
-from demval.engines import resolve_case, run_engine
+from demval.engines import run_engine
+from demval.runs import resolve_case
 from demval.results import read_results
 from planted import plant
 

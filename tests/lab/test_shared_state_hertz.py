@@ -44,7 +44,7 @@ def test_hertz_window_agrees_between_engines(packing, tmp_path):
 
 def test_hertz_window_catches_a_wrong_kso(packing, tmp_path, monkeypatch):
     out, case = packing
-    from demval.engines import resolve_case
+    from demval.runs import resolve_case
 
     resolve_case(case, out, progress=False)  # the packing is made before the bug is planted
     plant(monkeypatch, "hertz_kso_one_minus_nu")

@@ -18,7 +18,8 @@ import pytest
 
 import refdem.lab.shear as shear_law
 from demval.case import load_case
-from demval.engines import resolve_case, run_engine
+from demval.engines import run_engine
+from demval.runs import resolve_case
 from demval.results import read_results
 
 if shutil.which("yade") is None:

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from demval.case import load_case
-from demval.engines import resolve_case, run_engine
+from demval.engines import run_engine
+from demval.runs import resolve_case
 from demval.results import read_results
 
 SCALED = ["sample.count=200", "sample.box=[0.09, 0.09, 0.09]", "stages[1].stop.axial_strain=0.08",

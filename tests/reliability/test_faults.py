@@ -156,7 +156,8 @@ def test_interrupting_a_report_keeps_its_cache(tmp_path):
     """A report interrupted while it prepares packings: its cached run is intact and still served."""
     from demval.engines import result_path
     from validation.report import default_plan, plan_tasks
-    from validation.runner import cache_key, execute, reusable
+    from demval.cache import cache_key, reusable
+    from validation.runner import execute
 
     by_case = plan_tasks(default_plan(), tmp_path / "runs", ("ref",))
     task = next(t for ts in by_case.values() for t in ts if t.case == "impact-head-on" and t.engine == "ref")

@@ -58,13 +58,13 @@ def test_planted_stale_reuse_is_caught(tmp_path, monkeypatch):
 
 
 def test_a_sweep_reruns_after_the_engines_source_changed(tmp_path, monkeypatch):
-    import validation.runner
+    import demval.cache
     from demval.sweep import execute, plan
 
     run = plan("impact-head-on", {"dt_factor": [0.05, 0.1]}, ("run.steps=20",))[0]
     assert not execute(run, tmp_path, "ref")["reused"]
     assert execute(run, tmp_path, "ref")["reused"]
-    monkeypatch.setattr(validation.runner, "code_fingerprint", lambda: "an edited refdem")
+    monkeypatch.setattr(demval.cache, "code_fingerprint", lambda: "an edited refdem")
     assert not execute(run, tmp_path, "ref")["reused"]
 
 
@@ -112,8 +112,8 @@ def test_a_packing_is_reused_only_when_whole_and_made_by_this_source(tmp_path, m
     """prepare_packing: reused when its key (packing key + source) matches and it reads ok; made
     again when the source changed or the file is broken."""
     import refdem.run
-    import validation.runner
-    from demval.lab import prepare_packing
+    import demval.cache
+    from demval.runs import prepare_packing
 
     case = load_case("triaxial-small")
     made = []
@@ -136,7 +136,7 @@ def test_a_packing_is_reused_only_when_whole_and_made_by_this_source(tmp_path, m
     assert prepare_packing(case, tmp_path, progress=False) == path and len(made) == 1
     truncate(path)
     assert prepare_packing(case, tmp_path, progress=False) == path and len(made) == 2
-    monkeypatch.setattr(validation.runner, "code_fingerprint", lambda: "an edited refdem")
+    monkeypatch.setattr(demval.cache, "code_fingerprint", lambda: "an edited refdem")
     prepare_packing(case, tmp_path, progress=False)
     assert len(made) == 3 and read_results(path).status == "ok"
 
