@@ -2,7 +2,7 @@
 
     python3 -m bench.refdem_steps N STEPS CACHE_DIR OUT.json [WARMUP [LAW]]
 
-(LAW: ``linear``, the default, or ``hertz_mindlin``: see :func:`bench.throughput.bench_case`.)
+(LAW: ``linear``, the default, or ``hertz_mindlin``: see :func:`bench.cases.bench_case`.)
 
 The pipeline is the one ``demval run`` builds for the loading stage of the bench case (servo walls,
 global-stiffness time step), without recorders or monitors: the timed loop is ``Simulation.run``
@@ -17,6 +17,13 @@ import resource
 import sys
 import time
 
+from bench.cases import bench_case
+from demval.lab import resolve_loading
+from demval.runs import prepare_packing
+from refdem.engines import Collider
+from refdem.lab.protocol import LabRun, lab_engine, parse_lab
+from refdem.run import make_simulation
+
 
 def max_rss_bytes() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
@@ -24,11 +31,6 @@ def max_rss_bytes() -> int:
 
 def loading_simulation(n: int, cache_dir, law: str = "linear"):
     """The simulation of the loading stage of the bench case with ``n`` spheres (its stage started)."""
-    from bench.throughput import bench_case
-    from demval.lab import resolve_loading
-    from demval.runs import prepare_packing
-    from refdem.lab.protocol import LabRun, lab_engine, parse_lab
-    from refdem.run import make_simulation
 
     case = bench_case(n, law)
     resolved = resolve_loading(case, prepare_packing(case, cache_dir, progress=False))
@@ -63,7 +65,6 @@ def memory_of(sim, steps: int = 3) -> tuple[int, int]:
 
 def measure(n: int, steps: int, cache_dir, warmup: int = 20, law: str = "linear") -> dict:
     from refdem.compiled import use_compiled
-    from refdem.engines import Collider
 
     import numpy as np  # noqa: F401  (imported before the baseline, as YADE has its libraries loaded)
     import scipy.spatial  # noqa: F401

@@ -32,6 +32,14 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.cases import REPO, child_env
+from demval.case import load_case
+from demval.resolve import resolve
+from refdem.run import make_simulation
+from yadebridge.bridge import job_from_resolved
+from yadebridge.job import write_job
+from yadebridge.process import find_yade
+
 #: sphere counts of the series
 SMALL_SIZES = (1, 10, 100, 1000)
 #: the scenes of the series (see the module docstring)
@@ -99,16 +107,12 @@ def write_case(scene: str, n: int, work: Path) -> Path:
 
 
 def resolved_case(path):
-    from demval.case import load_case
-    from demval.resolve import resolve
-
     return resolve(load_case(path))
 
 
 def measure_refdem(path, steps: int, warmup: int) -> dict:
     """Time ``steps`` steps (after ``warmup``) of the case at ``path`` on refdem, in this process."""
     from refdem.compiled import use_compiled
-    from refdem.run import make_simulation
 
     sim = make_simulation(resolved_case(path))
     sim.run(warmup)
@@ -121,25 +125,18 @@ def measure_refdem(path, steps: int, warmup: int) -> dict:
 
 
 def run_refdem(path: Path, steps: int, warmup: int, out: Path, timeout_s: float) -> dict:
-    from bench.throughput import REPO, _child_env
-
     subprocess.run([sys.executable, "-m", "bench.small_scenes", str(path), str(steps), str(warmup), str(out)],
-                   check=True, env=_child_env(), timeout=timeout_s, cwd=REPO, stdin=subprocess.DEVNULL)
+                   check=True, env=child_env(), timeout=timeout_s, cwd=REPO, stdin=subprocess.DEVNULL)
     return json.loads(out.read_text())
 
 
 def run_yade(path: Path, steps: int, warmup: int, work: Path, timeout_s: float) -> dict:
-    from bench.throughput import REPO, _child_env
-    from yadebridge.bridge import job_from_resolved
-    from yadebridge.job import write_job
-    from yadebridge.process import find_yade
-
     stem = path.stem
     job = write_job(job_from_resolved(resolved_case(path), work), work / f"job-{stem}.json")
     out, log = work / f"yade-{stem}.json", work / f"yade-{stem}.log"
     with open(log, "w", encoding="utf-8") as fh:
         subprocess.run([find_yade(), "-j1", "-x", "-n", str(REPO / "bench" / "yade_steps.py"), str(job), str(steps),
-                        str(out), str(warmup)], check=True, env=_child_env(), timeout=timeout_s, cwd=work,
+                        str(out), str(warmup)], check=True, env=child_env(), timeout=timeout_s, cwd=work,
                        stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
     return json.loads(out.read_text())
 

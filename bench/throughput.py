@@ -30,34 +30,20 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
+from bench.cases import LAW_CASES, PREP_MAX_STEPS, PREP_UNBALANCED, REPO, bench_case, child_env  # noqa: F401
+from bench.colliders import MAX_SEARCH_S, collider_rows
+from bench.refdem_steps import loading_simulation
+from bench.small_scenes import SMALL_STEPS, markdown as small_markdown, run_small
+from demval.lab import resolve_loading
+from demval.runs import prepare_packing
+from refdem.engines import Collider
+from yadebridge.bridge import job_from_resolved
+from yadebridge.job import write_job
+from yadebridge.process import find_yade, yade_version
+
 DEFAULT_SIZES = (1000, 4000, 16000)
-#: the packing of the bench case: compaction stop rule (looser than the bundled case's 0.01: the
-#: bench needs a dense, jammed sample, not a fully relaxed one) and its step cap
-PREP_UNBALANCED = 0.05
-PREP_MAX_STEPS = 20000
-
-
-#: the bundled case of each contact law the bench runs, with its sphere count and box side [m]
-LAW_CASES = {"linear": ("triaxial-dense", 300, 0.1), "hertz_mindlin": ("triaxial-hertz", 200, 0.08)}
 #: the sizes the Hertz–Mindlin law is benched at by default (``demval bench --hertz-sizes``)
 HERTZ_SIZES = (4000,)
-
-
-def bench_case(n: int, law: str = "linear"):
-    """The bundled case of ``law`` (:data:`LAW_CASES`: ``triaxial-dense`` for the linear law,
-    ``triaxial-hertz`` for Hertz–Mindlin) with ``n`` spheres, its box side grown as
-    (n/count)^(1/3) (0.1 m (n/300)^(1/3) for ``triaxial-dense``)."""
-    from demval.case import load_case
-
-    if n < 10:
-        raise ValueError(f"demval bench: sizes must be >= 10 spheres, got {n}")
-    name, count, box = LAW_CASES[law]
-    side = box * (n / count) ** (1.0 / 3.0)
-    return load_case(name, [
-        f"sample.count={n}", f"sample.box=[{side},{side},{side}]",
-        f"stages.0.stop.unbalanced={PREP_UNBALANCED}", f"stages.0.stop.max_steps={PREP_MAX_STEPS}",
-    ])
 
 
 def engine_label(engine: str, law: str) -> str:
@@ -66,15 +52,7 @@ def engine_label(engine: str, law: str) -> str:
 
 
 def prepare(n: int, cache_dir, progress: bool = True, law: str = "linear") -> Path:
-    from demval.runs import prepare_packing
-
     return prepare_packing(bench_case(n, law), cache_dir, progress=progress)
-
-
-def _child_env() -> dict:
-    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [env.get("PYTHONPATH")])])
-    return env
 
 
 #: the refdem variants of the bench: engine name -> refdem kernels (refdem.compiled)
@@ -87,18 +65,13 @@ def run_refdem(n: int, steps: int, cache_dir, work: Path, timeout_s: float, engi
     when Numba is installed, ``refdem-numpy`` always the NumPy reference path."""
     label = engine_label(engine, law)
     out = work / f"{label}-{n}.json"
-    env = dict(_child_env(), REFDEM_KERNELS=REFDEM_VARIANTS[engine])
+    env = dict(child_env(), REFDEM_KERNELS=REFDEM_VARIANTS[engine])
     subprocess.run([sys.executable, "-m", "bench.refdem_steps", str(n), str(steps), str(cache_dir), str(out), "20",
                     law], check=True, env=env, timeout=timeout_s, cwd=REPO, stdin=subprocess.DEVNULL)
     return dict(json.loads(out.read_text()), engine=label)
 
 
 def run_yade(n: int, steps: int, cache_dir, work: Path, timeout_s: float, law: str = "linear") -> dict:
-    from demval.lab import resolve_loading
-    from yadebridge.bridge import job_from_resolved
-    from yadebridge.job import write_job
-    from yadebridge.process import find_yade
-
     case = bench_case(n, law)
     resolved = resolve_loading(case, prepare(n, cache_dir, progress=False, law=law))
     label = engine_label("yade", law)
@@ -107,7 +80,7 @@ def run_yade(n: int, steps: int, cache_dir, work: Path, timeout_s: float, law: s
     log = work / f"{label}-{n}.log"
     with open(log, "w", encoding="utf-8") as fh:
         subprocess.run([find_yade(), "-j1", "-x", "-n", str(REPO / "bench" / "yade_steps.py"), str(job),
-                        str(steps), str(out)], check=True, env=_child_env(), timeout=timeout_s, cwd=work,
+                        str(steps), str(out)], check=True, env=child_env(), timeout=timeout_s, cwd=work,
                        stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
     return dict(json.loads(out.read_text()), engine=label)
 
@@ -148,8 +121,6 @@ def run_bench(sizes=DEFAULT_SIZES, steps: int = 200, out_dir="reports/latest", *
 
     ``hertz_sizes``: the sizes at which the Hertz–Mindlin law (``triaxial-hertz`` scaled) also runs,
     on ``refdem`` and ``yade`` (rows ``refdem-hertz``, ``yade-hertz``)."""
-    from bench.colliders import MAX_SEARCH_S, collider_rows
-    from bench.refdem_steps import loading_simulation
 
     out = Path(out_dir).resolve() / "bench"  # absolute: the engine processes run in other folders
     out.mkdir(parents=True, exist_ok=True)
@@ -175,7 +146,6 @@ def run_bench(sizes=DEFAULT_SIZES, steps: int = 200, out_dir="reports/latest", *
         if colliders:
             sim = loading_simulation(n, cache_dir)
             rate = ref["searches"] / ref["steps"] if ref else 0.0
-            from refdem.engines import Collider
 
             skin = sim.engine(Collider).verlet.skin
             for row in collider_rows(sim.scene, skin, rate, skip=slow):
@@ -200,8 +170,6 @@ def run_bench(sizes=DEFAULT_SIZES, steps: int = 200, out_dir="reports/latest", *
                                                   for e in engines},
               "machine": machine_info()}
     if small:
-        from bench.small_scenes import SMALL_STEPS, run_small
-
         result["small"] = run_small(out / "small", steps=small_steps or SMALL_STEPS, progress=progress,
                                     engines=tuple(e for e in engines if e in ("refdem", "yade")), timeout_s=timeout_s)
     (out / "bench.json").write_text(json.dumps(result, indent=1))
@@ -225,8 +193,6 @@ def machine_info() -> dict:
     info = {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
             "cpus": os.cpu_count(), "load_average": list(os.getloadavg())}
     try:
-        from yadebridge.process import yade_version
-
         info["yade"] = yade_version()
     except Exception:  # no yade: the refdem-only bench still runs
         info["yade"] = None
@@ -263,8 +229,6 @@ def markdown(result: dict) -> str:
             lines.append(f"| {c['n']} | {c['method']} | {c['pairs']} | {1e3 * c['search_s']:.2f} | "
                          f"{1e3 * c['check_s']:.3f} | {1e3 * c['per_step_s']:.3f} |")
     if result.get("small"):
-        from bench.small_scenes import markdown as small_markdown
-
         lines += ["", *small_markdown(result["small"])]
     m = result["machine"]
     lines += ["", f"Machine: {m['cpus']} cores, load average {m['load_average'][0]:.1f} at the end; "

@@ -48,7 +48,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from demval.case import load_case
-from demval.sweep import LOADING_ONLY, SweepRun, _split_values, _value
+from demval.sweep import LOADING_ONLY, SweepRun, _client, _split_values, _value, run_sweep
 
 #: the calibrated contact parameters, in the seed's order
 PARAMETERS = ("stiffness_ratio", "young", "friction_deg", "alpha_kr", "eta_roll")
@@ -195,8 +195,6 @@ def sweep_runner(out: Path, *, workers: int | None = None, scheduler: str | None
 
     Returns ``run(runs, engines) -> rows`` (the sweep's summary rows) with a ``close()`` attribute.
     """
-    from demval.sweep import _client, run_sweep
-
     state = {}
 
     def run(runs, engines):
@@ -217,8 +215,6 @@ def sweep_runner(out: Path, *, workers: int | None = None, scheduler: str | None
 
 def read_metrics(path) -> dict[str, float]:
     """The curve metrics (validation.metrics) of a results file; raises on a failed run."""
-    from demval.results import read_results
-    from validation.metrics import metrics
 
     res = read_results(path)
     if res.status != "ok":
@@ -424,8 +420,6 @@ def mean_curves(paths: Sequence, n: int = 60) -> dict:
     """Ensemble-mean q(ε1) and εv(ε1) of the loading records of several results files, on a common
     grid of ``n`` strains over the range all of them reach: ``e1`` (n,), ``q``, ``ev`` (n,) means,
     ``q_std``, ``ev_std`` (n,)."""
-    from demval.results import read_results
-    from validation.metrics import loading_records
 
     series = [loading_records(read_results(p).series) for p in paths]
     top = min(float(s["strain_axial"].iloc[-1]) for s in series)
@@ -967,8 +961,6 @@ def write_fit_report(result: dict, dest: Path) -> tuple[Path, Path]:
 # ------------------------------------------------------------------------------------------------
 # the commands
 def _engine_list(choice: str) -> tuple[str, ...]:
-    from demval.engines import ENGINES
-
     return ENGINES if choice == "both" else (choice,)
 
 

@@ -58,7 +58,14 @@ from typing import Callable, Sequence
 
 from demval import cache, lock
 from demval.case import load_case
+from demval.engines import ENGINES, result_path, run_engine
+from demval.lab import is_lab, packing_key, refit_moment_contacts, resolve_loading
+from demval.resolve import resolve
+from demval.results import ResultsError, read_results
+from demval.runs import prepare_packing
 from demval.sample import field_of
+from validation import pareto
+from validation.pareto import stability_threshold
 
 #: the short axis names and the ``--set`` key each stands for
 SET_ALIASES = {"dt_factor": "numerics.dt_factor", "damping": "numerics.damping", "skin": "numerics.skin",
@@ -288,8 +295,6 @@ class SweepRun:
 
     def packing_group(self) -> str:
         """Runs with the same group share one packing (the packing file's key; "" for a non-lab case)."""
-        from demval.lab import is_lab, packing_key
-
         case = load_case(self.case, list(self.packing_overrides()))
         if not is_lab(case):
             if self.loading_only:
@@ -322,8 +327,6 @@ def plan(case_name: str, grid: dict[str, list], base: Sequence[str] = (), refere
 
 
 def result_file(run: SweepRun, out: Path, engine: str) -> Path:
-    from demval.engines import result_path
-
     case = load_case(run.case, list(run.overrides))
     return result_path(run.directory(out), case.name, engine)
 
@@ -337,8 +340,6 @@ FINAL_STATUSES = ("ok", "unstable")
 
 def finished_status(path: Path) -> str | None:
     """The status of the results file at ``path``; None when there is none or it cannot be read."""
-    from demval.results import ResultsError, read_results
-
     try:
         return read_results(path).status
     except (FileNotFoundError, ResultsError):
@@ -353,8 +354,6 @@ def is_done(run: SweepRun, out: Path, engine: str) -> bool:
 
 def prepare(run: SweepRun, out: Path) -> str | None:
     """Prepare (or reuse) the packing of a laboratory run; returns its path (None: not a lab case)."""
-    from demval.lab import is_lab
-    from demval.runs import prepare_packing
 
     case = load_case(run.case, list(run.packing_overrides()))
     if not is_lab(case):
@@ -366,8 +365,6 @@ def resolved_run(run: SweepRun, packing: str | None = None):
     """The :class:`demval.resolve.ResolvedRun` of ``run``: the loading stages from ``packing`` for a
     laboratory case, with the restart contacts refitted to the run's rolling physics when it has
     loading-only overrides (the packing was made with the base values); else the whole case."""
-    from demval.lab import refit_moment_contacts, resolve_loading
-    from demval.resolve import resolve
 
     case = load_case(run.case, list(run.overrides))
     if not packing:
@@ -386,8 +383,6 @@ def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -
     engines' source, readable, its status one of :data:`FINAL_STATUSES`), else run again (a run
     that does not complete never replaces a complete file). A concurrent sweep making the same
     file is waited for, and what it finished is reused."""
-    from demval.engines import run_engine
-    from demval.results import read_results
 
     out = Path(out)
     directory = run.directory(out)
@@ -438,7 +433,6 @@ def run_sweep(runs: Sequence[SweepRun], out, engines: Sequence[str] = ("ref",), 
     from dask.distributed import as_completed
     from tqdm import tqdm
 
-    from demval.engines import ENGINES
 
     bad = [e for e in engines if e not in ENGINES]
     if bad:
@@ -518,8 +512,6 @@ BUNDLED = {
 # ------------------------------------------------------------------------------------------------
 # the commands
 def _engines(choice: str) -> tuple[str, ...]:
-    from demval.engines import ENGINES
-
     return ENGINES if choice == "both" else (choice,)
 
 
@@ -535,8 +527,6 @@ def _command_line(args, name: str) -> str:
 
 def sweep_command(args) -> int:
     """``demval sweep``: run the grid, then the error table, the Pareto plot and ``sweep.md``."""
-    from validation import pareto
-
     bundled = BUNDLED.get(Path(str(args.case)).stem if not args.grid else None, {})
     try:
         grid = parse_grid(args.grid) if args.grid else dict(bundled.get("grid", {}))
@@ -574,8 +564,6 @@ def sweep_command(args) -> int:
 
 def stability_command(args) -> int:
     """``demval stability``: the time-step factor swept past critical; the threshold per engine."""
-    from validation.pareto import stability_threshold
-
     try:
         factors = [float(v) for v in _split_values(args.factors)]
         runs = plan(args.case, {"dt_factor": factors}, tuple(args.set or []))

@@ -115,6 +115,8 @@ from typing import Callable
 import numpy as np
 from scipy.spatial import cKDTree
 
+from demval.contract.geometry import box_frame_clamp
+
 #: a sphere-pair search: (pos (M,3), radius (M,), skin) -> (P,2) int64 local indices, i < j
 SphereSearch = Callable[[np.ndarray, np.ndarray, float], np.ndarray]
 
@@ -148,8 +150,8 @@ def box_point_distance(points: np.ndarray, centre: np.ndarray, rot: np.ndarray,
     points (M,3); centre (3,); rot (3,3) box frame -> global; half (3,) extents -> (M,).
     In the box frame ``c = R^T (x - centre)``; the closest box point is ``clamp(c, -e, e)``.
     """
-    local = (points - centre) @ rot  # row-wise R^T (x - centre)
-    outside = local - np.clip(local, -half, half)
+    local, clamped = box_frame_clamp(points, centre, rot, half)
+    outside = local - clamped
     return np.sqrt(np.einsum("ij,ij->i", outside, outside))
 
 

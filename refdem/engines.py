@@ -19,7 +19,9 @@ from refdem.geometry import BoxSphereGeometry, SphereSphereGeometry
 from refdem.integrator import NewtonIntegrator
 from refdem.interactions import BASE_FIELDS, ContactTable
 from refdem.laws import CONTACT_MODELS, CundallStrack
+from refdem.laws.cohesion_moment import CohesionMoment
 from refdem.physics import FrictionalPhysics
+from refdem.physics_cohesive import MOMENT_FIELDS, CohesiveFrictionalPhysics
 from refdem.scene import BoxRotations
 from refdem.timestep import GlobalStiffnessTimeStepper
 
@@ -137,8 +139,6 @@ def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool
             passes = [cls(stiffness_sums) for cls in (SphereContactPass, BoxContactPass)
                       if cls.table in scene.contacts and scene.contacts[cls.table].fields == BASE_FIELDS]
         return InteractionLoop(geometries, FrictionalPhysics(), CundallStrack(), passes=passes)
-    from refdem.laws.cohesion_moment import CohesionMoment
-    from refdem.physics_cohesive import MOMENT_FIELDS, CohesiveFrictionalPhysics
 
     for functor in geometries:
         for name, shape in MOMENT_FIELDS.items():

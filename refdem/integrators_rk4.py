@@ -21,12 +21,13 @@ function of the trial state; such scenes are refused. Velocities are on-step val
 """
 from __future__ import annotations
 
-import time as _time
 from pathlib import Path
 
 import numpy as np
 
+from refdem.engines import Simulation
 from refdem.integrator import NewtonIntegrator, cundall_damping
+from refdem.runner import Outcome, Protocol, Runner, make_simulation
 from refdem.timestep import GlobalStiffnessTimeStepper
 
 
@@ -88,41 +89,31 @@ class RK4Step:
         self.evaluations -= 1  # that last one is bookkeeping, the next step's k1 repeats it
 
 
+class RK4Protocol(Protocol):
+    """A dynamics run whose step is :class:`RK4Step` (a :class:`refdem.runner.Runner` protocol):
+    the loop, records and checks of a leapfrog run; engine ``refdem-rk4``, and the attribute
+    ``force_evaluations`` (4 per step)."""
+
+    engine = "refdem-rk4"
+
+    def simulation(self, resolved) -> Simulation:
+        sim = make_simulation(resolved)
+        force_engines = [e for e in sim.engines if not isinstance(e, NewtonIntegrator)]
+        self.step = RK4Step(sim.scene, force_engines)
+        return Simulation(sim.scene, [self.step])
+
+    def advance(self, runner) -> Outcome:
+        out = super().advance(runner)
+        out.attrs["force_evaluations"] = self.step.evaluations
+        return out
+
+
 def run_rk4(resolved, out_path, *, progress: bool = False) -> Path:
     """Run a resolved dynamics case with RK4 and write a results file (engine ``refdem-rk4``).
 
     The attribute ``force_evaluations`` holds the cost in force evaluations (4 per step).
     """
-    from demval.contract.fields import records_bodies
-    from demval.results import write_results
-    from refdem.monitors import Instability, StabilityMonitor
-    from refdem.recorders import Recorder
-    from refdem.run import final_state, make_simulation, results_attrs
-
-    case = resolved.case
     if resolved.steps is None:
-        raise ValueError(f"{case.name}: the RK4 integrator needs a fixed number of steps (timestepper = \"fixed\")")
-    sim = make_simulation(resolved)
-    scene = sim.scene
-    force_engines = [e for e in sim.engines if not isinstance(e, NewtonIntegrator)]
-    step = RK4Step(scene, force_engines)
-    recorder = Recorder(records_bodies(case.run.record_bodies, len(scene.bodies)))
-    monitor = StabilityMonitor(case.monitors.check_every, case.monitors.max_overlap_fraction, case.monitors.energy_growth_factor)
-    status, message = "ok", ""
-    start = _time.perf_counter()
-    monitor.check(scene, *recorder(scene))
-    try:
-        while scene.step < resolved.steps:
-            step(scene)
-            scene.time += scene.dt
-            scene.step += 1
-            if scene.step % case.run.record_every == 0 or scene.step == resolved.steps:
-                monitor.check(scene, *recorder(scene))
-            else:
-                monitor.sentinel(scene)
-    except Instability as exc:
-        status, message = "unstable", str(exc)
-        recorder(scene)
-    attrs = results_attrs(case, scene, _time.perf_counter() - start, status, message, force_evaluations=step.evaluations)
-    attrs["engine"] = "refdem-rk4"
-    return write_results(out_path, attrs, recorder.series(), recorder.bodies(scene.bodies.radius), final_state(scene))
+        raise ValueError(f"{resolved.case.name}: the RK4 integrator needs a fixed number of steps "
+                         "(timestepper = \"fixed\")")
+    return Runner(resolved, RK4Protocol(), progress=progress).run(out_path)

@@ -24,6 +24,8 @@ import math
 
 import numpy as np
 
+from refdem.vec import cross as cross3  # noqa: F401  (the one home of the cross product)
+
 
 def take_rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """``a[idx]`` for an integer index array: (P, ...) , (A,) -> (A, ...).
@@ -108,20 +110,6 @@ def accumulate(out: np.ndarray, ids: np.ndarray, values: np.ndarray, flat: np.nd
     flat = flat_index3(ids) if flat is None else flat
     weights = np.ascontiguousarray(values, dtype=float).reshape(-1)
     out.reshape(-1)[:] += np.bincount(flat, weights=weights, minlength=3 * n)
-
-
-def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise ``a x b`` of two (A,3) arrays (the arithmetic of :func:`refdem.vec.cross`).
-
-    Each component's difference is written straight into its column (no temporary per column).
-    """
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
-    out = np.empty((len(a), 3))
-    np.subtract(a1 * b2, a2 * b1, out=out[:, 0])
-    np.subtract(a2 * b0, a0 * b2, out=out[:, 1])
-    np.subtract(a0 * b1, a1 * b0, out=out[:, 2])
-    return out
 
 
 def libm_pow(x: np.ndarray, exponent: float) -> np.ndarray:

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from demval.contract import quaternion
+
 
 class Instability(RuntimeError):
     """Raised by :class:`StabilityMonitor`; the message names the step, the body or contact and the quantity."""
@@ -33,8 +35,6 @@ CONTAINED_MARGIN_DIAMETERS = 1.0
 def box_half_extents(half_size: np.ndarray, ori: np.ndarray) -> np.ndarray:
     """(B,3) half extents along the global axes of boxes of half sizes (B,3) and orientations (B,4):
     sum_j |R_ij| h_j."""
-    from demval.contract import quaternion
-
     return np.einsum("bij,bj->bi", np.abs(quaternion.to_matrix(ori)), half_size)
 
 

@@ -35,6 +35,7 @@ import numpy as np
 
 from demval.contract.fields import HERTZ_FIELDS
 from demval.contract.materials import contact_choice
+from refdem.laws.hertz_mindlin import HertzMindlin
 
 #: Thornton et al. (2013) Table 2: coefficients h1..h10 of the fit (B7)
 THORNTON_H = (-6.918798, -16.41105, 146.8049, -796.4559, 2928.711, -7206.864, 11494.29, -11342.18,
@@ -96,8 +97,6 @@ class HertzMindlinSettings:
         return HertzMindlinPhysics()
 
     def law(self, scene):
-        from refdem.laws.hertz_mindlin import HertzMindlin
-
         return HertzMindlin(scene, self.beta_n, self.beta_s)
 
     def compiled_passes(self) -> list:

@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from demval.contract.fields import BODY_FIELDS, ENERGY_SERIES, SERIES  # noqa: F401
+from refdem.laws import hertz_mindlin  # a module reference: tests plant bugs in its energies
+from refdem.laws.cohesion_moment import rolling_elastic_energy
 
 
 def kinetic_energy(bodies) -> float:
@@ -32,9 +34,8 @@ def elastic_energies(scene) -> tuple[float, float, int]:
         h = table.history
         count += len(idx)
         if "kno" in h:  # Hertz–Mindlin: 2/5 kno un^2.5 and the elastic shear spring
-            from refdem.laws.hertz_mindlin import elastic_energies as hertz_energies
 
-            normal, shear = hertz_energies(table, idx)
+            normal, shear = hertz_mindlin.elastic_energies(table, idx)
             en, es = en + normal, es + shear
             continue
         fn, fs = h["normal_force"][idx], h["shear_force"][idx]
@@ -80,7 +81,6 @@ class Recorder:
         if "viscous_dissipation" in e:  # a law with contact viscosity (refdem.laws.hertz_mindlin)
             values["viscous_dissipation"] = e["viscous_dissipation"]
         if "rolling_dissipation" in e:  # the cohesion-moment law runs (refdem.laws.cohesion_moment)
-            from refdem.laws.cohesion_moment import rolling_elastic_energy
 
             values.update(elastic_energy_rolling=rolling_elastic_energy(scene),
                           rolling_dissipation=e["rolling_dissipation"])

@@ -39,6 +39,26 @@ SOURCE_BUGS = {
                                 [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 1),
                                  ('math.radians(stage["friction_deg"])', 'math.radians(stage["friction_deg"] + 1.0)', 2)],
                                 "YADE's friction angles (materials and stage changes) 1 degree too large"),
+    # edges that break the layers of docs/architecture.md (caught by tests/test_layering.py)
+    "layering_engine_imports_orchestration": ("refdem/run.py",
+                                              [("from refdem.runner import Protocol, Runner,",
+                                                "from demval.lab import is_lab  # noqa: F401\nfrom refdem.runner import Protocol, Runner,", 1)],
+                                              "refdem imports demval's laboratory resolution"),
+    "layering_contract_imports_h5py": ("demval/contract/run.py",
+                                       [("from demval.contract.bodies import BodyState",
+                                         "import h5py  # noqa: F401\nfrom demval.contract.bodies import BodyState", 1)],
+                                       "the contract imports h5py"),
+    "layering_import_inside_a_function": ("demval/lab.py",
+                                          [("def is_lab(case) -> bool:\n",
+                                            "def is_lab(case) -> bool:\n    from demval.sample import sample_of  # noqa: F401\n", 1)],
+                                          "a first-party import inside a function"),
+    "layering_import_cycle": ("demval/resolve.py",
+                              [("from demval.results import read_results\n",
+                                "from demval.results import read_results\nimport demval.lab  # noqa: F401,E402\n", 1)],
+                              "demval.resolve imports demval.lab, which imports demval.resolve"),
+    "layering_runner_imports_scipy": ("yadebridge/runner_script.py",
+                                      [("import numpy as np\n", "import numpy as np\nimport scipy  # noqa: F401\n", 1)],
+                                      "the runner inside yade imports SciPy"),
 }
 
 

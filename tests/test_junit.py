@@ -30,7 +30,7 @@ def test_check_junit_is_valid_and_names_every_metric(tmp_path):
     drifts = [B.Drift("impact-damped", "ref", "b", 2.0, 2.5, 1e-6),
               B.Drift("impact-damped", "yade", "status", None, None, None, "failed: boom"),
               B.Drift("triaxial-window", "prepare", "porosity", 0.46, 0.50, 0.01, "outside")]
-    path = junit.write_check_junit(tmp_path / "check.xml", "fast", _rows(), drifts, directory=tmp_path)
+    path = B.write_check_junit(tmp_path / "check.xml", "fast", _rows(), drifts, directory=tmp_path)
     SCHEMA.validate(str(path))
     root = ET.parse(path).getroot()
     cases = {(c.get("classname"), c.get("name")): c for c in root.iter("testcase")}

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from demval.contract.quaternion import rotation_angle, to_matrix
+
 
 # --- closed forms -------------------------------------------------------------------------------
 def effective_mass(m1: float, m2: float = np.inf) -> float:
@@ -340,8 +342,6 @@ def _rolling_strength(case):
 def incline_errors(case, res) -> dict[str, float]:
     """A sphere released on a tilted box under gravity: the fitted acceleration down the slope
     (with rolling resistance when the contact has a capped moment, :func:`_rolling_strength`)."""
-    from demval.contract.quaternion import rotation_angle, to_matrix
-
     box = case.bodies[1]
     q = np.array(box.orientation)
     theta = float(rotation_angle(q))

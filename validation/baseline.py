@@ -39,9 +39,15 @@ from pathlib import Path
 
 import numpy as np
 
+from demval.case import list_bundled_cases, load_case
+from demval.lab import packing_key
+from demval.results import read_results
+from demval.runs import prepare_packing
 from validation import environment
 from validation import tolerances as tol
+from validation.junit import Suite, write
 from validation.metrics import slope
+from validation.runner import Task, case_tasks, run_tasks
 
 BASELINE_DIR = Path(__file__).resolve().parent.parent / "reports" / "baselines"
 FORMAT = "demval-baseline/2"
@@ -78,8 +84,6 @@ SUBSETS = {"fast": _ELEMENTARY + _WINDOWS, "ci": _ELEMENTARY + _WINDOWS + _SHEAR
 
 
 def subset(name: str) -> tuple[Entry, ...]:
-    from demval.case import list_bundled_cases
-
     if name not in SUBSETS:
         raise ValueError(f"unknown subset {name!r} (allowed: {', '.join(SUBSETS)})")
     bundled = set(list_bundled_cases())
@@ -159,8 +163,6 @@ def preparation_interval(values, fresh: int = 1) -> tuple[float, float]:
 
 def prepare_shipped_packing(entry: Entry, directory=None, *, progress: bool = True) -> Path:
     """Prepare ``entry``'s packing on refdem (its case seed) and copy it to :meth:`Entry.packing_file`."""
-    from demval.case import load_case
-    from demval.runs import prepare_packing
 
     target = entry.packing_file(directory)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -184,11 +186,6 @@ def run_subset(entries, root, *, directory=None, engines=None, jobs: int = 2, pr
     run afresh at ``preparation_seeds`` seeds (from the case seed on) and measured
     (``"preparation": {metric: [value per seed]}``).
     """
-    from demval.case import load_case
-    from demval.lab import packing_key
-    from demval.runs import prepare_packing
-    from demval.results import read_results
-    from validation.runner import Task, case_tasks, run_tasks
 
     engines = tuple(engines or engines_available())
     tasks, preps = {}, {}
@@ -306,6 +303,37 @@ def _read_baseline(path: Path) -> dict | None:
         return json.loads(path.read_text())
     except (OSError, ValueError):
         return None
+
+
+def write_check_junit(path, subset: str, rows: dict, drifts, directory=None) -> Path:
+    """The verdicts of ``demval check``: ``rows`` of :func:`validation.baseline.run_subset`, ``drifts``
+    the fatal ones of :func:`validation.baseline.compare_to_baselines`."""
+    by_key = {}
+    for d in drifts:
+        by_key.setdefault((d.label, d.engine, d.metric), d)
+    suites = []
+    for label, row in rows.items():
+        suite = Suite(f"demval check {subset}: {label}")
+        base = _read_baseline(Path(directory or BASELINE_DIR) / f"{label}.json") or {}
+        for engine, now in row["engines"].items():
+            cls = f"check.{label}.{engine}"
+            problem = by_key.get((label, engine, "status")) or by_key.get((label, engine, "-"))
+            if problem is not None:
+                suite.case(cls, "status", error=problem.note)
+                continue
+            for metric in (base.get("engines", {}).get(engine, {}).get("metrics") or now["metrics"]):
+                d = by_key.get((label, engine, metric))
+                suite.case(cls, metric, failure=None if d is None else
+                           f"{metric}: baseline {d.baseline!r}, now {d.now!r}, tolerance {d.tolerance!r} {d.note}")
+        for metric in row.get("preparation", {}):
+            d = by_key.get((label, "prepare", metric))
+            suite.case(f"check.{label}.prepare", metric, failure=None if d is None else
+                       f"{metric}: ensemble mean {d.baseline!r}, now {d.now!r}, half width {d.tolerance!r}: {d.note}")
+        for d in drifts:  # what names no metric of the rows (a missing baseline, a missing engine)
+            if d.label == label and d.metric == "-" and d.engine not in row["engines"]:
+                suite.case(f"check.{label}", "baseline", error=d.note)
+        suites.append(suite)
+    return write(path, f"demval check {subset}", suites)
 
 
 def _write_json(path: Path, data: dict) -> None:
@@ -462,8 +490,6 @@ def check_command(name: str = "ci", *, directory=None, progress: bool = True, jo
     notes = [d for d in drifts if not d.fatal]
     fatal = [d for d in drifts if d.fatal]
     if junit:
-        from validation.junit import write_check_junit
-
         write_check_junit(junit, name, rows, fatal, directory=directory)
     if notes:
         print(drift_table(notes), file=sys.stderr)

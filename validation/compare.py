@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from validation import tolerances as tol
+from validation import analytic_hertz, tolerances as tol
+from validation.analytic import reference_for
 from validation.ensemble import ALPHA, judge, summarize
 from validation.metrics import metric_table
 
@@ -116,8 +117,6 @@ def window(ref, yade, kind: str, upto: float | None = None, tolerance: tol.Toler
 
 def analytic(case, results: dict) -> list[Check]:
     """Error against the closed form of the case (none when it poses none)."""
-    from validation import analytic_hertz
-    from validation.analytic import reference_for
 
     # the linear closed forms do not apply to another contact law: each law has its own module
     ref = reference_for(case) if case.contact.model == "linear" else analytic_hertz.reference_for(case)

@@ -18,7 +18,7 @@ import numpy as np
 from scipy import stats
 
 from validation.metrics import residual_mask
-from validation.tolerances import ENSEMBLE_ALPHA as ALPHA
+from validation.tolerances import ENSEMBLE_ALPHA as ALPHA, NOISE_SEED_OFFSET
 
 #: metrics of the triaxial and biaxial tests that ``demval ensemble`` prints (all of
 #: :mod:`validation.metrics` are judged in the report)
@@ -91,9 +91,6 @@ def compare(per_engine: dict[str, list[dict]]) -> dict[str, dict]:
 def run_ensemble(case_name: str, seeds, out_dir, *, overrides=(), progress=True, jobs: int = 2) -> dict:
     """Run ``case_name`` for each seed on refdem and YADE, and a second YADE ensemble on seeds +
     NOISE_SEED_OFFSET, ``jobs`` runs at a time (:mod:`validation.runner`)."""
-    from demval.results import read_results
-    from validation.runner import case_tasks, run_tasks
-    from validation.tolerances import NOISE_SEED_OFFSET
 
     seeds = [int(s) for s in seeds]
     noise = [s + NOISE_SEED_OFFSET for s in seeds]

@@ -16,6 +16,8 @@ import os
 import platform
 import shutil
 
+from demval.engines import yade_version as ask
+
 #: packages whose version decides what the engines compute
 PACKAGES = ("numpy", "scipy", "numba", "llvmlite", "h5py", "pandas")
 #: CPU flags (Linux ``/proc/cpuinfo`` names) that decide which SIMD kernels NumPy and Numba use
@@ -75,7 +77,6 @@ def yade_version() -> str:
     """The installed YADE's version, or ``missing``."""
     if not shutil.which("yade"):
         return "missing"
-    from demval.engines import yade_version as ask
 
     try:
         return ask()

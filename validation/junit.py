@@ -62,39 +62,6 @@ def write(path, name: str, suites: list[Suite]) -> Path:
     return path
 
 
-def write_check_junit(path, subset: str, rows: dict, drifts, directory=None) -> Path:
-    """The verdicts of ``demval check``: ``rows`` of :func:`validation.baseline.run_subset`, ``drifts``
-    the fatal ones of :func:`validation.baseline.compare_to_baselines`."""
-    from validation.baseline import BASELINE_DIR, _read_baseline
-
-    by_key = {}
-    for d in drifts:
-        by_key.setdefault((d.label, d.engine, d.metric), d)
-    suites = []
-    for label, row in rows.items():
-        suite = Suite(f"demval check {subset}: {label}")
-        base = _read_baseline(Path(directory or BASELINE_DIR) / f"{label}.json") or {}
-        for engine, now in row["engines"].items():
-            cls = f"check.{label}.{engine}"
-            problem = by_key.get((label, engine, "status")) or by_key.get((label, engine, "-"))
-            if problem is not None:
-                suite.case(cls, "status", error=problem.note)
-                continue
-            for metric in (base.get("engines", {}).get(engine, {}).get("metrics") or now["metrics"]):
-                d = by_key.get((label, engine, metric))
-                suite.case(cls, metric, failure=None if d is None else
-                           f"{metric}: baseline {d.baseline!r}, now {d.now!r}, tolerance {d.tolerance!r} {d.note}")
-        for metric in row.get("preparation", {}):
-            d = by_key.get((label, "prepare", metric))
-            suite.case(f"check.{label}.prepare", metric, failure=None if d is None else
-                       f"{metric}: ensemble mean {d.baseline!r}, now {d.now!r}, half width {d.tolerance!r}: {d.note}")
-        for d in drifts:  # what names no metric of the rows (a missing baseline, a missing engine)
-            if d.label == label and d.metric == "-" and d.engine not in row["engines"]:
-                suite.case(f"check.{label}", "baseline", error=d.note)
-        suites.append(suite)
-    return write(path, f"demval check {subset}", suites)
-
-
 def write_report_junit(path, rows, verdict) -> Path:
     """The verdicts of ``demval report``: per case its checks and its overall verdict."""
     suites = []

@@ -26,6 +26,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from demval.case import load_case
+from demval.contract.contact_physics import frictional_contact_physics
+from demval.engines import run_rk4, run_to
+from demval.resolve import material_table, resolve
+from demval.results import read_results
+from validation import analytic
+from validation.analytic import reference_for
+
 #: kind -> (abscissa series, curve series)
 CURVES = {
     "triaxial": ("strain_axial", ("q", "strain_vol")),
@@ -102,8 +110,6 @@ def analyse(rows: list[dict], kind: str, *, window: float, reader=None) -> pd.Da
     ``reference`` (True on the reference point). ``window`` is the end x_w of the compared
     abscissa range (e.g. 0.01 = 1 % axial strain).
     """
-    from demval.results import read_results
-
     reader = reader or (lambda path: read_results(path).series)
     grid = np.linspace(0.0, window, POINTS)
     ref_axes = reference_axes(rows)
@@ -277,9 +283,6 @@ def analyse_elementary(rows: list[dict]) -> pd.DataFrame:
     """
     import json
 
-    from demval.case import load_case
-    from demval.results import read_results
-    from validation.analytic import reference_for
 
     table = []
     for row in rows:
@@ -314,12 +317,6 @@ def integrator_comparison(case_name: str, divisions=(4, 8, 16, 32, 64, 128, 256)
     largest except the peak overlap: that one is read off the records (every step), so it measures
     the sampling (O(dt^2) for any integrator), not the integration.
     """
-    from demval.case import load_case
-    from demval.contract.contact_physics import frictional_contact_physics
-    from demval.engines import run_rk4, run_to
-    from demval.resolve import material_table, resolve
-    from demval.results import read_results
-    from validation import analytic
 
     base = load_case(case_name)
     b1, b2 = base.bodies[:2]

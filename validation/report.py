@@ -30,8 +30,10 @@ from demval.case import list_bundled_cases, load_case
 from demval.results import read_results
 from validation import compare, plots
 from validation import tolerances as tol
+from validation.junit import write_report_junit
 from validation.metrics import metric_table, metrics, unit_of
 from validation.runner import Outcome, Task, case_tasks, run_tasks
+from validation.vtk import write_series
 
 LAB_KINDS = ("triaxial", "biaxial", "shear")
 #: about this many VTK snapshots per run when bodies are recorded (small samples)
@@ -157,7 +159,6 @@ def _lab(row, case, p, members, primary, both, img) -> None:
             view = dict(elevation=10.0, azimuth=0.0) if kind == "shear" else {}  # shear: along z, onto the x-y plane
             png = plots.plot_sample_view(finals, img / f"{p.title}-sample.png", f"{p.title}: the sample at the end", **view)
             row["plots"].append(("sample", _rel(png, out)))
-    from validation.vtk import write_series
 
     for e, r in primary.items():
         pvd = write_series(r, out / "vtk" / p.title / e, every=max(1, len(r.series) // VTK_RECORDS))
@@ -199,8 +200,6 @@ def build_report(out: Path, plan=None, engines=("ref", "yade"), *, jobs: int = 2
     done = run_tasks([t for ts in by_case.values() for t in ts], jobs=jobs, progress=progress)
     rows = [assemble(p, ts, done, out, img) for p, ts in by_case.items()]
     if junit:
-        from validation.junit import write_report_junit
-
         write_report_junit(junit, rows, verdict)
     budget = dict(jobs=jobs, wall_s=time.perf_counter() - t0, runs=sum(t.engine != "prepare" for t in done),
                   cached=sum(o.cached for o in done.values()),

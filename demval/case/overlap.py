@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
+from demval.contract.geometry import box_frame_clamp
+
 from .errors import Invalid
 from .quaternion import quaternion_to_matrix
 
@@ -57,8 +59,7 @@ def closest_point_on_box(center: np.ndarray, rotation: np.ndarray, half_size: np
     center = np.asarray(center, dtype=float)
     rotation = np.asarray(rotation, dtype=float)
     e = np.asarray(half_size, dtype=float)
-    local = (np.asarray(points, dtype=float).reshape(-1, 3) - center) @ rotation  # rows R^T (p - c)
-    clamped = np.clip(local, -e, e)
+    local, clamped = box_frame_clamp(np.asarray(points, dtype=float).reshape(-1, 3), center, rotation, e)
     inside = np.all(clamped == local, axis=1)
     return center + clamped @ rotation.T, inside
 

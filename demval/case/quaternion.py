@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from demval.contract.quaternion import normalize, to_matrix
+
 __all__ = ["quaternion_to_matrix"]
 
 
@@ -29,6 +31,5 @@ def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if q.shape[-1] != 4:
         raise ValueError(f"quaternions must have shape (..., 4), got {q.shape}")
-    from demval.contract.quaternion import normalize, to_matrix  # the one home of the formula
 
     return to_matrix(normalize(q))

@@ -32,6 +32,7 @@ Stage loop (per step, after the step):
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import numbers
 import time as _time
@@ -41,8 +42,9 @@ import numpy as np
 
 from refdem.lab.measures import LabMeasures, unbalanced_force
 from refdem.lab.triaxial import WALL_AXIS, WALL_NAMES, TriaxialStressController, box_size
-from refdem.monitors import Instability, StabilityMonitor
+from refdem.monitors import Instability, SentinelEngine, StabilityMonitor
 from refdem.recorders import elastic_energies, kinetic_energy
+from refdem.runner import Outcome, Protocol, make_simulation
 
 KINDS = ("triaxial", "biaxial")
 METHODS = ("walls", "growth")
@@ -506,3 +508,43 @@ class LabRun:
 def lab_engine(spec: LabSpec) -> TriaxialStressController:
     """The servo engine of a lab spec (configured for its first stage when the run starts)."""
     return TriaxialStressController(spec.walls, spec.thickness, spec.stress_update_every)
+
+
+class LabProtocol(Protocol):
+    """The stages of a triaxial or biaxial test as a :class:`refdem.runner.Runner` protocol.
+
+    The servo engine sits after the interaction loop (and the time stepper) and before Newton; a
+    sentinel engine does the per-step checks between the stage loop's full ones; the run length
+    comes from the stages (``resolved.steps`` / ``resolved.duration``, when set, cap it); the root
+    attribute ``lab_stages`` holds the stages as run (:class:`StageLog`, JSON).
+    """
+
+    monitor_class = LabStabilityMonitor
+    #: root attributes of this kind of test
+    kind_attrs: dict = {}
+
+    def __init__(self, resolved):
+        self.source = str(getattr(resolved.case, "source", None) or f"case {resolved.case.name}")
+        self.spec = self.parse(resolved.extra["lab"])
+
+    def parse(self, lab: dict):
+        return parse_lab(lab, self.source)
+
+    def simulation(self, resolved):
+        sim = make_simulation(resolved, boundary_engines=[lab_engine(self.spec)])
+        self.lab = LabRun(sim, self.spec, self.source)
+        return sim
+
+    @property
+    def record_values(self):
+        return self.lab.record_values
+
+    def prepare(self, runner) -> None:
+        runner.sim.engines.insert(0, SentinelEngine(runner.monitor))
+
+    def advance(self, runner) -> Outcome:
+        r = runner.resolved
+        out = self.lab.run(runner.recorder, runner.monitor, deadline=runner.deadline, max_steps=r.steps,
+                           max_time=r.duration, bar=runner.bar)
+        stages = json.dumps([dataclasses.asdict(log) for log in out.stages])
+        return Outcome(out.status, out.message, dict(lab_stages=stages, **self.kind_attrs))

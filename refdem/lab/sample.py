@@ -9,7 +9,11 @@ from __future__ import annotations
 import numpy as np
 
 from demval.contract.bodies import BodyState
+from refdem.engines import Simulation, build_pipeline
+from refdem.lab.protocol import LabRun, LabStabilityMonitor, lab_engine, parse_lab
 from refdem.lab.triaxial import WALL_AXIS, WALL_NAMES, WALL_SIGN
+from refdem.recorders import Recorder
+from refdem.scene import scene_from_state
 
 
 def lattice_sample(counts=(4, 4, 4), radius: float = 0.005, spread: float = 0.1, spacing: float = 2.4,
@@ -71,9 +75,6 @@ def lab_simulation(state: BodyState, materials, lab: dict, *, dt: float, damping
     skin defaults to half the smallest sphere radius. Returns the LabRun (``run.sim`` is the
     simulation, ``run.tsc`` the servo engine).
     """
-    from refdem.engines import Simulation, build_pipeline
-    from refdem.lab.protocol import LabRun, lab_engine, parse_lab
-    from refdem.scene import scene_from_state
 
     spec = parse_lab(lab)
     scene = scene_from_state(state, materials, dt, gravity=gravity, damping=damping)
@@ -86,8 +87,6 @@ def lab_simulation(state: BodyState, materials, lab: dict, *, dt: float, damping
 def run_in_memory(lab_run, *, check_every: int = 100, max_overlap_fraction: float = 0.5,
                   energy_growth_factor: float = 1000.0, record_bodies: bool = False):
     """Run every stage of ``lab_run``; returns ``(outcome, series dict)`` (nothing written)."""
-    from refdem.lab.protocol import LabStabilityMonitor
-    from refdem.recorders import Recorder
 
     recorder = Recorder(record_bodies, extra=lab_run.record_values)
     monitor = LabStabilityMonitor(check_every, max_overlap_fraction, energy_growth_factor)

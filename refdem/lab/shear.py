@@ -29,25 +29,24 @@ plate (the sample pushes the top plate up: F_top,y > 0).
 """
 from __future__ import annotations
 
-import dataclasses
-import json
 import math
-import time as _time
 from dataclasses import dataclass
 
 import numpy as np
 
 from demval.contract.bodies import BodyState
-from demval.contract.fields import records_bodies
+from refdem.engines import Simulation, build_pipeline
 from refdem.lab.measures import coordination, love_weber_stress, unbalanced_force
-from refdem.lab.protocol import (LabRun, LabSpecError, StageLog, _Fields, check_scene,
+from refdem.lab.protocol import (LabProtocol, LabRun, LabSpecError, StageLog, _Fields, check_scene,
                                  set_contact_friction)
 from refdem.lab.triaxial import WALL_NAMES
+from refdem.runner import Runner, make_simulation
+from refdem.scene import scene_from_state
 
 __all__ = ["SHEAR_SERIES", "SHEAR_CONTROLS", "ShearSpec", "ShearStage", "ShearStopRule",
            "SimpleShearBox", "ShearMeasures", "ShearRun", "parse_shear_lab", "contact_area",
            "eigen_angle", "tilt_increment", "cnl_height_increment", "top_stiffness",
-           "run_shear"]
+           "run_shear", "ShearProtocol"]
 
 SHEAR_CONTROLS = ("compression", "cnl", "cnd")
 LEFT, RIGHT, BOTTOM, TOP, BACK, FRONT = range(6)
@@ -431,47 +430,35 @@ class ShearRun(LabRun):
         return None
 
 
+class ShearProtocol(LabProtocol):
+    """The stages of a shear-box test (``resolved.extra["lab"]``, kind "shear") as a
+    :class:`refdem.runner.Runner` protocol: the plate engine after Newton (as in SimpleShear), no
+    sentinel engine, records as :class:`~refdem.lab.protocol.LabProtocol`'s with the series
+    :data:`SHEAR_SERIES` after the dynamics series; the root attribute ``kind = "shear"``."""
+
+    kind_attrs = {"kind": "shear"}
+
+    def parse(self, lab: dict):
+        return parse_shear_lab(lab, self.source)
+
+    def simulation(self, resolved):
+        sim = make_simulation(resolved)
+        sim.engines.append(SimpleShearBox(self.spec.walls))  # after NewtonIntegrator, as in SimpleShear
+        self.lab = ShearRun(sim, self.spec, self.source)
+        return sim
+
+    def prepare(self, runner) -> None:
+        pass
+
+
 def run_shear(resolved, out_path, *, progress: bool = True):
-    """Run the stages of a shear-box test (``resolved.extra["lab"]``, kind "shear"); write ``out_path``.
-
-    The plate engine is appended after Newton; records as :func:`refdem.run.run_lab`, with the
-    series :data:`SHEAR_SERIES` after the dynamics series; the attribute ``kind = "shear"``.
-    """
-    from tqdm import tqdm
-
-    from demval.results import write_results
-    from refdem.lab.protocol import LabStabilityMonitor
-    from refdem.recorders import Recorder
-    from refdem.run import final_state, make_simulation, results_attrs
-
-    case = resolved.case
-    source = str(getattr(case, "source", None) or f"case {case.name}")
-    spec = parse_shear_lab(resolved.extra["lab"], source)
-    sim = make_simulation(resolved)
-    sim.engines.append(SimpleShearBox(spec.walls))  # after NewtonIntegrator, as in SimpleShear
-    scene = sim.scene
-    lab = ShearRun(sim, spec, source)
-    recorder = Recorder(records_bodies(case.run.record_bodies, len(scene.bodies)), extra=lab.record_values)
-    monitor = LabStabilityMonitor(case.monitors.check_every, case.monitors.max_overlap_fraction,
-                                  case.monitors.energy_growth_factor)
-    start = _time.perf_counter()
-    bar = tqdm(total=resolved.steps, disable=not progress, desc=f"refdem {case.name}", unit="step", leave=False,
-               mininterval=0.5)
-    try:
-        outcome = lab.run(recorder, monitor, deadline=start + case.run.timeout_s, max_steps=resolved.steps,
-                          max_time=resolved.duration, bar=bar)
-    finally:
-        bar.close()
-    attrs = results_attrs(case, scene, _time.perf_counter() - start, outcome.status, outcome.message,
-                          lab_stages=json.dumps([dataclasses.asdict(log) for log in outcome.stages]), kind="shear")
-    return write_results(out_path, attrs, recorder.series(), recorder.bodies(scene.bodies.radius), final_state(scene))
+    """Run the stages of a shear-box test and write ``out_path`` (:class:`ShearProtocol`)."""
+    return Runner(resolved, ShearProtocol(resolved), progress=progress).run(out_path)
 
 
 def shear_simulation(state: BodyState, materials, lab: dict, *, dt: float, damping: float = 0.0, skin: float | None = None,
                      timestepper: str = "fixed") -> ShearRun:
     """A :class:`ShearRun` on a scene built from state arrays (tests; no case file)."""
-    from refdem.engines import Simulation, build_pipeline
-    from refdem.scene import scene_from_state
 
     spec = parse_shear_lab(lab)
     scene = scene_from_state(state, materials, dt, damping=damping)

@@ -36,7 +36,12 @@ def test_kernels_equal_plain_expressions(rows):
     assert np.array_equal(fast, plain)
     assert np.array_equal(kernels.scale_rows(s, v), s[:, None] * v)
     assert np.array_equal(kernels.dot3(v, w), np.einsum("ij,ij->i", v, w))
-    assert np.array_equal(kernels.cross3(v, w), vec.cross(v, w))
+    # the one cross product (refdem.vec.cross, kernels.cross3 its name in the laws): the components
+    # as written out, bit for bit, for rows and for a (3,) vector broadcast against rows
+    a0, a1, a2 = v.T
+    b0, b1, b2 = w.T
+    assert np.array_equal(vec.cross(v, w), np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=1))
+    assert np.array_equal(vec.cross(v[0], w), np.cross(v[0], w)) and kernels.cross3 is vec.cross
     out_fast, out_plain = np.zeros((9, 3)), np.zeros((9, 3))
     ids = rng.integers(0, 9, rows)
     kernels.accumulate(out_fast, ids, v)
