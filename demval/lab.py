@@ -23,6 +23,7 @@ import numpy as np
 from demval.contract.bodies import BodyState, blocked_mask, disc_mass_inertia, shape_mass_inertia
 from demval.contract.contact_physics import rotational_physics
 from demval.contract.fields import DOF_LETTERS, WALL_NAMES
+from demval.contract.protocol import ServoSettings
 from demval.resolve import (ResolvedRun, RestartError, check_restart_state, material_table, restart_state,
                             time_step)
 from demval.results import read_results
@@ -64,11 +65,7 @@ def stage_dict(stage, planar: bool) -> dict:
         "name": field_of(stage, "name"),
         "control": [_control(field_of(stage, "x")), _control(field_of(stage, "y")), ["idle", 0.0] if planar else _control(field_of(stage, "z"))],
         "method": field_of(stage, "method", "walls"),
-        "max_vel": float(field_of(stage, "max_vel", 1.0)),
-        "stress_damping": float(field_of(stage, "stress_damping", 0.25)),
-        "strain_damping": float(field_of(stage, "strain_damping", 0.99)),
-        "max_multiplier": float(field_of(stage, "max_multiplier", 1.001)),
-        "final_max_multiplier": float(field_of(stage, "final_max_multiplier", 1.00001)),
+        **ServoSettings.from_json(stage).to_json(),
         "record_every": int(field_of(stage, "record_every", 100)),
         "stop": {k: field_of(stop, k) for k in ("max_steps", "steps", "axial_strain", "unbalanced", "stress_tolerance")},
     }

@@ -26,8 +26,8 @@ def cundall_damping(acc: np.ndarray, vel: np.ndarray, dt: float, damping: float)
 def advance_orientations(ori: np.ndarray, angvel: np.ndarray, dt: float) -> None:
     """``q <- normalize(q(|w| dt, w/|w|) q)`` in place for every body with ``w != 0``.
 
-    ori (N,4), angvel (N,3). The same arithmetic as :func:`refdem.quaternion.from_rotation_vector`,
-    :func:`~refdem.quaternion.multiply` and :func:`~refdem.quaternion.normalize`, term by term
+    ori (N,4), angvel (N,3). The same arithmetic as :func:`demval.contract.quaternion.from_rotation_vector`,
+    :func:`~demval.contract.quaternion.multiply` and :func:`~demval.contract.quaternion.normalize`, term by term
     (bit-identical), without their stacking and fancy-indexing overheads; bodies that do not spin
     (walls, bodies at rest) are left untouched.
     """

@@ -25,6 +25,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from demval.contract.protocol import MULTIPLIER_RANGE, SERVO_DEFAULTS
+
 from .errors import Invalid
 from .kinds import Kind, register_kind
 from .model import NUMERICS, RUN
@@ -49,6 +51,7 @@ LAB_KINDS = tuple(AXES)
 
 _POSITIVE = Interval(0, lo_open=True)
 _FRACTION = Interval(0, 1, hi_open=True)
+_MULTIPLIER = Interval(*MULTIPLIER_RANGE, lo_open=True)
 
 #: Stage keys every laboratory kind shares (one definition, used by the shear kind too).
 FRICTION_CHANGE = Key("friction_deg", FLOAT, default=None, check=Interval(0, 90, hi_open=True),
@@ -459,17 +462,17 @@ STAGE = Table(
         Key("method", STRING, default="walls", check=Choice(("walls", "growth")),
             doc='"walls": servo-controlled walls; "growth": TSC internal compaction (radii '
                 "grow, walls fixed; every axis must be a stress)."),
-        Key("max_vel", FLOAT, default=1.0, check=_POSITIVE, unit="m/s",
+        Key("max_vel", FLOAT, default=SERVO_DEFAULTS.max_vel, check=_POSITIVE, unit="m/s",
             doc="TSC `max_vel`: wall speed limit per step, scaled per axis by 3 L_i/(w+h+d)."),
-        Key("stress_damping", FLOAT, default=0.25, check=_FRACTION,
+        Key("stress_damping", FLOAT, default=SERVO_DEFAULTS.stress_damping, check=_FRACTION,
             doc="TSC `stressDamping`."),
-        Key("strain_damping", FLOAT, default=0.99, check=_FRACTION,
+        Key("strain_damping", FLOAT, default=SERVO_DEFAULTS.strain_damping, check=_FRACTION,
             doc="TSC `strainDamping`: strain-rate walls approach their speed like "
                 "strain_damping^n."),
-        Key("max_multiplier", FLOAT, default=1.001, check=Interval(1, 1.1, lo_open=True),
+        Key("max_multiplier", FLOAT, default=SERVO_DEFAULTS.max_multiplier, check=_MULTIPLIER,
             doc="TSC `maxMultiplier`: largest radius factor per growth step (growth only)."),
-        Key("final_max_multiplier", FLOAT, default=1.00001,
-            check=Interval(1, 1.1, lo_open=True),
+        Key("final_max_multiplier", FLOAT, default=SERVO_DEFAULTS.final_max_multiplier,
+            check=_MULTIPLIER,
             doc="TSC `finalMaxMultiplier`, used once the mean stress has reached the goal "
                 "(growth only); at most max_multiplier."),
         FRICTION_CHANGE,

@@ -52,6 +52,23 @@ BODY_FIELDS = tuple(BODY_SERIES_WIDTH)
 FINAL_BODY_SHAPES = {"pos": (3,), "radius": (), "half_size": (3,), "vel": (3,), "angvel": (3,),
                      "orientation": (4,), "material": (), "blocked": (6,), "mass": (), "inertia": (3,)}
 
+#: series every laboratory run records, in this order (after the dynamics series)
+LAB_SERIES = (
+    "stage",
+    "strain_x", "strain_y", "strain_z", "strain_axial", "strain_lateral", "strain_vol",
+    "stress_xx", "stress_yy", "stress_zz", "q", "p",
+    "porosity", "coordination", "unbalanced",
+    "lw_xx", "lw_yy", "lw_zz", "lw_xy", "lw_xz", "lw_yz",
+)
+#: series a shear run records after the dynamics series, in this order
+SHEAR_SERIES = (
+    "stage", "shear_disp", "shear_strain", "normal_stress", "shear_stress", "shear_stress_top",
+    "shear_stress_bottom", "stress_ratio", "height", "porosity", "coordination", "unbalanced",
+    "lw_xx", "lw_yy", "lw_zz", "lw_xy", "lw_xz", "lw_yz",
+)
+#: the shear box's loading controls (YADE's KinemCTDEngine, KinemCNLEngine, KinemCNDEngine)
+SHEAR_CONTROLS = ("compression", "cnl", "cnd")
+
 # --- contact history fields -----------------------------------------------------------------------
 #: history fields a contact of the moment law has besides the base ones
 #: (booleans stored as 0.0 / 1.0: an erased contact reads as non-cohesive, no moment law)

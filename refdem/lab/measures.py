@@ -13,16 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from demval.contract.fields import LAB_SERIES  # noqa: F401
 from refdem.lab.triaxial import box_size, face_areas
-
-#: series every laboratory run records, in this order (after the dynamics series)
-LAB_SERIES = (
-    "stage",
-    "strain_x", "strain_y", "strain_z", "strain_axial", "strain_lateral", "strain_vol",
-    "stress_xx", "stress_yy", "stress_zz", "q", "p",
-    "porosity", "coordination", "unbalanced",
-    "lw_xx", "lw_yy", "lw_zz", "lw_xy", "lw_xz", "lw_yz",
-)
 
 
 def log_strains(size: np.ndarray, size0: np.ndarray) -> np.ndarray:

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from demval.contract.protocol import MULTIPLIER_RANGE, SERVO_DEFAULTS
 from refdem.lab.measures import LabMeasures, unbalanced_force
 from refdem.lab.triaxial import WALL_AXIS, WALL_NAMES, TriaxialStressController, box_size
 from refdem.monitors import Instability, SentinelEngine, StabilityMonitor
@@ -229,17 +230,18 @@ def _parse_stage(raw, path: str, source: str, kind: str) -> Stage:
         f.fail(f"must be one of {', '.join(METHODS)}, got {method!r}", "method")
     if method == "growth" and any(k == "strain_rate" for k, _ in control):
         f.fail("growth (internal compaction) needs a stress goal on every active axis, not a strain rate", "method")
-    max_mult = f.number("max_multiplier", 1.001, lo=1.0, lo_open=True)
-    final_mult = f.number("final_max_multiplier", 1.00001, lo=1.0, lo_open=True)
+    lo, hi = MULTIPLIER_RANGE
+    max_mult = f.number("max_multiplier", SERVO_DEFAULTS.max_multiplier, lo=lo, hi=hi, lo_open=True)
+    final_mult = f.number("final_max_multiplier", SERVO_DEFAULTS.final_max_multiplier, lo=lo, hi=hi, lo_open=True)
     if final_mult > max_mult:
         f.fail(f"must be <= max_multiplier ({max_mult!r}), got {final_mult!r}", "final_max_multiplier")
     stage = Stage(
         name=name,
         control=control,
         method=method,
-        max_vel=f.number("max_vel", 1.0, lo=0.0, lo_open=True),
-        stress_damping=f.number("stress_damping", 0.25, lo=0.0, hi=1.0, hi_open=True),
-        strain_damping=f.number("strain_damping", 0.99, lo=0.0, hi=1.0, hi_open=True),
+        max_vel=f.number("max_vel", SERVO_DEFAULTS.max_vel, lo=0.0, lo_open=True),
+        stress_damping=f.number("stress_damping", SERVO_DEFAULTS.stress_damping, lo=0.0, hi=1.0, hi_open=True),
+        strain_damping=f.number("strain_damping", SERVO_DEFAULTS.strain_damping, lo=0.0, hi=1.0, hi_open=True),
         max_multiplier=max_mult,
         final_max_multiplier=final_mult,
         friction_deg=f.number("friction_deg", None, lo=0.0, hi=90.0, hi_open=True),

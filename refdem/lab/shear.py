@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from demval.contract.bodies import BodyState
+from demval.contract.fields import SHEAR_CONTROLS, SHEAR_SERIES  # noqa: F401
 from refdem.engines import Simulation, build_pipeline
 from refdem.lab.measures import coordination, love_weber_stress, unbalanced_force
 from refdem.lab.protocol import (LabProtocol, LabRun, LabSpecError, StageLog, _Fields, check_scene,
@@ -48,15 +49,8 @@ __all__ = ["SHEAR_SERIES", "SHEAR_CONTROLS", "ShearSpec", "ShearStage", "ShearSt
            "eigen_angle", "tilt_increment", "cnl_height_increment", "top_stiffness",
            "run_shear", "ShearProtocol"]
 
-SHEAR_CONTROLS = ("compression", "cnl", "cnd")
 LEFT, RIGHT, BOTTOM, TOP, BACK, FRONT = range(6)
 
-#: series a shear run records after the dynamics series, in this order
-SHEAR_SERIES = (
-    "stage", "shear_disp", "shear_strain", "normal_stress", "shear_stress", "shear_stress_top",
-    "shear_stress_bottom", "stress_ratio", "height", "porosity", "coordination", "unbalanced",
-    "lw_xx", "lw_yy", "lw_zz", "lw_xy", "lw_xz", "lw_yz",
-)
 
 
 # ------------------------------------------------------------------------------------------------

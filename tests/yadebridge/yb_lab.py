@@ -4,11 +4,11 @@ import copy
 
 import numpy as np
 
+from demval.contract.fields import WALL_NAMES
 from yb_helpers import box, make_job, material, sphere
 
 R = 0.005                 # mean sphere radius [m]
 THICKNESS = 0.01          # wall thickness [m]
-WALL_NAMES = ("left", "right", "bottom", "top", "back", "front")
 
 
 def stage(name="compaction", control=(("stress", 1e4),) * 3, method="walls", max_vel=0.1,
