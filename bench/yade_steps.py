@@ -1,6 +1,6 @@
 """Time a fixed number of steps of a job inside YADE: ``yade -j1 -x -n yade_steps.py job.json steps out.json``.
 
-The scene and the engines are the ones of :mod:`yadebridge.runner_script` (same functions), minus
+The scene and the engines are the ones of :mod:`yadebridge.runner` (same functions), minus
 its recording ``PyRunner``: nothing but YADE's own engines runs in the timed loop, so the time is
 YADE's single-thread step cost. ``warmup`` steps (argument 4, default 20) run first and are not
 timed. Writes ``out.json`` with the wall and CPU seconds of the timed steps, the number of real
@@ -17,15 +17,20 @@ import time
 
 
 
-def _runner_module():
-    """yadebridge/runner_script.py, loaded by path (YADE's Python has neither h5py nor this repo)."""
+def _runner_modules():
+    """The runner's modules main, scene and tsc, loaded by path as its ``__main__.py`` loads them
+    (YADE's Python has neither h5py nor this repository on its path)."""
+    import importlib
     import importlib.util
+    import types
     here = os.path.dirname(os.path.abspath(sys.argv[0]))
-    path = os.path.join(os.path.dirname(here), "yadebridge", "runner_script.py")
-    spec = importlib.util.spec_from_file_location("demval_runner_script", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    directory = os.path.join(os.path.dirname(here), "yadebridge", "runner")
+    spec = importlib.util.spec_from_file_location("demval_runner_entry", os.path.join(directory, "__main__.py"))
+    entry = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(entry)
+    package = entry.load_runner(directory).__name__
+    return types.SimpleNamespace(**{name: importlib.import_module(package + "." + name)
+                                    for name in ("main", "scene", "tsc")})
 
 
 def max_rss_bytes():
@@ -39,21 +44,21 @@ def real_contacts(O):
 def main(argv):
     job_path, steps, out_path = argv[1], int(argv[2]), argv[3]
     warmup = int(argv[4]) if len(argv) > 4 else 20
-    rs = _runner_module()
-    rs.close_remote_servers()
-    job = rs.load_job(job_path)
+    rs = _runner_modules()
+    rs.main.close_remote_servers()
+    job = rs.main.load_job(job_path)
     import yade.wrapper as yw
     from yade import utils
     from yade.minieigenHP import Quaternion, Vector3
     O = yw.Omega()
     O.reset()
     rss_before = max_rss_bytes()
-    rs.make_bodies(yw, utils, Vector3, Quaternion, job["bodies"], rs.make_materials(yw, job["materials"]))
-    O.engines = rs.make_engines(yw, job)[:-1]      # without the recording PyRunner
-    rs.make_restart_contacts(yw, utils, Vector3, job["contacts"])
+    rs.scene.make_bodies(yw, utils, Vector3, Quaternion, job["bodies"], rs.scene.make_materials(yw, job["materials"]))
+    O.engines = rs.scene.make_engines(yw, job)[:-1]      # without the recording PyRunner
+    rs.scene.make_restart_contacts(yw, utils, Vector3, job["contacts"])
     O.dt = job["numerics"]["dt"]
     if job.get("lab") is not None:
-        rs.LabDriver(yw, utils, job).apply_stage()
+        rs.tsc.LabDriver(yw, utils, job).apply_stage()
     O.run(warmup, True)
     contacts0 = real_contacts(O)
     t_wall, t_cpu = time.perf_counter(), time.process_time()

@@ -305,7 +305,7 @@ def plant_fault(monkeypatch, fault: str) -> None:
     import demval.results
     import refdem.monitors
     import validation.runner
-    from yadebridge import runner_script
+    from yadebridge.runner import measures as runner_measures
 
     if fault == "reuse_by_status":
         def old(path, key, statuses=None):
@@ -331,7 +331,7 @@ def plant_fault(monkeypatch, fault: str) -> None:
             return bool(np.all((centres >= box_lo.min(axis=0)) & (centres <= box_hi.max(axis=0))))
 
         monkeypatch.setattr(refdem.monitors, "closes_every_side", old)
-        monkeypatch.setattr(runner_script, "closes_every_side", old)
+        monkeypatch.setattr(runner_measures, "closes_every_side", old)
     elif fault == "restart_count_only":
         def old(case, res, state):
             from demval.resolve import RestartError

@@ -1,9 +1,10 @@
 """Bugs planted in a copy of the project's source, for the code a monkeypatch cannot reach: the
-compiled (Numba) contact pass and the runner script that runs inside ``yade``.
+compiled (Numba) contact pass and the runner that runs inside ``yade`` (yadebridge/runner/).
 
 ``planted_copy(bug, dest)`` copies the packages, the bundled cases and the baselines to ``dest``
-and edits one formula there (each edit must match the source exactly the number of times it
-expects, so a refactor that moves the formula fails loudly instead of planting nothing);
+and edits one formula there, in one file or in several (each edit must match the sources exactly
+the number of times it expects, counted over all of the bug's files, so a refactor that moves the
+formula fails loudly instead of planting nothing);
 ``run_python(copy, code)`` runs Python code against the copy.
 """
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 TOP = Path(__file__).resolve().parent.parent
 COPIED = ("demval", "refdem", "yadebridge", "validation", "bench", "cases", "reports/baselines")
 
-#: bug -> (file, [(old, new, occurrences)]), with what it breaks
+#: bug -> (file or tuple of files, [(old, new, occurrences)]), with what it breaks
 SOURCE_BUGS = {
     "compiled_ks_x1.1": ("refdem/compiled/sphere_contacts.py",
                          [("h_ks[p] = 2.0 * ksa * ksb / (ksa + ksb)",
@@ -35,7 +36,8 @@ SOURCE_BUGS = {
     "compiled_orientation_sign": ("refdem/compiled/newton.py",
                                   [("o3 = aw * bz + ax * by - ay * bx + az * bw", "o3 = aw * bz + ax * by + ay * bx + az * bw", 1)],
                                   "one sign of the quaternion product of the orientation update, compiled Newton only"),
-    "yade_friction_plus_1deg": ("yadebridge/runner_script.py",
+    "yade_friction_plus_1deg": (("yadebridge/runner/scene.py", "yadebridge/runner/tsc.py",
+                                 "yadebridge/runner/shear.py"),
                                 [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 1),
                                  ('math.radians(stage["friction_deg"])', 'math.radians(stage["friction_deg"] + 1.0)', 2)],
                                 "YADE's friction angles (materials and stage changes) 1 degree too large"),
@@ -49,15 +51,17 @@ def planted_copy(bug: str, dest) -> Path:
     dest = Path(dest)
     for name in COPIED:
         shutil.copytree(TOP / name, dest / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-    rel, edits, _ = SOURCE_BUGS[bug]
-    path = dest / rel
-    text = path.read_text()
+    rels, edits, _ = SOURCE_BUGS[bug]
+    rels = (rels,) if isinstance(rels, str) else rels
+    texts = {rel: (dest / rel).read_text() for rel in rels}
     for old, new, count in edits:
-        found = text.count(old)
+        found = sum(text.count(old) for text in texts.values())
         if found != count:
-            raise AssertionError(f"{rel}: {old!r} occurs {found} times, expected {count}: update SOURCE_BUGS[{bug!r}]")
-        text = text.replace(old, new)
-    path.write_text(text)
+            raise AssertionError(f"{', '.join(rels)}: {old!r} occurs {found} times, expected {count}: "
+                                 f"update SOURCE_BUGS[{bug!r}]")
+        texts = {rel: text.replace(old, new) for rel, text in texts.items()}
+    for rel, text in texts.items():
+        (dest / rel).write_text(text)
     return dest
 
 

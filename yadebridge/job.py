@@ -1,7 +1,7 @@
 """Job files for the YADE runner and the runner's outputs, on our side of the bridge.
 
 The job schema (format ``demval-yade-job/1``) has its single home in
-:func:`yadebridge.runner_script.validate_job`, the consumer inside YADE; this module re-exports the
+:func:`yadebridge.runner.schema.validate_job`, the consumer inside YADE; this module re-exports the
 constants and adds what our side needs:
 
 * :func:`write_job` — validate and write a job atomically (``allow_nan=False``: JSON has no NaN),
@@ -9,7 +9,7 @@ constants and adds what our side needs:
 * :func:`restart_job` — a job that continues from a ``final_state.json``.
 
 A laboratory job is an ordinary job plus the key ``lab`` (kind, walls, thickness,
-stress_update_every, stages; see the runner's docstring, "Laboratory runs"); its records add
+stress_update_every, stages; see :mod:`yadebridge.runner.tsc`, "Laboratory runs"); its records add
 the series :data:`LAB_SERIES_KEYS` and :data:`LAB_DIAGNOSTIC_KEYS`, its summary a ``lab`` entry
 with the stages as run.
 
@@ -32,11 +32,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .runner_script import (BODY_KEYS, EXIT_BAD_JOB, FINAL_STATE_FILE, FINAL_STATE_FORMAT,
-                            JOB_FORMAT, LAB_DIAGNOSTIC_KEYS, LAB_KINDS, LAB_SERIES_KEYS,
-                            LAB_WALLS, PROGRESS_TAG, RECORDS_FILE, SERIES_KEYS, STOP_REASONS,
-                            SUMMARY_FILE, SUMMARY_FORMAT, YADE_ENERGY_PREFIX, JobError,
-                            umask_mode, validate_job)
+from .runner.files import umask_mode
+from .runner.formats import (BODY_KEYS, EXIT_BAD_JOB, FINAL_STATE_FILE, FINAL_STATE_FORMAT,
+                             JOB_FORMAT, PROGRESS_TAG, RECORDS_FILE, SERIES_KEYS, SUMMARY_FILE,
+                             SUMMARY_FORMAT, YADE_ENERGY_PREFIX, JobError)
+from .runner.lab_schema import (LAB_DIAGNOSTIC_KEYS, LAB_KINDS, LAB_SERIES_KEYS, LAB_WALLS,
+                                STOP_REASONS)
+from .runner.schema import validate_job
 
 __all__ = [
     "JOB_FORMAT", "SUMMARY_FORMAT", "FINAL_STATE_FORMAT", "RECORDS_FILE", "FINAL_STATE_FILE",
@@ -112,8 +114,8 @@ def restart_job(job: dict, final_state: dict, *, steps: int | None = None,
     (a laboratory stage's ``friction_deg``) takes the final angle. Exactly one of ``steps`` /
     ``duration`` sets the length of the continuation; a laboratory job keeps its ``lab`` (edit
     its stages for the continuation) and takes ``steps`` as a cap, ``duration`` must then be
-    None. With a fixed time step the continuation reproduces the uninterrupted run (see the
-    runner's docstring for what is not carried over: YADE's energy accumulators, the
+    None. With a fixed time step the continuation reproduces the uninterrupted run (see
+    :mod:`yadebridge.runner.scene` for what is not carried over: YADE's energy accumulators, the
     time-stepper's growth memory and, in laboratory runs, the TSC's memory).
     """
     lab = job.get("lab") is not None

@@ -2,7 +2,7 @@
 
 One run is::
 
-    yade -j<threads> -x -n <runner_script.py> <job.json>
+    yade -j<threads> -x -n <yadebridge/runner/__main__.py> <job.json>
 
 started in its own process group (``start_new_session``) with the job's directory as working
 directory. stdout and stderr are merged and streamed line by line into ``workdir/yade.log``; the
@@ -16,7 +16,7 @@ reproducible (yade-facts §0). Comparisons use ``threads=1``.
 
 Parallel runs are safe: each yade process picks the first free port for its remote-access
 servers (``bind`` is atomic) and the runner shuts them down at startup (see
-:mod:`yadebridge.runner_script`).
+:mod:`yadebridge.runner.main`).
 """
 
 from __future__ import annotations
@@ -40,8 +40,8 @@ from .job import (FINAL_STATE_FILE, PROGRESS_TAG, RECORDS_FILE, SUMMARY_FILE, re
 __all__ = ["YadeNotFound", "YadeRun", "find_yade", "yade_version", "run_yade_job",
            "RUNNER_SCRIPT", "INSTALL_HINT"]
 
-#: the fixed script executed inside yade
-RUNNER_SCRIPT = Path(__file__).with_name("runner_script.py")
+#: the fixed program executed inside yade (the entry point of the package yadebridge/runner/)
+RUNNER_SCRIPT = Path(__file__).with_name("runner") / "__main__.py"
 INSTALL_HINT = "install it with: apt-get install -y yade"
 #: lines of the log quoted in the message of a failed run
 LOG_TAIL_LINES = 30

@@ -10,7 +10,9 @@ import pytest
 from demval.case import Case, CaseError, load_case
 from demval.lab import initial_state, lab_dict
 from refdem.lab.shear import parse_shear_lab, LabSpecError
-from yadebridge.runner_script import JobError, _Checker, _validate_shear_lab
+from yadebridge.runner.formats import JobError
+from yadebridge.runner.lab_schema import _validate_shear_lab
+from yadebridge.runner.schema import _Checker
 
 SOURCE = Path("cases/s.toml")
 RAW = tomllib.loads((Path(__file__).parents[2] / "cases" / "shear-small.toml").read_text())

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from yadebridge import runner_script as rs
+from yadebridge.runner import lab_measures, lab_schema, tsc
 from yadebridge.job import JobError, restart_job, validate_job
 from yb_lab import lab_job, stage
 
@@ -130,8 +130,8 @@ def box_positions(lo, hi, t):
 
 def test_box_size_strains_and_wall_stresses_signs():
     pos = box_positions([0, 0, 0], [2.0, 3.0, 4.0], 0.1)
-    np.testing.assert_allclose(rs.lab_box_size(pos, range(6), 0.1), [2, 3, 4], rtol=1e-15)
-    np.testing.assert_allclose(rs.lab_strains([1.0, 2.0, 4.0], [2.0, 2.0, 2.0]),
+    np.testing.assert_allclose(lab_measures.lab_box_size(pos, range(6), 0.1), [2, 3, 4], rtol=1e-15)
+    np.testing.assert_allclose(lab_measures.lab_strains([1.0, 2.0, 4.0], [2.0, 2.0, 2.0]),
                                [math.log(2), 0.0, -math.log(2)])
     # a compressed sample pushes every wall outwards: f on the left wall is along -x, ...
     f = np.zeros((6, 3))
@@ -139,7 +139,7 @@ def test_box_size_strains_and_wall_stresses_signs():
     f[2, 1], f[3, 1] = -16.0, 8.0           # y walls, area w d = 8 -> (16 + 8)/2/8 = 1.5 Pa
     f[4, 2], f[5, 2] = 0.0, -6.0            # z: the front wall pulled inwards, area 6 -> -0.5 Pa
     f[0, 1] = 100.0                         # tangential forces do not count
-    np.testing.assert_allclose(rs.wall_stresses(f, [2.0, 3.0, 4.0]), [1.0, 1.5, -0.5])
+    np.testing.assert_allclose(lab_measures.wall_stresses(f, [2.0, 3.0, 4.0]), [1.0, 1.5, -0.5])
 
 
 def test_love_weber_of_a_sphere_squeezed_between_two_walls():
@@ -151,14 +151,14 @@ def test_love_weber_of_a_sphere_squeezed_between_two_walls():
     id1, id2 = np.array([0, 2]), np.array([2, 1])
     force2 = np.array([[F, 0, 0], [F, 0, 0]])          # on body 2: sphere, then right wall
     point = np.array([[-r, 0, 0], [r, 0, 0]])
-    lw = rs.love_weber_stress(pos, is_sphere, id1, id2, force2, point, V)
+    lw = lab_measures.love_weber_stress(pos, is_sphere, id1, id2, force2, point, V)
     np.testing.assert_allclose(lw, np.diag([2 * F * r / V, 0, 0]), atol=1e-15)
     # a sphere pair pushing apart along (1, 1, 0): compression, symmetric off-diagonal terms
     pos = np.array([[0.0, 0, 0], [1.0, 1.0, 0]])
-    lw = rs.love_weber_stress(pos, np.array([True, True]), [0], [1], np.array([[2.0, 2.0, 0]]),
+    lw = lab_measures.love_weber_stress(pos, np.array([True, True]), [0], [1], np.array([[2.0, 2.0, 0]]),
                               np.zeros((1, 3)), 1.0)
     np.testing.assert_allclose(lw, [[2, 2, 0], [2, 2, 0], [0, 0, 0]])
-    assert np.all(rs.love_weber_stress(pos, np.array([True, True]), [], [], np.zeros((0, 3)),
+    assert np.all(lab_measures.love_weber_stress(pos, np.array([True, True]), [], [], np.zeros((0, 3)),
                                        np.zeros((0, 3)), 1.0) == 0)
 
 
@@ -168,20 +168,20 @@ def test_unbalanced_force_coordination_porosity_invariants():
     dynamic = np.array([True, True, False])
     contact = np.array([[0, 0, 2.0], [0, 0, 4.0]])
     # gravity (0, 0, -1): |f + m g| = 0 and 5.0 -> mean 2.5; mean contact force 3
-    assert rs.unbalanced_force(force, mass, [0, 0, -1.0], dynamic, contact) == pytest.approx(2.5 / 3)
-    assert math.isnan(rs.unbalanced_force(force, mass, [0, 0, 0], dynamic, np.zeros((0, 3))))
+    assert lab_measures.unbalanced_force(force, mass, [0, 0, -1.0], dynamic, contact) == pytest.approx(2.5 / 3)
+    assert math.isnan(lab_measures.unbalanced_force(force, mass, [0, 0, 0], dynamic, np.zeros((0, 3))))
     is_sphere = np.array([False, True, True, True])
     fn = np.array([[1.0, 0, 0], [0, 0, 0], [0, 2.0, 0], [1.0, 0, 0]])
     # live sphere-sphere: (1, 2) and (2, 3); (1, 3) has Fn = 0; (0, 1) is a wall contact
-    c = rs.coordination_number([1, 1, 2, 0], [2, 3, 3, 1], fn, is_sphere)
+    c = lab_measures.coordination_number([1, 1, 2, 0], [2, 3, 3, 1], fn, is_sphere)
     assert c == pytest.approx(2 * 2 / 3)
     radii = np.array([0.5, 0.5])
-    assert rs.lab_porosity("triaxial", radii, [2.0, 2.0, 2.0]) == pytest.approx(
+    assert lab_measures.lab_porosity("triaxial", radii, [2.0, 2.0, 2.0]) == pytest.approx(
         1 - 2 * 4 / 3 * np.pi * 0.125 / 8)
-    assert rs.lab_porosity("biaxial", radii, [2.0, 2.0, 1.0]) == pytest.approx(
+    assert lab_measures.lab_porosity("biaxial", radii, [2.0, 2.0, 1.0]) == pytest.approx(
         1 - 2 * np.pi * 0.25 / 4)
-    assert rs.invariants("triaxial", [1.0, 4.0, 3.0]) == (2.0, pytest.approx(8 / 3))
-    assert rs.invariants("biaxial", [1.0, 4.0, 0.0]) == (3.0, 2.5)
+    assert lab_measures.invariants("triaxial", [1.0, 4.0, 3.0]) == (2.0, pytest.approx(8 / 3))
+    assert lab_measures.invariants("biaxial", [1.0, 4.0, 0.0]) == (3.0, 2.5)
 
 
 def test_lab_series_row():
@@ -192,10 +192,10 @@ def test_lab_series_row():
                 "fn": np.array([[0, 2.0, 0], [0, -2.0, 0]]), "fs": np.zeros((2, 3)),
                 "point": np.array([[0.5, 0.0, 0.5], [0.5, 2.0, 0.5]])}
     is_sphere = np.arange(7) == 6
-    row = rs.lab_series("triaxial", 1, list(range(6)), 0.1, np.array([1.0, 2.5, 1.0]), pos,
+    row = lab_measures.lab_series("triaxial", 1, list(range(6)), 0.1, np.array([1.0, 2.5, 1.0]), pos,
                         force, np.array([0.9]), is_sphere, np.ones(7), is_sphere,
                         np.zeros(3), contacts)
-    assert set(row) == set(rs.LAB_SERIES_KEYS)
+    assert set(row) == set(lab_schema.LAB_SERIES_KEYS)
     assert row["stage"] == 1 and row["stress_yy"] == 2.0 and row["stress_xx"] == 0.0
     assert row["strain_y"] == pytest.approx(-math.log(2.0 / 2.5))
     assert row["strain_axial"] == row["strain_y"] and row["strain_x"] == 0.0
@@ -210,27 +210,27 @@ def test_lab_series_row():
 # ---------------------------------------------------------------------------------------------
 def test_tsc_attributes_convert_to_tension_positive():
     lab = validate_job(valid_lab_job())["lab"]
-    fixed = rs.tsc_fixed_attributes(lab)
+    fixed = tsc.tsc_fixed_attributes(lab)
     assert fixed["wall_top_id"] == 3 and fixed["thickness"] == 0.01
     assert fixed["computeStressStrainInterval"] == fixed["stiffnessUpdateInterval"] == 10
-    assert all(fixed["wall_%s_activated" % w] for w in rs.LAB_WALLS)
-    a = rs.tsc_stage_attributes(lab["stages"][1])
+    assert all(fixed["wall_%s_activated" % w] for w in lab_schema.LAB_WALLS)
+    a = tsc.tsc_stage_attributes(lab["stages"][1])
     assert (a["goal1"], a["goal2"], a["goal3"], a["stressMask"]) == (-1e4, -0.05, -1e4, 5)
     assert a["internalCompaction"] is False and a["max_vel"] == 0.1
     growth = dict(lab["stages"][0], method="growth")
-    assert rs.tsc_stage_attributes(growth)["internalCompaction"] is True
+    assert tsc.tsc_stage_attributes(growth)["internalCompaction"] is True
     biax = validate_job(valid_lab_job("biaxial"))["lab"]
-    fixed = rs.tsc_fixed_attributes(biax)
+    fixed = tsc.tsc_fixed_attributes(biax)
     assert not fixed["wall_back_activated"] and not fixed["wall_front_activated"]
     assert fixed["wall_left_activated"] and fixed["wall_top_activated"]
-    a = rs.tsc_stage_attributes(biax["stages"][0])
+    a = tsc.tsc_stage_attributes(biax["stages"][0])
     assert a["stressMask"] == 3 and a["goal3"] == 0.0
 
 
 def protocol(*stages, n=10):
     job = lab_job(n=(2, 2, 2), stages=list(stages), stress_update_every=n)
     job["output_dir"] = "/abs/out"
-    return rs.LabProtocol(validate_job(job)["lab"])
+    return tsc.LabProtocol(validate_job(job)["lab"])
 
 
 def test_stop_rules_in_order():

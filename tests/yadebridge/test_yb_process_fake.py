@@ -40,7 +40,7 @@ def test_crash_gives_failed_with_the_log_tail(monkeypatch, tmp_path):
 echo "Welcome to Fake Yade"
 for i in $(seq 1 50); do echo "noise line $i"; done
 echo 'Traceback (most recent call last):' >&2
-echo '  File "runner_script.py", line 1, in <module>' >&2
+echo '  File "runner/main.py", line 1, in <module>' >&2
 echo 'ZeroDivisionError: planted failure' >&2
 exit 3
 """)
@@ -113,7 +113,7 @@ def test_fake_receives_the_documented_command_line(monkeypatch, tmp_path):
     run_yade_job(path, tmp_path, timeout_s=30, threads=3, progress=False)
     args = argfile.read_text().splitlines()
     assert args[:3] == ["-j3", "-x", "-n"]
-    assert args[3].endswith("yadebridge/runner_script.py") and os.path.isfile(args[3])
+    assert args[3].endswith("yadebridge/runner/__main__.py") and os.path.isfile(args[3])
     assert args[4] == str(path.resolve())
 
 

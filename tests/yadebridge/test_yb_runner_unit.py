@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from yadebridge import runner_script as rs
+from yadebridge.runner import files, formats, measures, records
 from yadebridge.job import (JOB_FORMAT, JobError, read_job, read_json, read_records, restart_job,
                             validate_job, write_job)
 
@@ -48,7 +48,7 @@ def edited(path, value):
 
 def test_example_job_is_valid():
     out = validate_job(copy.deepcopy(EXAMPLE))
-    assert out["format"] == JOB_FORMAT == rs.JOB_FORMAT
+    assert out["format"] == JOB_FORMAT == formats.JOB_FORMAT
     assert out["bodies"][1]["half_size"] == [1.0, 1.0, 0.01]
     assert out["numerics"]["gsts_safety"] is None          # only kept for the GSTS
     no_contacts = edited(("contacts",), KeyError)
@@ -123,7 +123,7 @@ def test_write_job_is_atomic_and_rejects_nan(tmp_path):
 
 def test_json_writer_refuses_nan(tmp_path):
     with pytest.raises(ValueError):
-        rs.write_json_atomic(str(tmp_path / "x.json"), {"a": math.nan})
+        files.write_json_atomic(str(tmp_path / "x.json"), {"a": math.nan})
     assert list(tmp_path.iterdir()) == []
 
 
@@ -144,7 +144,7 @@ def rotation_matrices(q):
 def test_quat_rotate_matches_rotation_matrix():
     rng = np.random.default_rng(1)
     q, v = random_quaternions(rng, 50), rng.normal(size=(50, 3))
-    np.testing.assert_allclose(rs.quat_rotate(q, v), np.einsum("nij,nj->ni",
+    np.testing.assert_allclose(measures.quat_rotate(q, v), np.einsum("nij,nj->ni",
                                                                 rotation_matrices(q), v),
                                rtol=1e-13, atol=1e-13)
 
@@ -159,7 +159,7 @@ def test_kinetic_energy_of_rotated_aspherical_bodies():
     i_global = np.einsum("nij,nj,nkj->nik", rot, inertia, rot)      # R diag(I) R^T
     e_rot = 0.5 * np.einsum("ni,nij,nj->", w, i_global, w)
     e_tr = 0.5 * np.sum(mass * (vel ** 2).sum(1))
-    got = rs.kinetic_energy(mass, inertia, vel, w, q)
+    got = measures.kinetic_energy(mass, inertia, vel, w, q)
     assert got[0] == pytest.approx(e_tr, rel=1e-14)
     assert got[1] == pytest.approx(e_rot, rel=1e-13)
     # the opposite convention (R^T I R, as in YADE's kinRot for aspherical bodies) differs
@@ -171,8 +171,8 @@ def test_elastic_energies():
     kn, ks = np.array([2.0, 4.0]), np.array([1.0, 0.0])
     fn = np.array([[0, 0, 2.0], [0, 4.0, 0]])
     fs = np.array([[1.0, 0, 0], [3.0, 0, 0]])
-    assert rs.elastic_energies(kn, ks, fn, fs) == (0.5 * 4 / 2 + 0.5 * 16 / 4, 0.5 * 1.0)
-    assert rs.elastic_energies(np.zeros(0), np.zeros(0), np.zeros((0, 3)),
+    assert measures.elastic_energies(kn, ks, fn, fs) == (0.5 * 4 / 2 + 0.5 * 16 / 4, 0.5 * 1.0)
+    assert measures.elastic_energies(np.zeros(0), np.zeros(0), np.zeros((0, 3)),
                                np.zeros((0, 3))) == (0.0, 0.0)
 
 
@@ -190,7 +190,7 @@ def _contacts(un=(), r1=(), r2=(), ids=()):
 def make_monitor(n=3, blocked=""):
     lin = np.array([[a in blocked for a in "xyz"]] * n)
     rot = np.array([[a in blocked for a in "XYZ"]] * n)
-    m = rs.Monitor({"check_every": 10, "max_overlap_fraction": 0.5,
+    m = records.Monitor({"check_every": 10, "max_overlap_fraction": 0.5,
                     "energy_growth_factor": 100.0}, lin, rot)
     m.start(1.0, 0.0)
     return m
@@ -241,9 +241,9 @@ def test_monitor_work_of_driven_bodies():
 
 
 def test_recorder_zero_fills_late_energy_keys():
-    rec = rs.Recorder(record_bodies=True)
-    body = {k: np.zeros((2, 4 if k == "orientation" else 3)) for k in rs.BODY_KEYS}
-    series = {k: 0 for k in rs.SERIES_KEYS}
+    rec = records.Recorder(record_bodies=True)
+    body = {k: np.zeros((2, 4 if k == "orientation" else 3)) for k in formats.BODY_KEYS}
+    series = {k: 0 for k in formats.SERIES_KEYS}
     rec.add(dict(series, step=0), {}, body)
     rec.add(dict(series, step=1), {"gravWork": -1.0}, body)
     rec.add(dict(series, step=2), {"gravWork": -2.0, "plastDissip": 0.5}, body)
@@ -255,7 +255,7 @@ def test_recorder_zero_fills_late_energy_keys():
 
 
 def test_npz_roundtrip_and_unreadable_records(tmp_path):
-    rs.save_npz_atomic(str(tmp_path / "records.npz"), {"step": np.arange(3)})
+    files.save_npz_atomic(str(tmp_path / "records.npz"), {"step": np.arange(3)})
     np.testing.assert_array_equal(read_records(tmp_path)["step"], [0, 1, 2])
     (tmp_path / "records.npz").write_bytes(b"not a zip")
     assert read_records(tmp_path) == {}

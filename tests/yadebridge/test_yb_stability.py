@@ -11,7 +11,7 @@ from demval.case import Case
 from demval.resolve import resolve
 from demval.results import read_results
 from refdem.monitors import EscapeDomain
-from yadebridge import runner_script as rs
+from yadebridge.runner import measures
 from yb_helpers import needs_yade
 
 
@@ -46,7 +46,7 @@ def test_escape_rule_is_the_same_in_both_engines(seed):
     ori /= np.linalg.norm(ori, axis=1, keepdims=True)
     pos = rng.uniform(-0.1, 0.1, (n, 3))
     ref = EscapeDomain(pos, radius, half, ori, radius > 0)
-    yade = rs.EscapeDomain(_job_bodies(pos, radius, half, ori))
+    yade = measures.EscapeDomain(_job_bodies(pos, radius, half, ori))
     assert ref.contained == yade.contained
     for _ in range(20):
         moved = pos + rng.normal(0.0, 0.1, pos.shape)
@@ -110,7 +110,7 @@ def test_an_open_corner_is_not_closed():
     case = _open_corner()
     st = resolve(case).state
     ref = EscapeDomain(st["pos"], st["radius"], st["half_size"], st["ori"], st["radius"] > 0)
-    yade = rs.EscapeDomain(_job_bodies(st["pos"], st["radius"], st["half_size"], st["ori"]))
+    yade = measures.EscapeDomain(_job_bodies(st["pos"], st["radius"], st["half_size"], st["ori"]))
     assert not ref.contained and not yade.contained
     walls = _closed_box()
     pos = np.array([[0, 0, 0]] + [w["center"] for w in walls], float)
@@ -118,12 +118,12 @@ def test_an_open_corner_is_not_closed():
     half = np.array([[0, 0, 0]] + [w["half_size"] for w in walls], float)
     ori = np.tile([1.0, 0, 0, 0], (7, 1))
     assert EscapeDomain(pos, radius, half, ori, radius > 0).contained
-    assert rs.EscapeDomain(_job_bodies(pos, radius, half, ori)).contained
+    assert measures.EscapeDomain(_job_bodies(pos, radius, half, ori)).contained
     for drop in range(1, 7):  # any one wall missing opens the scene
         keep = [k for k in range(7) if k != drop]
         args = pos[keep], radius[keep], half[keep], ori[keep]
         assert not EscapeDomain(*args, radius[keep] > 0).contained
-        assert not rs.EscapeDomain(_job_bodies(*args)).contained
+        assert not measures.EscapeDomain(_job_bodies(*args)).contained
 
 
 def test_planted_bounding_box_rule_is_caught(monkeypatch):
@@ -133,7 +133,7 @@ def test_planted_bounding_box_rule_is_caught(monkeypatch):
     plant_fault(monkeypatch, "escape_bounding_box")
     st = resolve(_open_corner()).state
     assert EscapeDomain(st["pos"], st["radius"], st["half_size"], st["ori"], st["radius"] > 0).contained
-    assert rs.EscapeDomain(_job_bodies(st["pos"], st["radius"], st["half_size"], st["ori"])).contained
+    assert measures.EscapeDomain(_job_bodies(st["pos"], st["radius"], st["half_size"], st["ori"])).contained
 
 
 @on_yade
