@@ -48,6 +48,11 @@ def love_weber_stress(pos, is_sphere, id1, id2, force2, point, volume):
     pos : (N, 3); is_sphere : (N,) bool; id1, id2 : (C,) int; force2 : (C, 3) Fn + Fs, the force
     on body 2 (yade-facts §3.1); point : (C, 3) contact points; volume : V [m³].
     Returns (3, 3).
+
+    Not the same code as refdem.lab.measures.love_weber_stress, which sums table by table
+    (sphere–sphere, box–sphere) and takes the box as body 1 of every box–sphere contact: here a
+    box may be either body (the sign of f follows) and all contacts are summed in one product,
+    so the two agree to round-off, not to the bit.
     """
     id1, id2 = np.asarray(id1, np.int64), np.asarray(id2, np.int64)
     if len(id1) == 0:
