@@ -142,6 +142,7 @@ class Scene:
     step: int = 0
     contacts: dict = field(default_factory=dict)  # name -> refdem.interactions.ContactTable
     energy: dict = field(default_factory=dict)  # cumulative energy terms [J], see refdem.energy
+    cell: object = None  # refdem.periodic.cell.PeriodicCell of a periodic scene, else None (walls)
 
     @classmethod
     def from_arrays(

@@ -28,7 +28,7 @@ class SphereSphereGeometry:
             return None
         i1, i2 = table.id1, table.id2
         pos = bodies.pos
-        d = take_rows(pos, i2) - take_rows(pos, i1)  # (P,3)
+        d = self.separation(bodies, table)  # (P,3)
         dist = np.sqrt(dot3(d, d))
         radius = bodies.radius
         r1, r2 = radius[i1], radius[i2]
@@ -44,7 +44,7 @@ class SphereSphereGeometry:
         is_new = ~table.real[idx]
         w1, w2 = take_rows(bodies.angvel, id1), take_rows(bodies.angvel, id2)
         orth, twist = plane_rotation(take_rows(table["normal"], idx), n, w1, w2, dt, is_new)
-        vr = incident_velocity_ratcheting(take_rows(bodies.vel, id1), take_rows(bodies.vel, id2), w1, w2,
+        vr = incident_velocity_ratcheting(take_rows(bodies.vel, id1), self.velocity2(bodies, table, idx), w1, w2,
                                           r1, r2, un, n)
         return ContactGeometry(
             idx=idx,
@@ -60,3 +60,13 @@ class SphereSphereGeometry:
             twist_axis=twist,
             shear_inc=shear_increment(vr, n, dt),
         )
+
+    # the two places a periodic cell enters (refdem.periodic.geometry overrides them)
+
+    def separation(self, bodies, table):
+        """(P,3) x2 - x1 of every potential pair."""
+        return take_rows(bodies.pos, table.id2) - take_rows(bodies.pos, table.id1)
+
+    def velocity2(self, bodies, table, idx):
+        """(A,3) velocity of body 2 of the active rows ``idx``."""
+        return take_rows(bodies.vel, table.id2.take(idx))

@@ -1,0 +1,149 @@
+"""The periodic cell: its shape, its deformation, and the images of bodies across it.
+
+The cell is YADE's ``Cell`` (core/Cell.hpp, core/Cell.cpp; docs/periodic.md §1). Its base vectors are the
+*columns* of ``hsize`` (H); ``trsf`` (F) is the deformation gradient accumulated since the start;
+``vel_grad`` (L) the imposed velocity gradient. All three are full 3x3 matrices: an off-diagonal L
+is simple shear.
+
+Per step, before any engine runs (YADE ``Scene::moveToNextTimeStep`` prologue,
+``Cell::integrateAndUpdate``)::
+
+    F <- F + dt L F                         (P1)
+    H_prev <- H ;  H <- H + dt L H          (P2)
+    S = L H_prev                            (P3, the matrix of the shift velocity)
+
+Positions are never wrapped (YADE keeps ``State.pos`` unwrapped as well): a contact between body 1
+and the image of body 2 shifted by the integer cell distance ``c`` (YADE ``Interaction.cellDist``)
+has the branch and the relative velocity (pkg/dem/Ig2_Sphere_Sphere_ScGeom.cpp, pkg/dem/ScGeom.cpp)::
+
+    shift2   = H c                          (P4)
+    shiftVel = L H_prev c = S c             (P5)
+
+Array shapes: positions and vectors (N,3); cell distances (A,3) integers stored as floats.
+"""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+#: the 27 integer offsets {-1, 0, 1}^3 searched around a rounded cell distance
+_NEIGHBOUR_OFFSETS = np.array(list(itertools.product((-1, 0, 1), repeat=3)), dtype=float)
+
+#: YADE ``Cell.homoDeform`` values: 0 none, 1 velocity jump only, 2 jump and convective term (default)
+HOMO_DEFORM_MODES = (0, 1, 2)
+
+
+class PeriodicCell:
+    """A periodic cell with a velocity gradient (YADE ``Cell``).
+
+    Parameters
+    ----------
+    hsize : (3,3) base vectors as columns [m] (a box: ``np.diag(size)``); det > 0.
+    vel_grad : (3,3) velocity gradient L [1/s]; effective from the first Newton step, as YADE's
+        ``O.cell.velGrad = L`` before the first step (the assignment is deferred to Newton).
+    homo_deform : YADE ``Cell.homoDeform`` (0, 1 or 2 = default).
+
+    Attributes
+    ----------
+    hsize, prev_hsize, trsf, vel_grad, prev_vel_grad : (3,3)
+    next_vel_grad : (3,3) or None, a velocity gradient Newton applies at its next call (YADE
+        ``Cell.nextVelGrad``, set by :meth:`set_vel_grad`); engines that write ``vel_grad`` in
+        place (the triaxial controller) act in the current step.
+    """
+
+    def __init__(self, hsize, vel_grad=None, homo_deform: int = 2):
+        hsize = np.array(hsize, dtype=float)
+        if hsize.shape == (3,):
+            hsize = np.diag(hsize)
+        if hsize.shape != (3, 3) or not np.all(np.isfinite(hsize)):
+            raise ValueError(f"cell hsize: expected a finite (3,3) matrix or 3 box sizes, got shape {hsize.shape}")
+        if not np.linalg.det(hsize) > 0.0:
+            raise ValueError("cell hsize: the base vectors (columns) must have a positive determinant (volume)")
+        if homo_deform not in HOMO_DEFORM_MODES:
+            raise ValueError(f"cell homo_deform: {homo_deform!r} not in {HOMO_DEFORM_MODES}")
+        self.hsize = hsize
+        self.prev_hsize = hsize.copy()
+        self.trsf = np.eye(3)
+        self.vel_grad = np.zeros((3, 3))
+        self.prev_vel_grad = np.zeros((3, 3))
+        self.next_vel_grad = None
+        self.homo_deform = int(homo_deform)
+        self._shift_vel_matrix = np.zeros((3, 3))
+        self._inverse = np.linalg.inv(hsize)
+        if vel_grad is not None:
+            self.set_vel_grad(vel_grad)
+
+    # ------------------------------------------------------------------------------------------
+    # deformation
+
+    def set_vel_grad(self, vel_grad) -> None:
+        """Assign L as YADE's ``O.cell.velGrad = L``: applied by the next Newton step."""
+        vel_grad = np.array(vel_grad, dtype=float)
+        if vel_grad.shape != (3, 3) or not np.all(np.isfinite(vel_grad)):
+            raise ValueError(f"cell vel_grad: expected a finite (3,3) matrix, got shape {vel_grad.shape}")
+        self.next_vel_grad = vel_grad
+
+    def integrate(self, dt: float) -> None:
+        """One step of the cell, (P1)-(P3): YADE's ``Cell::integrateAndUpdate(dt)``."""
+        increment = dt * self.vel_grad
+        self.trsf = self.trsf + increment @ self.trsf
+        self.prev_hsize = self.hsize
+        self._shift_vel_matrix = self.vel_grad @ self.prev_hsize
+        self.hsize = self.hsize + increment @ self.hsize
+        if not np.linalg.det(self.hsize) > 0.0:
+            raise ValueError("the periodic cell degenerated (volume <= 0): the velocity gradient is too large")
+        self._inverse = np.linalg.inv(self.hsize)
+
+    @property
+    def volume(self) -> float:
+        """det H [m^3] (YADE ``Cell.volume``)."""
+        return float(np.linalg.det(self.hsize))
+
+    @property
+    def size(self) -> np.ndarray:
+        """(3,) lengths of the base vectors (YADE ``Cell.size``)."""
+        return np.linalg.norm(self.hsize, axis=0)
+
+    @property
+    def spin(self) -> np.ndarray:
+        """(3,) rotation rate of the cell, the axial vector of (L - L^T)/2 (YADE ``Cell.getSpin``)."""
+        return axial_vector(self.vel_grad)
+
+    # ------------------------------------------------------------------------------------------
+    # images
+
+    def shift(self, cell_dist: np.ndarray) -> np.ndarray:
+        """(A,3) cell distances -> (A,3) shifts H c of body 2 (P4)."""
+        return cell_dist @ self.hsize.T
+
+    def shift_velocity(self, cell_dist: np.ndarray) -> np.ndarray:
+        """(A,3) cell distances -> (A,3) velocities L H_prev c of the shifted image (P5)."""
+        return cell_dist @ self._shift_vel_matrix.T
+
+    def reduced(self, pos: np.ndarray) -> np.ndarray:
+        """(N,3) positions -> (N,3) coordinates in the base vectors, s = H^-1 x."""
+        return pos @ self._inverse.T
+
+    def nearest_image(self, separation: np.ndarray) -> np.ndarray:
+        """(A,3) separations x2 - x1 -> (A,3) cell distances c minimising |x2 + H c - x1|.
+
+        The rounded reduced separation, then the best of its 27 neighbours: exact for any cell
+        whose base vectors are not sheared by more than one period between neighbours.
+        """
+        base = -np.round(separation @ self._inverse.T)
+        best = base.copy()
+        best_sq = np.full(len(separation), np.inf)
+        for offset in _NEIGHBOUR_OFFSETS:
+            c = base + offset
+            d = separation + c @ self.hsize.T
+            d_sq = np.einsum("ij,ij->i", d, d)
+            better = d_sq < best_sq
+            best[better], best_sq[better] = c[better], d_sq[better]
+        return best
+
+
+def axial_vector(matrix: np.ndarray) -> np.ndarray:
+    """(3,3) -> (3,) axial vector of the skew part W = (M - M^T)/2: (-W12, W02, -W01) (core/Cell.hpp ``getSpin``)."""
+    w = 0.5 * (matrix - matrix.T)
+    return np.array([-w[1, 2], w[0, 2], -w[0, 1]])

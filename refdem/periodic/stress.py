@@ -1,0 +1,51 @@
+"""Stress and balance of a periodic packing (YADE ``Shop::getStress``, ``Shop::unbalancedForce``).
+
+Love–Weber stress over the cell (preprocessing/dem/Shop_02.cpp ``getStress``; docs/periodic.md §4)::
+
+    sigma_ij = 1/V sum_c F_i (x1 - x2 - H c)_j ,   V = det H                              (S1)
+
+F = Fn + Fs the force on body 2, c the contact's cell distance, x the current (unwrapped)
+positions and H the current cell. Tension is positive and the tensor is not symmetrised: YADE's
+convention (refdem.lab.measures.love_weber_stress, for walled samples, is compression positive and
+symmetric). V is the volume of the cell, voids included — the volume whose boundary the
+contact forces cross; the volume of the solid would overstate the stress by 1/(1 - porosity).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from refdem.lab.measures import unbalanced_force
+from refdem.periodic.geometry import CELL_DIST
+
+__all__ = ["cell_stress", "stress_volume", "solid_volume", "unbalanced_force", "porosity"]
+
+
+def stress_volume(scene) -> float:
+    """V of (S1): the volume of the cell [m^3]."""
+    return scene.cell.volume
+
+
+def solid_volume(scene) -> float:
+    """sum 4/3 pi r^3 over the spheres [m^3]."""
+    r = scene.bodies.radius[scene.bodies.is_sphere]
+    return float(np.sum(4.0 / 3.0 * np.pi * r**3))
+
+
+def porosity(scene) -> float:
+    """(V - V_solid)/V with V the cell volume (YADE ``porosity()`` in a periodic scene)."""
+    volume = scene.cell.volume
+    return (volume - solid_volume(scene)) / volume
+
+
+def cell_stress(scene) -> np.ndarray:
+    """(3,3) stress (S1) from the real sphere–sphere contacts [Pa], tension positive."""
+    table = scene.contacts.get("sphere_sphere")
+    total = np.zeros((3, 3))
+    if table is not None and len(table):
+        idx = table.real_ids()
+        h = table.history
+        pos = scene.bodies.pos
+        force = h["normal_force"][idx] + h["shear_force"][idx]
+        branch = pos[table.id1[idx]] - pos[table.id2[idx]] - scene.cell.shift(h[CELL_DIST][idx])
+        total = np.einsum("ci,cj->ij", force, branch)
+    return total / stress_volume(scene)
