@@ -348,3 +348,29 @@ def plant_fault(monkeypatch, fault: str) -> None:
         monkeypatch.setattr(demval.cli, "output_lock", unlocked)
     else:
         raise ValueError(f"unknown planted fault {fault!r} (known: {', '.join(FAULTS)})")
+
+
+# --- the periodic cell (refdem.periodic, issue 18) --------------------------------------------------
+import refdem.periodic.geometry  # noqa: E402
+import refdem.periodic.newton  # noqa: E402
+import refdem.periodic.stress  # noqa: E402
+
+PERIODIC_BUGS = {
+    "periodic_no_shift_velocity": "the image of body 2 moves with body 2 only: no shift velocity L H_prev c",
+    "periodic_no_homo_deform": "Newton without the velocity jump (L - L_prev) x of the homogeneous deformation",
+    "periodic_solid_volume": "the cell stress divided by the volume of the solid instead of the cell's",
+}
+BUGS.update(PERIODIC_BUGS)
+_plant_before_periodic = plant
+
+
+def plant(monkeypatch, bug: str) -> None:  # noqa: F811 - the periodic bugs, then the others
+    """:func:`plant` for the periodic-cell bugs (``PERIODIC_BUGS``), the earlier ones otherwise."""
+    if bug not in PERIODIC_BUGS:
+        return _plant_before_periodic(monkeypatch, bug)
+    if bug == "periodic_no_shift_velocity":
+        monkeypatch.setattr(refdem.periodic.geometry, "image_velocity", lambda velocity2, shift_velocity: velocity2)
+    elif bug == "periodic_no_homo_deform":
+        monkeypatch.setattr(refdem.periodic.newton, "mean_field_jump", lambda d_vel_grad, pos: np.zeros_like(pos))
+    elif bug == "periodic_solid_volume":
+        monkeypatch.setattr(refdem.periodic.stress, "stress_volume", refdem.periodic.stress.solid_volume)

@@ -13,23 +13,60 @@ from pathlib import Path
 
 import numpy as np
 
-from refdem.periodic import PeriodicCell, PeriodicRun, PeriTriaxController, periodic_scene, record
+from refdem.periodic import PeriodicCell, PeriodicRun, PeriTriaxController, periodic_scene
 from refdem.scene import MaterialTable
+from validation import lattice as lattice_sites
 
 SCRIPT = Path(__file__).resolve().parent.parent / "data" / "yade_periodic.py"
 YADE_TIMEOUT_S = 600
 
 
-def simple_cubic(n: int, spacing: float = 1.0) -> np.ndarray:
-    """(n^3,3) sites of a simple cubic lattice."""
-    g = np.arange(n, dtype=float) * spacing
-    return np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1).T
+#: the lattice material: kn = E R, ks = 0.3 kn (YADE FrictMat, yade-facts §2.1)
+LATTICE_MATERIAL = dict(young=1e8, ks_ratio=0.3, friction_rad=0.5, density=2600.0)
+LATTICE_DT = 1e-5
+#: steps of each loading phase of a lattice job, then steps at rest before the measurement
+LOAD_STEPS, REST_STEPS = 10, 3
 
 
-def face_centred_cubic(n: int) -> np.ndarray:
-    """(4 n^3,3) sites of an FCC lattice of cubic cell 1 (exact binary coordinates)."""
-    basis = np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]])
-    return (simple_cubic(n)[:, None, :] + basis[None]).reshape(-1, 3)
+def lattice_job(lattice: str, loading: str, strain: float) -> dict:
+    """A job for a touching lattice (validation.lattice) in its periodic cell.
+
+    lattice: ``simple_cubic`` (4^3 spheres, R = 1/2, cell 4) or ``fcc`` (3^3 cubic cells, 108 spheres,
+    cell 3): cells large enough for YADE's collider with its default Verlet distance.
+    loading: ``uniaxial`` (F = diag(1 + strain, 1, 1) in LOAD_STEPS steps) or ``shear`` (an
+    isotropic compression by 2 strain, then F_xy += strain by simple shear). The cell then stops
+    (velGrad = 0: the bodies stop with it) and REST_STEPS steps later the single record is taken.
+    """
+    if lattice == "simple_cubic":
+        sites, radius, side = lattice_sites.simple_cubic_sites(4), 0.5, 4.0
+    elif lattice == "fcc":
+        sites, radius, side = lattice_sites.fcc_sites(3), lattice_sites.FCC_RADIUS, 3.0
+    else:
+        raise ValueError(f"unknown lattice {lattice!r}")
+    rate = strain / (LOAD_STEPS * LATTICE_DT)
+    if loading == "uniaxial":
+        gradients = [np.diag([rate, 0.0, 0.0])]
+    elif loading == "shear":
+        shear = np.zeros((3, 3))
+        shear[0, 1] = rate
+        gradients = [np.eye(3) * -2.0 * abs(rate), shear]
+    else:
+        raise ValueError(f"unknown loading {loading!r}")
+    phases = [dict(steps=LOAD_STEPS, vel_grad=g.tolist(), record_every=0) for g in gradients]
+    phases.append(dict(steps=REST_STEPS, vel_grad=np.zeros((3, 3)).tolist(), record_every=REST_STEPS))
+    return dict(spheres=dict(pos=sites.tolist(), radius=[radius] * len(sites)), material=LATTICE_MATERIAL,
+                cell=dict(hsize=np.diag([side] * 3).tolist()), dt=LATTICE_DT, damping=0.0, phases=phases)
+
+
+def lattice_expected_stress(job, trsf) -> np.ndarray:
+    """(3,3) closed-form stress (validation.lattice) of a :func:`lattice_job` whose cell ended at ``trsf``;
+    kn = E R and ks = (Ks/Kn) kn for equal spheres (yade-facts §2.1)."""
+    radius = job["spheres"]["radius"][0]
+    kn = job["material"]["young"] * radius
+    ks = job["material"]["ks_ratio"] * kn
+    if len(job["spheres"]["radius"]) == 64:  # the simple cubic lattice of lattice_job
+        return lattice_sites.simple_cubic_uniaxial_stress(kn, radius, trsf[0, 0] - 1.0)
+    return lattice_sites.cubic_stress(lattice_sites.fcc_stiffness(kn, ks, radius), lattice_sites.small_strain(trsf))
 
 
 def materials(job) -> MaterialTable:
