@@ -79,7 +79,10 @@ def build_pipeline(scene, *, skin: float, timestepper: str = "fixed", safety: fl
     """The list of engines one step runs, for this scene.
 
     ``kernels``: ``numpy`` (the reference functors), ``compiled`` (the compiled sphere–sphere
-    pass, bit-identical) or ``auto`` (compiled when Numba imports; :func:`refdem.compiled.use_compiled`)."""
+    pass, bit-identical) or ``auto`` (compiled when Numba imports; :func:`refdem.compiled.use_compiled`).
+    A periodic scene (``scene.cell`` set) has its own pipeline, :class:`refdem.periodic.PeriodicRun`."""
+    if scene.cell is not None:
+        raise ValueError("a periodic scene (scene.cell set) runs with refdem.periodic.PeriodicRun, not build_pipeline")
     has_boxes = not scene.bodies.is_sphere.all()
     scene.contacts.setdefault("sphere_sphere", ContactTable("sphere_sphere"))
     geometries = [SphereSphereGeometry()]

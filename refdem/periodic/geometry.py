@@ -34,12 +34,12 @@ class PeriodicSphereGeometry(SphereSphereGeometry):
         self.cell = cell
 
     def separation(self, bodies, table):
-        d = super().separation(bodies, table)
         cell_dist = table[CELL_DIST]
         potential = np.flatnonzero(~table.real)
         if len(potential):
-            cell_dist[potential] = self.cell.nearest_image(take_rows(d, potential))
-        return d + self.cell.shift(cell_dist)
+            cell_dist[potential] = self.cell.nearest_image(take_rows(super().separation(bodies, table), potential))
+        # (x2 + H c) - x1 in YADE's order of the sums (the overlap is a small difference of these)
+        return (take_rows(bodies.pos, table.id2) + self.cell.shift(cell_dist)) - take_rows(bodies.pos, table.id1)
 
     def velocity2(self, bodies, table, idx):
         return image_velocity(super().velocity2(bodies, table, idx),

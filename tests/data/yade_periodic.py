@@ -2,8 +2,8 @@
 
     yade -j1 -x -n yade_periodic.py job.json out.json
 
-Job: spheres (pos, radius), material (young, ks_ratio, friction_rad, density), cell hsize (3x3,
-base vectors as columns), dt, damping, optional controller (PeriTriaxController attributes), and
+Job: spheres (pos, radius, optional vel and angvel), material (young, ks_ratio, friction_rad,
+density), cell (hsize 3x3 with the base vectors as columns, optional homo_deform), dt, damping, optional controller (PeriTriaxController attributes), and
 phases: [{steps, vel_grad (3x3 or null: leave the cell's), record_every}]. Every value is read
 from the job as a number; nothing of the job is executed. Records (after each recorded step):
 positions, velocities, body forces and torques, the cell (hSize, trsf, velGrad), Shop.getStress,
@@ -37,6 +37,7 @@ def main(job_path, out_path):
         job = json.load(fh)
     O.periodic = True
     O.cell.hSize = matrix3(job["cell"]["hsize"])
+    O.cell.homoDeform = int(job["cell"].get("homo_deform", 2))
     m = job["material"]
     mat = O.materials.append(FrictMat(young=float(m["young"]), poisson=float(m["ks_ratio"]),
                                       frictionAngle=float(m["friction_rad"]), density=float(m["density"])))

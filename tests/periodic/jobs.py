@@ -85,7 +85,7 @@ def controller_of(job):
 
 
 def build_refdem(job) -> PeriodicRun:
-    cell = PeriodicCell(np.array(job["cell"]["hsize"], dtype=float))
+    cell = PeriodicCell(np.array(job["cell"]["hsize"], dtype=float), homo_deform=job["cell"].get("homo_deform", 2))
     spheres = job["spheres"]
     scene = periodic_scene(spheres["pos"], spheres["radius"], materials(job), cell, job["dt"], damping=job["damping"],
                            vel=spheres.get("vel"), angvel=spheres.get("angvel"))

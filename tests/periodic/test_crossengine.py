@@ -25,10 +25,10 @@ PACKING = Path(__file__).resolve().parent.parent / "data" / "periodic_packing_64
 WINDOW_TOL = 1e-6
 
 
-def packing_job(phases, damping=0.2, controller=None) -> dict:
+def packing_job(phases, damping=0.2, controller=None, homo_deform=2) -> dict:
     state = json.loads(PACKING.read_text())
-    job = dict(spheres=state["spheres"], material=state["material"], cell=state["cell"], dt=state["dt"],
-               damping=damping, phases=phases)
+    job = dict(spheres=state["spheres"], material=state["material"], cell=dict(state["cell"], homo_deform=homo_deform),
+               dt=state["dt"], damping=damping, phases=phases)
     if controller is not None:
         job["controller"] = controller
     return job
@@ -78,5 +78,16 @@ def test_window_peri_triax_controller(tmp_path):
     controller = dict(goal=[-8e4, -2e-3, -2e-3], stress_mask=1, max_strain_rate=[0.5, 0.5, 0.5],
                       max_unbalanced=1e-2, abs_stress_tol=5e2, rel_stress_tol=1e-2, glob_update=5)
     job = packing_job([dict(steps=300, vel_grad=None, record_every=10)], controller=controller)
+    errors = window_errors(job, tmp_path)
+    assert max(errors.values()) <= WINDOW_TOL, errors
+
+
+@pytest.mark.parametrize("homo_deform", [0, 1])
+def test_window_other_homogeneous_deformation_modes(tmp_path, homo_deform):
+    """YADE's Cell.homoDeform = 1 (no convective term) and 0 (bodies do not follow the cell)."""
+    shear = np.zeros((3, 3))
+    shear[0, 1] = 0.3
+    shear[2, 2] = -0.1
+    job = packing_job([dict(steps=100, vel_grad=shear.tolist(), record_every=20)], homo_deform=homo_deform)
     errors = window_errors(job, tmp_path)
     assert max(errors.values()) <= WINDOW_TOL, errors
