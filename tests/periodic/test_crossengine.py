@@ -21,7 +21,8 @@ PACKING = Path(__file__).resolve().parent.parent / "data" / "periodic_packing_64
 
 #: refdem against YADE, record by record: positions over the mean radius, forces over the largest
 #: contact force of the record, stress over its largest component, cell rates over the largest
-#: rate (measured: 1e-10 or better on all of them, docs/periodic.md)
+#: rate, the unbalanced force over YADE's (measured: 1.6e-10 or better on all of them,
+#: tests/periodic/measure.py)
 WINDOW_TOL = 1e-6
 
 
@@ -50,6 +51,7 @@ def record_errors(ref: dict, yad: dict, radius: float) -> dict:
         stress=np.abs(ref["stress"] - yad["stress"]).max() / np.abs(yad["stress"]).max(),
         hsize=np.abs(ref["hsize"] - yad["hsize"]).max() / np.abs(yad["hsize"]).max(),
         vel_grad=np.abs(ref["vel_grad"] - yad["vel_grad"]).max() / rates,
+        unbalanced=abs(ref["unbalanced"] - yad["unbalanced"]) / yad["unbalanced"],
     )
 
 

@@ -15,7 +15,7 @@ from planted import plant
 #: relative error allowed against the closed forms. The simple cubic form (L2) is exact: rounding
 #: is left (measured 1e-15 on the stress, 1e-13 on the affine positions); the FCC forms (L4) are
 #: first order in the strain of 1e-8 used here (measured 1.1e-8 uniaxial; 7.4e-8 sheared over all
-#: components, 3.6e-9 on sigma_xy; positions 5e-8 of the displacements: docs/periodic.md).
+#: components, 3.0e-9 on sigma_xy; positions 5e-8 of the displacements: tests/periodic/measure.py).
 LATTICE_TOL = 1e-6
 
 #: (lattice, loading, strain): the simple cubic exact at a finite strain, FCC at 1e-8

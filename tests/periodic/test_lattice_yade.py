@@ -15,7 +15,8 @@ from test_lattice import LATTICE_TOL, SCENES, lattice_errors
 pytestmark = pytest.mark.yade
 
 #: refdem against YADE on the same lattice scene: the same arithmetic in another order (measured
-#: 1e-9 on the stress and contact forces of the sheared FCC, docs/periodic.md)
+#: 8.7e-10 on the stress and 6.3e-9 on the contact forces of the sheared FCC, 2e-15 uniaxial:
+#: tests/periodic/measure.py)
 ENGINE_TOL = 1e-6
 
 
