@@ -106,6 +106,11 @@ class PeriodicCell:
         return np.linalg.norm(self.hsize, axis=0)
 
     @property
+    def inverse(self) -> np.ndarray:
+        """(3,3) H^-1 of the current cell."""
+        return self._inverse
+
+    @property
     def spin(self) -> np.ndarray:
         """(3,) rotation rate of the cell, the axial vector of (L - L^T)/2 (YADE ``Cell.getSpin``)."""
         return axial_vector(self.vel_grad)

@@ -34,14 +34,14 @@ def periodic_pairs(cell, pos: np.ndarray, radius: np.ndarray, skin: float) -> np
     lengths = cell.size
     reach_max = 2.0 * float(radius.max()) + skin
     # half the smallest distance between the lattice planes of the cell: 1 / (2 max |row of H^-1|)
-    plane_gap = 1.0 / np.linalg.norm(cell._inverse, axis=1).max()
+    plane_gap = 1.0 / np.linalg.norm(cell.inverse, axis=1).max()
     if reach_max >= 0.5 * plane_gap:
         raise ValueError(f"periodic cell too small: a pair reach {reach_max:.6g} m needs planes of the cell "
                          f"more than {2 * reach_max:.6g} m apart (now {plane_gap:.6g} m)")
     s = cell.reduced(pos)
     y = (s - np.floor(s)) * lengths
     y = np.where(y >= lengths, 0.0, y)  # s - floor(s) can round up to 1 for a tiny negative s
-    stretch = np.linalg.norm(np.diag(lengths) @ cell._inverse, ord=2)
+    stretch = np.linalg.norm(np.diag(lengths) @ cell.inverse, ord=2)
     tree = cKDTree(y, boxsize=lengths)
     candidates = tree.query_pairs(reach_max * stretch * (1.0 + 1e-9), output_type="ndarray")
     if len(candidates) == 0:

@@ -42,10 +42,10 @@ def periodic_scene(pos, radius, materials: MaterialTable, cell: PeriodicCell, dt
         raise ValueError("periodic scene: one radius > 0 per sphere is needed (boxes and walls have no place in a periodic cell)")
     if not dt > 0.0:
         raise ValueError(f"periodic scene: dt = {dt!r} must be > 0")
-    scene = Scene.from_arrays(pos=pos, radius=radius, material=np.zeros(len(pos), int) if material is None else material,
-                              materials=materials, dt=dt, vel=vel, angvel=angvel, damping=damping)
     if materials.moments is not None or materials.contact is not None:
         raise ValueError("periodic scene: only the linear frictional contact (FrictMat) is supported in the cell")
+    scene = Scene.from_arrays(pos=pos, radius=radius, material=np.zeros(len(pos), int) if material is None else material,
+                              materials=materials, dt=dt, vel=vel, angvel=angvel, damping=damping)
     scene.cell = cell
     table = ContactTable("sphere_sphere")
     table.add_field(CELL_DIST, (3,))

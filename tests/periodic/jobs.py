@@ -55,7 +55,8 @@ def lattice_job(lattice: str, loading: str, strain: float) -> dict:
     phases = [dict(steps=LOAD_STEPS, vel_grad=g.tolist(), record_every=0) for g in gradients]
     phases.append(dict(steps=REST_STEPS, vel_grad=np.zeros((3, 3)).tolist(), record_every=REST_STEPS))
     return dict(spheres=dict(pos=sites.tolist(), radius=[radius] * len(sites)), material=LATTICE_MATERIAL,
-                cell=dict(hsize=np.diag([side] * 3).tolist()), dt=LATTICE_DT, damping=0.0, phases=phases)
+                cell=dict(hsize=np.diag([side] * 3).tolist()), dt=LATTICE_DT, damping=0.0, phases=phases,
+                lattice=lattice)
 
 
 def lattice_expected_stress(job, trsf) -> np.ndarray:
@@ -64,7 +65,7 @@ def lattice_expected_stress(job, trsf) -> np.ndarray:
     radius = job["spheres"]["radius"][0]
     kn = job["material"]["young"] * radius
     ks = job["material"]["ks_ratio"] * kn
-    if len(job["spheres"]["radius"]) == 64:  # the simple cubic lattice of lattice_job
+    if job["lattice"] == "simple_cubic":
         return lattice_sites.simple_cubic_uniaxial_stress(kn, radius, trsf[0, 0] - 1.0)
     return lattice_sites.cubic_stress(lattice_sites.fcc_stiffness(kn, ks, radius), lattice_sites.small_strain(trsf))
 
