@@ -106,6 +106,11 @@ class PeriodicCell:
         return np.linalg.norm(self.hsize, axis=0)
 
     @property
+    def sheared(self) -> bool:
+        """Whether H has an off-diagonal term (YADE ``Cell.hasShear``)."""
+        return bool(np.any(self.hsize[~np.eye(3, dtype=bool)] != 0.0))
+
+    @property
     def inverse(self) -> np.ndarray:
         """(3,3) H^-1 of the current cell."""
         return self._inverse
@@ -133,10 +138,13 @@ class PeriodicCell:
     def nearest_image(self, separation: np.ndarray) -> np.ndarray:
         """(A,3) separations x2 - x1 -> (A,3) cell distances c minimising |x2 + H c - x1|.
 
-        The rounded reduced separation, then the best of its 27 neighbours: exact for any cell
-        whose base vectors are not sheared by more than one period between neighbours.
+        The rounded reduced separation (exact for a box), then in a sheared cell the best of its
+        27 neighbours: exact for any cell whose base vectors are not sheared by more than one
+        period between neighbours.
         """
         base = -np.round(separation @ self._inverse.T)
+        if not self.sheared:  # a box: rounding each axis is the nearest image
+            return base
         best = base.copy()
         best_sq = np.full(len(separation), np.inf)
         for offset in _NEIGHBOUR_OFFSETS:

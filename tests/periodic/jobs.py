@@ -85,12 +85,14 @@ def controller_of(job):
                                rel_stress_tol=c["rel_stress_tol"], glob_update=c["glob_update"])
 
 
-def build_refdem(job) -> PeriodicRun:
+def build_refdem(job, skin: float | None = None) -> PeriodicRun:
+    """The job's scene on refdem; the collider's skin 0.1 R_min unless given."""
     cell = PeriodicCell(np.array(job["cell"]["hsize"], dtype=float), homo_deform=job["cell"].get("homo_deform", 2))
     spheres = job["spheres"]
     scene = periodic_scene(spheres["pos"], spheres["radius"], materials(job), cell, job["dt"], damping=job["damping"],
                            vel=spheres.get("vel"), angvel=spheres.get("angvel"))
-    return PeriodicRun(scene, skin=0.1 * min(job["spheres"]["radius"]), controller=controller_of(job))
+    skin = 0.1 * min(spheres["radius"]) if skin is None else skin
+    return PeriodicRun(scene, skin=skin, controller=controller_of(job))
 
 
 def run_refdem(job, run: PeriodicRun | None = None) -> list[dict]:

@@ -11,7 +11,7 @@ import pytest
 from jobs import LATTICE_MATERIAL, materials
 from refdem.engines import build_pipeline
 from refdem.periodic import PeriodicCell, PeriodicRun, PeriTriaxController, periodic_scene
-from refdem.periodic.collider import periodic_pairs
+from refdem.periodic.collider import PeriodicCollider, periodic_pairs
 
 MATS = materials(dict(material=LATTICE_MATERIAL))
 
@@ -64,7 +64,7 @@ def test_collider_finds_every_pair_of_a_sheared_cell():
     expected = set()
     for i, j in itertools.combinations(range(120), 2):
         dist = np.linalg.norm(pos[j] - pos[i] + offsets, axis=1).min()
-        if dist < radius[i] + radius[j] + skin:
+        if dist <= radius[i] + radius[j] + skin:
             expected.add((i, j))
     assert got == expected and len(expected) > 20
 
@@ -137,3 +137,30 @@ def test_walled_pipeline_refuses_a_periodic_scene():
     scene = periodic_scene([[1.0, 1.0, 1.0]], [0.4], MATS, PeriodicCell(np.diag([4.0] * 3)), 1e-3)
     with pytest.raises(ValueError, match="PeriodicRun"):
         build_pipeline(scene, skin=0.0)
+
+
+def test_verlet_skin_changes_nothing_but_the_searches():
+    """The packing under shear with a skin (few searches) and with none (a search every step):
+    the same contacts, forces and positions to the bit, the collider's rule (collider.py) at work."""
+    import json
+    from pathlib import Path
+
+    from jobs import build_refdem
+
+    state = json.loads((Path(__file__).resolve().parent.parent / "data" / "periodic_packing_64.json").read_text())
+    shear = np.zeros((3, 3))
+    shear[0, 1], shear[1, 1] = 0.5, -0.2
+    job = dict(spheres=state["spheres"], material=state["material"], cell=state["cell"], dt=state["dt"],
+               damping=0.2, phases=[])
+    runs = []
+    for skin in (0.1 * min(state["spheres"]["radius"]), 0.0):
+        run = build_refdem(job, skin=skin)
+        run.scene.cell.set_vel_grad(shear)
+        runs.append((run, run.run(300, record_every=50)))
+    (with_skin, records_skin), (without, records_plain) = runs
+    searches = [run.simulation.engine(PeriodicCollider).n_searches for run in (with_skin, without)]
+    assert searches[0] < 100 and searches[1] == 300, searches
+    for a, b in zip(records_skin, records_plain):
+        assert np.array_equal(a["pos"], b["pos"]) and np.array_equal(a["force"], b["force"])
+        assert np.array_equal(a["contacts"]["id1"], b["contacts"]["id1"])
+        assert np.array_equal(a["contacts"]["shear_force"], b["contacts"]["shear_force"])

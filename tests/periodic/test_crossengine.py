@@ -21,7 +21,7 @@ PACKING = Path(__file__).resolve().parent.parent / "data" / "periodic_packing_64
 
 #: refdem against YADE, record by record: positions over the mean radius, forces over the largest
 #: contact force of the record, stress over its largest component, cell rates over the largest
-#: rate, the unbalanced force over YADE's (measured: 1.6e-10 or better on all of them,
+#: rate, the unbalanced force over YADE's (measured: 1e-10 or better on all of them,
 #: tests/periodic/measure.py)
 WINDOW_TOL = 1e-6
 
