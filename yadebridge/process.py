@@ -12,7 +12,7 @@ runner had flushed is returned. Any processes left in the group after yade exits
 
 ``threads > 1`` lets YADE's interaction loop run on several OpenMP threads: faster for large
 packings, but the force summation order changes from run to run, so results are *not*
-reproducible (yade-facts §0). Comparisons use ``threads=1``.
+reproducible (yade-formulas §0). Comparisons use ``threads=1``.
 
 Parallel runs are safe: each yade process picks the first free port for its remote-access
 servers (``bind`` is atomic) and the runner shuts them down at startup (see

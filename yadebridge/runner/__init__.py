@@ -58,7 +58,7 @@ Remote-access ports
 
 Threads
     ``yade -jN`` with N > 1 parallelises the interaction loop with OpenMP; the force summation
-    order then changes from run to run and results are *not* reproducible (yade-facts §0). Use
+    order then changes from run to run and results are *not* reproducible (yade-formulas §0). Use
     ``-j1`` (the default of ``yadebridge.process.run_yade_job``) for comparisons.
 
 Exit codes: 0 = finished (status "ok" or "unstable" in the summary), 2 = invalid job file,

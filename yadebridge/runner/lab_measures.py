@@ -12,7 +12,7 @@ def lab_box_size(pos, wall_ids, thickness):
 
     pos : (N, 3) body positions; wall_ids : 6 ids in LAB_WALLS order; thickness : wall thickness.
     Returns (3,) [w, h, d] = centre distance of opposite walls - thickness (TSC width, height,
-    depth, yade-facts §7.1).
+    depth, yade-formulas §7.1).
     """
     p = pos[np.asarray(wall_ids)]
     return np.array([p[1, 0] - p[0, 0], p[3, 1] - p[2, 1], p[5, 2] - p[4, 2]]) - thickness
@@ -46,7 +46,7 @@ def love_weber_stress(pos, is_sphere, id1, id2, force2, point, volume):
     pushing contact has f ∥ l, hence positive.
 
     pos : (N, 3); is_sphere : (N,) bool; id1, id2 : (C,) int; force2 : (C, 3) Fn + Fs, the force
-    on body 2 (yade-facts §3.1); point : (C, 3) contact points; volume : V [m³].
+    on body 2 (yade-formulas §3.1); point : (C, 3) contact points; volume : V [m³].
     Returns (3, 3).
 
     Not the same code as refdem.lab.measures.love_weber_stress, which sums table by table
@@ -63,7 +63,7 @@ def love_weber_stress(pos, is_sphere, id1, id2, force2, point, volume):
     ss = s1 & s2
     branch[ss] = pos[id2[ss]] - pos[id1[ss]]
     f[ss] = force2[ss]
-    box1 = ~s1 & s2                     # the usual sphere–box order: id1 = box (yade-facts §1.3)
+    box1 = ~s1 & s2                     # the usual sphere–box order: id1 = box (yade-formulas §1.3)
     branch[box1] = pos[id2[box1]] - point[box1]
     f[box1] = force2[box1]
     box2 = s1 & ~s2
@@ -74,7 +74,7 @@ def love_weber_stress(pos, is_sphere, id1, id2, force2, point, volume):
 
 
 def unbalanced_force(force, mass, gravity, dynamic, contact_force):
-    """YADE's unbalancedForce (yade-facts §7.6, Shop::unbalancedForce).
+    """YADE's unbalancedForce (yade-formulas §7.6, Shop::unbalancedForce).
 
     mean over dynamic bodies of |f + m g| / mean over real contacts of |Fn + Fs|.
     force : (N, 3); mass : (N,); gravity : (3,); dynamic : (N,) bool (not all DOFs blocked);

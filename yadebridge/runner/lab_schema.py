@@ -6,7 +6,7 @@ from .formats import DOF_LETTERS
 
 
 LAB_KINDS = ("triaxial", "biaxial")
-#: wall names in TriaxialStressController's internal order (yade-facts §7.1)
+#: wall names in TriaxialStressController's internal order (yade-formulas §7.1)
 LAB_WALLS = ("left", "right", "bottom", "top", "back", "front")
 #: axis (0 = x, 1 = y, 2 = z) of each wall of LAB_WALLS
 LAB_WALL_AXIS = (0, 0, 1, 1, 2, 2)

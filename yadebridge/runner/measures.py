@@ -30,7 +30,7 @@ def kinetic_energy(mass, inertia, vel, angvel, ori):
 
 
 def elastic_energies(kn, ks, fn, fs):
-    """Elastic energy stored in the linear contact springs (yade-facts §3.1).
+    """Elastic energy stored in the linear contact springs (yade-formulas §3.1).
 
     kn, ks (C,) [N/m], fn, fs (C, 3) normal and shear force [N].
     Returns (Σ ½ |Fn|²/kn, Σ ½ |Fs|²/ks); contacts with ks = 0 store no shear energy.

@@ -1,7 +1,7 @@
 """Scene building inside YADE (one function per concern): materials, bodies, engines, restart
 contacts.
 
-Scene (yade-facts §0, §2.1, §3.1, §4, §5, §9)
+Scene (yade-formulas §0, §2.1, §3.1, §4, §5, §9)
     one ``FrictMat`` per job material (``poisson`` = ks/kn ratio, ``frictionAngle`` in radians),
     ``utils.sphere`` / ``utils.box`` per job body (body id == index in the job), engines::
 
@@ -27,7 +27,7 @@ Scene (yade-facts §0, §2.1, §3.1, §4, §5, §9)
     Restart contacts (job ``contacts``) are created after the engines exist
     (``utils.createInteraction`` needs the dispatchers) and get the job's ``kn, ks, tanφ``, shear
     force and *stored* normal; the next step rotates that shear force from the stored normal to the
-    new one exactly as in an uninterrupted run (yade-facts §1.5). With a fixed time step a
+    new one exactly as in an uninterrupted run (yade-formulas §1.5). With a fixed time step a
     restarted run reproduces the uninterrupted one (measured: identical to the last bit on the
     cases of ``tests/yadebridge``). Not reproduced across a restart: YADE's energy accumulators
     (they start from zero again), the GlobalStiffnessTimeStepper growth cap (its memory of the
@@ -50,7 +50,7 @@ from .tsc import make_triaxial_controller
 
 def uses_moment_law(job):
     """True when some material has a rolling or cohesion block: then every material is a
-    CohFrictMat and the CohesionMoment law acts on every contact (yade-facts §2.2, §3.2)."""
+    CohFrictMat and the CohesionMoment law acts on every contact (yade-formulas §2.2, §3.2)."""
     return any(m.get("rolling") is not None or m.get("cohesion") is not None
                for m in job["materials"])
 
@@ -77,7 +77,7 @@ def cohfrict_attributes(m):
 
 
 def make_materials(yw, materials):
-    """Append one FrictMat per job material to O.materials; return their ids (yade-facts §2.1).
+    """Append one FrictMat per job material to O.materials; return their ids (yade-formulas §2.1).
     With a rolling or cohesion block on any material every material is a CohFrictMat (§2.2)."""
     O = yw.Omega()
     ids = []
@@ -119,7 +119,7 @@ def make_bodies(yw, utils, Vector3, Quaternion, bodies, material_ids):
 
 def uses_aspherical_integrator(body):
     """Boxes are aspherical; NewtonIntegrator integrates their angular momentum instead of ω
-    unless a rotational DOF is blocked (yade-facts §4, NewtonIntegrator.cpp)."""
+    unless a rotational DOF is blocked (yade-formulas §4, NewtonIntegrator.cpp)."""
     return body["shape"] == "box" and not any(a in body["blocked_dofs"] for a in "XYZ")
 
 
@@ -140,13 +140,13 @@ def angular_momentum(body, inertia):
 
 
 def make_collider(yw, numerics):
-    """Broad phase; no physical effect (yade-facts §6)."""
+    """Broad phase; no physical effect (yade-formulas §6)."""
     return yw.InsertionSortCollider([yw.Bo1_Sphere_Aabb(), yw.Bo1_Box_Aabb()],
                                     verletDist=numerics["verlet_dist"])
 
 
 def make_interaction_loop(yw, job):
-    """Geometry, contact physics and contact law functors (yade-facts §1, §2.1, §3.1); the
+    """Geometry, contact physics and contact law functors (yade-formulas §1, §2.1, §3.1); the
     ScGeom6D / CohFrictPhys / CohesionMoment set with ``always_use_moment_law`` when the job has
     rolling or cohesion (§1.6, §2.2, §3.2). The total form's per-step cap warnings are silenced."""
     if uses_moment_law(job):
@@ -173,7 +173,7 @@ def make_interaction_loop(yw, job):
 
 
 def make_timestepper(yw, numerics):
-    """GlobalStiffnessTimeStepper when asked (yade-facts §5), else None."""
+    """GlobalStiffnessTimeStepper when asked (yade-formulas §5), else None."""
     if numerics["timestepper"] != "global_stiffness":
         return None
     return yw.GlobalStiffnessTimeStepper(timestepSafetyCoefficient=numerics["gsts_safety"],
@@ -181,7 +181,7 @@ def make_timestepper(yw, numerics):
 
 
 def make_integrator(yw, numerics):
-    """Leapfrog with Cundall damping (yade-facts §4); kinSplit only splits the energy keys."""
+    """Leapfrog with Cundall damping (yade-formulas §4); kinSplit only splits the energy keys."""
     return yw.NewtonIntegrator(damping=numerics["damping"], gravity=tuple(numerics["gravity"]),
                                dampGravity=numerics["damp_gravity"], kinSplit=True)
 

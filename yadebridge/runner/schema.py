@@ -83,7 +83,7 @@ _MATERIAL_KEYS = ("name", "young", "stiffness_ratio", "friction_deg", "density")
 _BODY_COMMON = ("shape", "center", "orientation", "velocity", "angular_velocity", "material",
                 "blocked_dofs")
 _CONTACT_KEYS = ("id1", "id2", "normal", "shear_force", "kn", "ks", "tan_phi")
-#: optional keys of a material: contact moments and cohesion (CohFrictMat, yade-facts §2.2)
+#: optional keys of a material: contact moments and cohesion (CohFrictMat, yade-formulas §2.2)
 _ROLLING_KEYS = ("alpha_kr", "alpha_ktw", "eta_roll", "eta_twist", "form")
 _COHESION_KEYS = ("normal", "shear", "fragile", "set_on")
 ROLLING_FORMS = ("total", "incremental")
@@ -197,7 +197,7 @@ def _validate_material_law_keys(c, m, f, model):
         c.fail(f, "lacks the key %s (required by contact model %r)" % (needed, model), sorted(m))
     if needed == "poisson":
         return {"poisson": c.number(m["poisson"], f + ".poisson", -1.0, 0.5, lo_open=True)}
-    # poisson = 0 gives ks = 0/0 = NaN in Ip2_FrictMat_FrictMat_FrictPhys (yade-facts §2.1)
+    # poisson = 0 gives ks = 0/0 = NaN in Ip2_FrictMat_FrictMat_FrictPhys (yade-formulas §2.1)
     return {"stiffness_ratio": c.number(m["stiffness_ratio"], f + ".stiffness_ratio", lo=0.0, lo_open=True)}
 
 

@@ -64,7 +64,7 @@ def make_kinem_engines(yw, lab, snapshot_prefix):
               "Key": snapshot_prefix}
     engines = []
     for k, st in enumerate(lab["stages"]):
-        if st["control"] == "compression":     # targetSigma in kPa (yade-facts §7.4)
+        if st["control"] == "compression":     # targetSigma in kPa (yade-formulas §7.4)
             e = yw.KinemCTDEngine(compSpeed=st["speed"], targetSigma=st["normal_stress"] / 1000.0,
                                   **common)
         elif st["control"] == "cnl":

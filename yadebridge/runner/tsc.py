@@ -3,7 +3,7 @@ YADE.
 
 Laboratory runs (job key ``lab``: the lab contract of issue 4, checked by :func:`_validate_lab`)
     Triaxial (six walls) and biaxial (2D: spheres blocking ``zXY``, z walls idle) tests driven by
-    YADE's ``TriaxialStressController`` (TSC, yade-facts §7.1, pkg/dem/TriaxialStressController.cpp),
+    YADE's ``TriaxialStressController`` (TSC, yade-formulas §7.1, pkg/dem/TriaxialStressController.cpp),
     inserted after the InteractionLoop and the GlobalStiffnessTimeStepper, before Newton. Fixed
     settings: wall ids (TSC order left, right, bottom, top, back, front, set at construction:
     TSC copies them only at its first step), ``thickness``, ``computeStressStrainInterval =
@@ -26,7 +26,7 @@ Laboratory runs (job key ``lab``: the lab contract of issue 4, checked by :func:
     where TSC refreshed, i.e. O.iter % stress_update_every == 0 during the step), max_steps
     (ends the stage "ok" with a note in the summary message). When one holds, the step is
     recorded and the next stage's settings and friction change (``utils.setContactFriction``:
-    materials of dynamic bodies and tanφ = tan(min φ) of every live contact, yade-facts §7.6)
+    materials of dynamic bodies and tanφ = tan(min φ) of every live contact, yade-formulas §7.6)
     are applied, acting from the next step on; the first stage's friction change is applied
     before step 1. The run ends with the last stage (or at an integer ``run.steps`` cap;
     ``run.duration`` must be null and ``run.record_every`` is not used). ``summary.json`` gets a
@@ -223,7 +223,7 @@ class LabDriver:
     # -- stages --------------------------------------------------------------------------------
     def apply_stage(self):
         """Goals, masks, dampings, method of the current stage into the TSC (effective from the
-        next step) and its friction change: utils.setContactFriction (yade-facts §7.6)."""
+        next step) and its friction change: utils.setContactFriction (yade-formulas §7.6)."""
         stage = self.protocol.stage
         for key, value in tsc_stage_attributes(stage).items():
             setattr(self.tsc, key, value)
