@@ -22,6 +22,7 @@ import refdem.integrator
 import refdem.laws.hertz_mindlin
 import refdem.physics
 import refdem.scene
+from planted_source import planted_copy, run_python
 
 TUTORIAL = Path(__file__).resolve().parents[1] / "docs" / "tutorial.md"
 FENCE = re.compile(r"^```(\S*)[ \t]*$")
@@ -206,3 +207,30 @@ def test_tutorial_catches_planted_bug(bug, monkeypatch):
         run_tutorial(check_output=False)  # the hand checks, not the printed digits, must catch it
     assert isinstance(info.value.error, AssertionError)
     assert failing_block in info.value.block.source, info.value
+
+
+#: runs the tutorial against a planted copy of the packages; prints the block that failed, if any
+_TUTORIAL_IN_COPY = """
+import sys
+sys.path.append({tests!r})
+from test_tutorial import BlockFailed, run_tutorial
+try:
+    run_tutorial(__import__("pathlib").Path({tutorial!r}), check_output=False)
+except BlockFailed as exc:
+    print("FAILED", type(exc.error).__name__)
+    print(exc.block.source)
+else:
+    print("PASSED")
+"""
+
+
+def test_tutorial_catches_a_bug_in_the_compiled_pass_only(tmp_path):
+    """The NumPy functors stay right, so every hand check passes; only the last block, which
+    compares the compiled pass with them bit for bit, can see the bug (tests/planted_source.py)."""
+    copy = planted_copy("compiled_shear_rotation_flipped", tmp_path / "copy")
+    out = run_python(copy, _TUTORIAL_IN_COPY.format(tests=str(Path(__file__).resolve().parent),
+                                                    tutorial=str(TUTORIAL)))
+    assert out.returncode == 0, out.stderr[-3000:]
+    verdict, source = out.stdout.split("\n", 1)
+    assert verdict == "FAILED AssertionError", out.stdout[-3000:]
+    assert "np.array_equal(ref_history, fast_history)" in source
