@@ -5,7 +5,7 @@ the case schema (``demval.case``) and the results file (``demval.results``) on i
 (``refdem``, ``yadebridge``) on those; the resolution of a case (``demval.resolve``, ``lab``,
 ``sample``, ``shearbox``), which knows no engine; ``demval.engines``, the only module that reaches
 the engine drivers; the orchestration (CLI, runs, studies, ``validation``) on top. Inside ``yade``
-the runner has NumPy and the standard library only.
+the runner (``yadebridge/runner/``) has NumPy and the standard library only.
 
 Checked: the forbidden edges below are absent, there is no import cycle, and first-party imports
 sit at module level except in the CLI and the engine registry (and refdem's optional compiled
@@ -26,7 +26,7 @@ TOP = Path(__file__).resolve().parent.parent
 PACKAGES = ("demval", "refdem", "yadebridge", "validation", "bench")
 CONTRACT = "demval.contract"
 #: code that runs inside ``yade`` (run by path: stdlib, NumPy and YADE's own modules)
-RUNNER = ("yadebridge.runner_script", "yadebridge.runner")
+RUNNER = ("yadebridge.runner",)
 RUNNER_EXTERNAL = ("numpy", "yade", "minieigen")
 #: modules that may import first-party code inside functions (what they load is the user's choice)
 LAZY_MODULES = ("demval.cli", "demval.engines")
@@ -186,7 +186,8 @@ def test_the_import_graph_is_read_whole():
     assert ("refdem.run", "refdem.runner") in edges and ("demval.lab", "demval.resolve") in edges
     assert ("refdem.scene", "demval.contract.materials") in edges
     assert any(m == "demval.engines" and t == "refdem.run" and not top for m, es in found.items() for t, _, top in es)
-    assert ("yadebridge.runner_script", "numpy") in edges and ("yadebridge.runner_script", "yade.minieigenHP") in edges
+    assert ("yadebridge.runner.measures", "numpy") in edges
+    assert any(m.startswith("yadebridge.runner.") and t.startswith("yade.") for m, t in edges)
 
 
 LAYERING_BUGS = sorted(b for b in SOURCE_BUGS if b.startswith("layering_"))
