@@ -48,7 +48,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from demval.case import load_case
-from demval.sweep import LOADING_ONLY, SweepRun, _client, _split_values, _value, run_sweep
+from demval.sweep import LOADING_ONLY, SweepRun, dask_client, grid_value, run_sweep, split_values
 
 #: the calibrated contact parameters, in the seed's order
 PARAMETERS = ("stiffness_ratio", "young", "friction_deg", "alpha_kr", "eta_roll")
@@ -199,7 +199,7 @@ def sweep_runner(out: Path, *, workers: int | None = None, scheduler: str | None
 
     def run(runs, engines):
         if "client" not in state:
-            state["client"], state["cluster"] = _client(scheduler, workers)
+            state["client"], state["cluster"] = dask_client(scheduler, workers)
         return run_sweep(runs, out, engines, client=state["client"], progress=False)
 
     def close():
@@ -358,7 +358,7 @@ def parse_params(specs: Sequence[str]) -> dict[str, tuple]:
         if name not in FAMILIES or not sep:
             raise CalibrationError(f"--param {spec!r}: expected NAME=v1,v2,... with NAME one of {', '.join(FAMILIES)}")
         try:
-            vals = tuple(float(_value(v)) for v in _split_values(values))
+            vals = tuple(float(grid_value(v)) for v in split_values(values))
         except (TypeError, ValueError):
             raise CalibrationError(f"--param {spec!r}: the values must be numbers") from None
         if not vals or any(not (v > 0) for v in vals):

@@ -87,7 +87,7 @@ class SweepError(ValueError):
 
 # ------------------------------------------------------------------------------------------------
 # the grid
-def _split_values(text: str) -> list[str]:
+def split_values(text: str) -> list[str]:
     """Split ``"0.1,0.2,[1,0,0]"`` at the commas outside brackets and quotes."""
     out, depth, quote, cur = [], 0, None, ""
     for ch in text:
@@ -108,7 +108,8 @@ def _split_values(text: str) -> list[str]:
     return [v for v in out if v]
 
 
-def _value(text: str):
+def grid_value(text: str):
+    """One value of a grid axis, read as TOML (``0.1``, ``[1, 0, 0]``, ``"text"``); a bare word stays a string."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
@@ -128,7 +129,7 @@ def parse_grid(specs: Sequence[str]) -> dict[str, list]:
             raise SweepError(f"--grid {spec!r}: expected AXIS=v1,v2,... (axes: {', '.join(AXES)} or a --set key path)")
         if name in grid:
             raise SweepError(f"--grid {name} given twice")
-        grid[name] = [_value(v) for v in _split_values(values)]
+        grid[name] = [grid_value(v) for v in split_values(values)]
     return grid
 
 
@@ -409,7 +410,9 @@ def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -
 SCHEDULER_TIMEOUT_S = 10.0
 
 
-def _client(scheduler: str | None, workers: int | None):
+def dask_client(scheduler: str | None, workers: int | None):
+    """A Dask client of the scheduler at ``scheduler``, or of a local cluster of ``workers``
+    processes; -> (client, the cluster this call made, or None)."""
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
@@ -441,7 +444,7 @@ def run_sweep(runs: Sequence[SweepRun], out, engines: Sequence[str] = ("ref",), 
     out.mkdir(parents=True, exist_ok=True)
     own = None
     if client is None:
-        client, own = _client(scheduler, workers)
+        client, own = dask_client(scheduler, workers)
     try:
         packings: dict[str, object] = {}
         groups = {run.key(): run.packing_group() for run in runs}
@@ -565,7 +568,7 @@ def sweep_command(args) -> int:
 def stability_command(args) -> int:
     """``demval stability``: the time-step factor swept past critical; the threshold per engine."""
     try:
-        factors = [float(v) for v in _split_values(args.factors)]
+        factors = [float(v) for v in split_values(args.factors)]
         runs = plan(args.case, {"dt_factor": factors}, tuple(args.set or []))
     except (SweepError, ValueError) as exc:
         print(f"demval: {exc}", flush=True)

@@ -250,7 +250,7 @@ def _build_sample_file(v: dict, path: str) -> Sample:
     return Sample(**{**v, "wall_material": v["wall_material"] or v["material"]})
 
 
-def _build_sample(v: dict, path: str) -> Sample:
+def build_sample(v: dict, path: str) -> Sample:
     """Size-distribution rules and the default wall material."""
     if v["file"] is not None:
         return _build_sample_file(v, path)
@@ -328,7 +328,7 @@ SAMPLE = Table(
             doc="Biaxial only: masses of discs of unit thickness (m = rho pi r^2, "
                 "I_z = m r^2 / 2) instead of spheres."),
     ),
-    build=_build_sample,
+    build=build_sample,
 )
 
 

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 from .errors import Invalid
 from .kinds import Kind, register_kind
 from .laboratory import SAMPLE as _LAB_SAMPLE
-from .laboratory import (FRICTION_CHANGE, RECORD_EVERY, SizeDistribution, _build_sample,
+from .laboratory import (FRICTION_CHANGE, RECORD_EVERY, SizeDistribution, build_sample,
                          check_sample_materials, check_stage_order, check_stop_rules)
 from .model import RUN
 from .schema import (BOOL, FLOAT, INT, STRING, Choice, Interval, Key, Pattern, Refused, Table,
@@ -114,7 +114,7 @@ def _build_shear_sample(v: dict, path: str) -> ShearSample:
     """The size-distribution rules of the laboratory sample, plus the plate materials."""
     lab = {k: v[k] for k in ("count", "radius", "radius_spread", "sieve", "box", "material",
                              "wall_thickness")}
-    checked = _build_sample({**lab, "wall_material": None, "disc_mass": False, "file": None}, path)
+    checked = build_sample({**lab, "wall_material": None, "disc_mass": False, "file": None}, path)
     return ShearSample(
         count=checked.count, radius=checked.radius, radius_spread=checked.radius_spread,
         sieve=checked.sieve, box=tuple(checked.box), material=checked.material,
