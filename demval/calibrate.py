@@ -48,7 +48,10 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from demval.case import load_case
+from demval.engines import ENGINES
+from demval.results import read_results
 from demval.sweep import LOADING_ONLY, SweepRun, dask_client, grid_value, run_sweep, split_values
+from validation.metrics import loading_records, metrics
 
 #: the calibrated contact parameters, in the seed's order
 PARAMETERS = ("stiffness_ratio", "young", "friction_deg", "alpha_kr", "eta_roll")

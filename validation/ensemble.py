@@ -17,7 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from demval.results import read_results
 from validation.metrics import residual_mask
+from validation.runner import case_tasks, run_tasks
 from validation.tolerances import ENSEMBLE_ALPHA as ALPHA, NOISE_SEED_OFFSET
 
 #: metrics of the triaxial and biaxial tests that ``demval ensemble`` prints (all of
