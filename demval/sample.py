@@ -157,22 +157,8 @@ def _walled_state(case, size, pos: np.ndarray, radii: np.ndarray) -> BodyState:
     mat = index[field_of(sample, "material")]
     wall_mat = index[field_of(sample, "wall_material") or field_of(sample, "material")]
     wc, wh = wall_boxes(size if not planar else size + [BIAXIAL_DEPTH], float(field_of(sample, "wall_thickness", 0.01)), planar)
-    n_w, n_s = len(wc), len(radii)
-    n = n_w + n_s
-    blocked = np.zeros((n, 6), bool)
-    blocked[:n_w] = True
-    if planar:
-        blocked[n_w:] = blocked_mask("zXY")
-    return BodyState(
-        pos=np.concatenate((wc, pos)),
-        radius=np.concatenate((np.zeros(n_w), radii)),
-        half_size=np.concatenate((wh, np.zeros((n_s, 3)))),
-        ori=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
-        vel=np.zeros((n, 3)),
-        angvel=np.zeros((n, 3)),
-        material=np.concatenate((np.full(n_w, wall_mat), np.full(n_s, mat))).astype(np.int64),
-        blocked=blocked,
-    )
+    return BodyState.boxes_then_spheres(wc, wh, np.full(len(wc), wall_mat), pos, radii, mat,
+                                        blocked_mask("zXY") if planar else None)
 
 
 # --- samples from files ------------------------------------------------------------------------------

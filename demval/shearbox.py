@@ -63,21 +63,7 @@ def shear_initial_state(case) -> BodyState:
     plate = index[field_of(sample, "plate_material") or field_of(sample, "material")]
     wall = index[field_of(sample, "wall_material") or field_of(sample, "material")]
     centres, halves = shear_box_plates(box, float(field_of(sample, "wall_thickness", 0.001)))
-    n_w, n_s = len(centres), len(radii)
-    n = n_w + n_s
-    blocked = np.zeros((n, 6), bool)
-    blocked[:n_w] = True
-    plate_materials = [wall, wall, plate, plate, wall, wall]
-    return BodyState(
-        pos=np.concatenate((centres, pos)),
-        radius=np.concatenate((np.zeros(n_w), radii)),
-        half_size=np.concatenate((halves, np.zeros((n_s, 3)))),
-        ori=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
-        vel=np.zeros((n, 3)),
-        angvel=np.zeros((n, 3)),
-        material=np.concatenate((plate_materials, np.full(n_s, sphere))).astype(np.int64),
-        blocked=blocked,
-    )
+    return BodyState.boxes_then_spheres(centres, halves, [wall, wall, plate, plate, wall, wall], pos, radii, sphere)
 
 
 def shear_stage_dict(stage) -> dict:

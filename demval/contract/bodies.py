@@ -89,6 +89,31 @@ class BodyState:
         return replace(self, mass=mass, inertia=inertia)
 
     @classmethod
+    def boxes_then_spheres(cls, box_pos, box_half, box_material, sphere_pos, sphere_radius, sphere_material: int,
+                           sphere_blocked=None) -> "BodyState":
+        """Fixed boxes (walls, plates) at rest, then spheres at rest: a laboratory sample.
+
+        box_pos, box_half (W,3), box_material (W,) ints; sphere_pos (S,3), sphere_radius (S,), one
+        sphere_material; sphere_blocked (6,) the spheres' blocked DOFs (None: free).
+        """
+        n_w, n_s = len(box_pos), len(sphere_radius)
+        n = n_w + n_s
+        blocked = np.zeros((n, 6), bool)
+        blocked[:n_w] = True
+        if sphere_blocked is not None:
+            blocked[n_w:] = sphere_blocked
+        return cls(
+            pos=np.concatenate((box_pos, sphere_pos)),
+            radius=np.concatenate((np.zeros(n_w), sphere_radius)),
+            half_size=np.concatenate((box_half, np.zeros((n_s, 3)))),
+            ori=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+            vel=np.zeros((n, 3)),
+            angvel=np.zeros((n, 3)),
+            material=np.concatenate((box_material, np.full(n_s, sphere_material))).astype(np.int64),
+            blocked=blocked,
+        )
+
+    @classmethod
     def from_final(cls, bodies: dict) -> "BodyState":
         """From a results file's ``final/bodies`` group (either engine's; masses recomputed)."""
         return cls(
