@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import demval.contract.contact_physics
 import refdem.geometry.sphere_sphere
 import refdem.integrator
 import refdem.laws.hertz_mindlin
-import refdem.physics
 import refdem.scene
 from planted_source import planted_copy, run_python
 
@@ -189,7 +189,7 @@ PLANTED = {
     # bug name: (module, attribute, replacement, a string of the block that must fail)
     "no anti-ratcheting": (refdem.geometry.sphere_sphere, "incident_velocity_ratcheting", _no_ratcheting,
                            'h["shear_force"], Fs'),
-    "kn arithmetic mean": (refdem.physics, "harmonic_mean2", _arithmetic_mean, 'h["kn"], kn'),
+    "kn arithmetic mean": (demval.contract.contact_physics, "harmonic_mean2", _arithmetic_mean, 'h["kn"], kn'),
     "inertia 1/2 m R^2": (refdem.scene, "sphere_mass_inertia", _inertia_half, "b.inertia, [[I1]"),
     "rotation backwards": (refdem.integrator, "advance_orientations", _rotation_backwards,
                            "rotation_quaternion(w1_new)"),
