@@ -19,16 +19,19 @@ from pathlib import Path
 
 import numpy as np
 
+from demval.case import load_case
+from demval.lab import resolve_loading
+from validation.baseline import SUBSETS
+from yadebridge.bridge import job_from_resolved
+from yadebridge.job import write_job
+from yadebridge.process import run_yade_job
+
 REPO = Path(__file__).resolve().parent.parent
 THRESHOLDS = (1e-8, 1e-6, 1e-3, 1e-2)
 
 
 def loading_job(strain: float, workdir: Path) -> dict:
     """The YADE job of the triaxial window's loading stage, run to ``strain``, recorded every 10 steps."""
-    from demval.case import load_case
-    from demval.lab import resolve_loading
-    from validation.baseline import SUBSETS
-    from yadebridge.bridge import job_from_resolved
 
     entry = next(e for e in SUBSETS["ci"] if e.label == "triaxial-window")
     overrides = [o for o in entry.overrides if not o.startswith("stages[1].stop.axial_strain")]
@@ -37,9 +40,6 @@ def loading_job(strain: float, workdir: Path) -> dict:
 
 
 def run(job: dict, workdir: Path) -> dict:
-    from yadebridge.job import write_job
-    from yadebridge.process import run_yade_job
-
     workdir.mkdir(parents=True, exist_ok=True)
     job = dict(job, output_dir=str(workdir.resolve()))
     done = run_yade_job(write_job(job, workdir / "job.json"), workdir, timeout_s=1800, progress=False)

@@ -56,7 +56,16 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
+from demval import cache, lock
 from demval.case import load_case
+from demval.engines import ENGINES, result_path, run_engine
+from demval.lab import is_lab, packing_key, refit_moment_contacts, resolve_loading
+from demval.resolve import resolve
+from demval.results import ResultsError, read_results
+from demval.runs import prepare_packing
+from demval.sample import field_of
+from validation import pareto
+from validation.pareto import stability_threshold
 
 #: the short axis names and the ``--set`` key each stands for
 SET_ALIASES = {"dt_factor": "numerics.dt_factor", "damping": "numerics.damping", "skin": "numerics.skin",
@@ -78,7 +87,7 @@ class SweepError(ValueError):
 
 # ------------------------------------------------------------------------------------------------
 # the grid
-def _split_values(text: str) -> list[str]:
+def split_values(text: str) -> list[str]:
     """Split ``"0.1,0.2,[1,0,0]"`` at the commas outside brackets and quotes."""
     out, depth, quote, cur = [], 0, None, ""
     for ch in text:
@@ -99,7 +108,8 @@ def _split_values(text: str) -> list[str]:
     return [v for v in out if v]
 
 
-def _value(text: str):
+def grid_value(text: str):
+    """One value of a grid axis, read as TOML (``0.1``, ``[1, 0, 0]``, ``"text"``); a bare word stays a string."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
@@ -119,7 +129,7 @@ def parse_grid(specs: Sequence[str]) -> dict[str, list]:
             raise SweepError(f"--grid {spec!r}: expected AXIS=v1,v2,... (axes: {', '.join(AXES)} or a --set key path)")
         if name in grid:
             raise SweepError(f"--grid {name} given twice")
-        grid[name] = [_value(v) for v in _split_values(values)]
+        grid[name] = [grid_value(v) for v in split_values(values)]
     return grid
 
 
@@ -131,22 +141,18 @@ def grid_points(grid: dict[str, list]) -> list[dict]:
 
 # ------------------------------------------------------------------------------------------------
 # derived axes
-def _get(obj, name, default=None):
-    return obj.get(name, default) if isinstance(obj, dict) else getattr(obj, name, default)
-
-
 def _fmt(x: float) -> str:
     return repr(float(x))
 
 
 def mean_diameter(sample) -> float:
     """Mean diameter d of the sample's spheres [m] (sieve: the volume-fraction-weighted mean)."""
-    sieve = _get(sample, "sieve")
+    sieve = field_of(sample, "sieve")
     if sieve:
         r = [row[0] for row in sieve]
         f = [row[1] for row in sieve]
         return 2.0 * sum(a * b for a, b in zip(r, f)) / sum(f)
-    return 2.0 * float(_get(sample, "radius"))
+    return 2.0 * float(field_of(sample, "radius"))
 
 
 def inertial_rate_factor(case, stage) -> float:
@@ -290,8 +296,6 @@ class SweepRun:
 
     def packing_group(self) -> str:
         """Runs with the same group share one packing (the packing file's key; "" for a non-lab case)."""
-        from demval.lab import is_lab, packing_key
-
         case = load_case(self.case, list(self.packing_overrides()))
         if not is_lab(case):
             if self.loading_only:
@@ -324,8 +328,6 @@ def plan(case_name: str, grid: dict[str, list], base: Sequence[str] = (), refere
 
 
 def result_file(run: SweepRun, out: Path, engine: str) -> Path:
-    from demval.engines import result_path
-
     case = load_case(run.case, list(run.overrides))
     return result_path(run.directory(out), case.name, engine)
 
@@ -339,8 +341,6 @@ FINAL_STATUSES = ("ok", "unstable")
 
 def finished_status(path: Path) -> str | None:
     """The status of the results file at ``path``; None when there is none or it cannot be read."""
-    from demval.results import ResultsError, read_results
-
     try:
         return read_results(path).status
     except (FileNotFoundError, ResultsError):
@@ -355,7 +355,6 @@ def is_done(run: SweepRun, out: Path, engine: str) -> bool:
 
 def prepare(run: SweepRun, out: Path) -> str | None:
     """Prepare (or reuse) the packing of a laboratory run; returns its path (None: not a lab case)."""
-    from demval.lab import is_lab, prepare_packing
 
     case = load_case(run.case, list(run.packing_overrides()))
     if not is_lab(case):
@@ -367,8 +366,6 @@ def resolved_run(run: SweepRun, packing: str | None = None):
     """The :class:`demval.resolve.ResolvedRun` of ``run``: the loading stages from ``packing`` for a
     laboratory case, with the restart contacts refitted to the run's rolling physics when it has
     loading-only overrides (the packing was made with the base values); else the whole case."""
-    from demval.lab import refit_moment_contacts, resolve_loading
-    from demval.resolve import resolve
 
     case = load_case(run.case, list(run.overrides))
     if not packing:
@@ -383,14 +380,10 @@ def resolved_run(run: SweepRun, packing: str | None = None):
 
 def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -> dict:
     """Run one engine on one grid point; the summary row. Skipped when its results file is
-    reusable (:func:`validation.runner.reusable`: made from this very case content, engine and
+    reusable (:func:`demval.cache.reusable`: made from this very case content, engine and
     engines' source, readable, its status one of :data:`FINAL_STATUSES`), else run again (a run
     that does not complete never replaces a complete file). A concurrent sweep making the same
     file is waited for, and what it finished is reused."""
-    from demval.engines import run_engine
-    from demval.lock import output_lock
-    from demval.results import read_results
-    from validation.runner import cache_key, remember, reusable
 
     out = Path(out)
     directory = run.directory(out)
@@ -399,12 +392,12 @@ def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -
                                                       "loading_only": list(run.loading_only)}, indent=1))
     case = load_case(run.case, list(run.overrides))
     path = result_file(run, out, engine)
-    key = cache_key(case, engine)
-    with output_lock(path, wait=True):
-        reused = reusable(path, key, FINAL_STATUSES)
+    key = cache.cache_key(case, engine)
+    with lock.output_lock(path, wait=True):
+        reused = cache.reusable(path, key, FINAL_STATUSES)
         if not reused:
             path = run_engine(engine, resolved_run(run, packing), directory, progress=False)
-            remember(path, key)
+            cache.remember(path, key)
     res = read_results(path)
     return dict(key=run.key(), engine=engine, **{f"axis:{k}": v for k, v in run.point.items()},
                 status=res.status, message=str(res.attrs.get("message", "")), steps=int(res.attrs["steps"]),
@@ -417,7 +410,9 @@ def execute(run: SweepRun, out: Path, engine: str, packing: str | None = None) -
 SCHEDULER_TIMEOUT_S = 10.0
 
 
-def _client(scheduler: str | None, workers: int | None):
+def dask_client(scheduler: str | None, workers: int | None):
+    """A Dask client of the scheduler at ``scheduler``, or of a local cluster of ``workers``
+    processes; -> (client, the cluster this call made, or None)."""
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
@@ -441,7 +436,6 @@ def run_sweep(runs: Sequence[SweepRun], out, engines: Sequence[str] = ("ref",), 
     from dask.distributed import as_completed
     from tqdm import tqdm
 
-    from demval.engines import ENGINES
 
     bad = [e for e in engines if e not in ENGINES]
     if bad:
@@ -450,7 +444,7 @@ def run_sweep(runs: Sequence[SweepRun], out, engines: Sequence[str] = ("ref",), 
     out.mkdir(parents=True, exist_ok=True)
     own = None
     if client is None:
-        client, own = _client(scheduler, workers)
+        client, own = dask_client(scheduler, workers)
     try:
         packings: dict[str, object] = {}
         groups = {run.key(): run.packing_group() for run in runs}
@@ -521,8 +515,6 @@ BUNDLED = {
 # ------------------------------------------------------------------------------------------------
 # the commands
 def _engines(choice: str) -> tuple[str, ...]:
-    from demval.engines import ENGINES
-
     return ENGINES if choice == "both" else (choice,)
 
 
@@ -538,8 +530,6 @@ def _command_line(args, name: str) -> str:
 
 def sweep_command(args) -> int:
     """``demval sweep``: run the grid, then the error table, the Pareto plot and ``sweep.md``."""
-    from validation import pareto
-
     bundled = BUNDLED.get(Path(str(args.case)).stem if not args.grid else None, {})
     try:
         grid = parse_grid(args.grid) if args.grid else dict(bundled.get("grid", {}))
@@ -577,10 +567,8 @@ def sweep_command(args) -> int:
 
 def stability_command(args) -> int:
     """``demval stability``: the time-step factor swept past critical; the threshold per engine."""
-    from validation.pareto import stability_threshold
-
     try:
-        factors = [float(v) for v in _split_values(args.factors)]
+        factors = [float(v) for v in split_values(args.factors)]
         runs = plan(args.case, {"dt_factor": factors}, tuple(args.set or []))
     except (SweepError, ValueError) as exc:
         print(f"demval: {exc}", flush=True)

@@ -13,12 +13,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from demval.contract.materials import ContactChoice
 from refdem.collider import VerletCollider
 from refdem.geometry import BoxSphereGeometry, SphereSphereGeometry
 from refdem.integrator import NewtonIntegrator
 from refdem.interactions import BASE_FIELDS, ContactTable
-from refdem.laws import CundallStrack
+from refdem.laws import CONTACT_MODELS, CundallStrack
+from refdem.laws.cohesion_moment import CohesionMoment
 from refdem.physics import FrictionalPhysics
+from refdem.physics_cohesive import MOMENT_FIELDS, CohesiveFrictionalPhysics
 from refdem.scene import BoxRotations
 from refdem.timestep import GlobalStiffnessTimeStepper
 
@@ -102,6 +105,14 @@ def build_pipeline(scene, *, skin: float, timestepper: str = "fixed", safety: fl
     return engines
 
 
+def contact_settings(choice):
+    """The law settings of a contact model (:data:`refdem.laws.CONTACT_MODELS`) from the contract's
+    :class:`~demval.contract.materials.ContactChoice` (settings given directly pass through); None: linear."""
+    if choice is None or not isinstance(choice, ContactChoice):
+        return choice
+    return CONTACT_MODELS[choice.model].from_given(choice.given)
+
+
 def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool = False) -> InteractionLoop:
     """Cundall–Strack for plain frictional scenes; the cohesion-moment law (and its history fields)
     only when some material has a rolling or cohesion block (YADE CohFrictMat, yade-facts §3.2).
@@ -111,7 +122,7 @@ def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool
     sum the time stepper's stiffnesses when ``stiffness_sums``. A case of another contact model
     (``scene.materials.contact``, see :data:`refdem.laws.CONTACT_MODELS`) runs that model's
     physics and law (its compiled passes with compiled kernels)."""
-    model = getattr(scene.materials, "contact", None)
+    model = contact_settings(getattr(scene.materials, "contact", None))
     if model is not None:
         for functor in geometries:
             for name, shape in model.fields.items():
@@ -131,8 +142,6 @@ def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool
             passes = [cls(stiffness_sums) for cls in (SphereContactPass, BoxContactPass)
                       if cls.table in scene.contacts and scene.contacts[cls.table].fields == BASE_FIELDS]
         return InteractionLoop(geometries, FrictionalPhysics(), CundallStrack(), passes=passes)
-    from refdem.laws.cohesion_moment import CohesionMoment
-    from refdem.physics_cohesive import MOMENT_FIELDS, CohesiveFrictionalPhysics
 
     for functor in geometries:
         for name, shape in MOMENT_FIELDS.items():

@@ -26,6 +26,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from demval.case import load_case
+from demval.contract.contact_physics import frictional_contact_physics
+from demval.engines import run_rk4, run_to
+from demval.resolve import material_table, resolve
+from demval.results import read_results
+from validation import analytic
+from validation.analytic import reference_for
+
 #: kind -> (abscissa series, curve series)
 CURVES = {
     "triaxial": ("strain_axial", ("q", "strain_vol")),
@@ -102,8 +110,6 @@ def analyse(rows: list[dict], kind: str, *, window: float, reader=None) -> pd.Da
     ``reference`` (True on the reference point). ``window`` is the end x_w of the compared
     abscissa range (e.g. 0.01 = 1 % axial strain).
     """
-    from demval.results import read_results
-
     reader = reader or (lambda path: read_results(path).series)
     grid = np.linspace(0.0, window, POINTS)
     ref_axes = reference_axes(rows)
@@ -277,9 +283,6 @@ def analyse_elementary(rows: list[dict]) -> pd.DataFrame:
     """
     import json
 
-    from demval.case import load_case
-    from demval.results import read_results
-    from validation.analytic import reference_for
 
     table = []
     for row in rows:
@@ -314,17 +317,13 @@ def integrator_comparison(case_name: str, divisions=(4, 8, 16, 32, 64, 128, 256)
     largest except the peak overlap: that one is read off the records (every step), so it measures
     the sampling (O(dt^2) for any integrator), not the integration.
     """
-    from demval.case import load_case
-    from demval.resolve import resolve
-    from demval.results import read_results
-    from refdem.integrators_rk4 import run_rk4
-    from refdem.run import run_resolved
-    from validation import analytic
 
     base = load_case(case_name)
     b1, b2 = base.bodies[:2]
-    kn = 2 * base.materials[b1.material].young * b1.radius * base.materials[b2.material].young * b2.radius / (
-        base.materials[b1.material].young * b1.radius + base.materials[b2.material].young * b2.radius)
+    materials = material_table(base)
+    index = {name: i for i, name in enumerate(materials.names)}
+    kn = float(frictional_contact_physics(materials, np.array([index[b1.material]]), np.array([index[b2.material]]),
+                                          np.array([b1.radius]), np.array([b2.radius]))[0][0])
     m = [4 / 3 * np.pi * b.radius**3 * base.materials[b.material].density for b in (b1, b2)]
     t_c = analytic.contact_duration(analytic.effective_mass(*m), kn, base.numerics.damping)
     duration = float((base.run.steps or 0) * (base.numerics.dt or 0) or base.run.duration)
@@ -332,9 +331,9 @@ def integrator_comparison(case_name: str, divisions=(4, 8, 16, 32, 64, 128, 256)
     for n in divisions:
         dt = float(t_c / n)
         case = load_case(case_name, [f"numerics.dt={dt!r}", f"run.duration={duration!r}", "run.record_every=1"])
-        for name, runner in (("leapfrog", run_resolved), ("rk4", run_rk4)):
+        for name, runner in (("leapfrog", lambda r, p: run_to("ref", r, p, progress=False)), ("rk4", run_rk4)):
             path = Path(out_dir) / case_name / f"{name}-{n}.h5"
-            res = read_results(runner(resolve(case), path, progress=False))
+            res = read_results(runner(resolve(case), path))
             errors = analytic.reference_for(case)[1](case, res)
             steps = int(res.attrs["steps"])
             rows.append(dict(integrator=name, n=n, dt=dt, steps=steps,

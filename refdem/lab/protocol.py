@@ -32,6 +32,7 @@ Stage loop (per step, after the step):
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import numbers
 import time as _time
@@ -39,10 +40,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from demval.contract.protocol import MULTIPLIER_RANGE, SERVO_DEFAULTS
 from refdem.lab.measures import LabMeasures, unbalanced_force
 from refdem.lab.triaxial import WALL_AXIS, WALL_NAMES, TriaxialStressController, box_size
-from refdem.monitors import Instability, StabilityMonitor
+from refdem.monitors import Instability, SentinelEngine, StabilityMonitor
 from refdem.recorders import elastic_energies, kinetic_energy
+from refdem.runner import Outcome, Protocol, make_simulation
 
 KINDS = ("triaxial", "biaxial")
 METHODS = ("walls", "growth")
@@ -227,17 +230,18 @@ def _parse_stage(raw, path: str, source: str, kind: str) -> Stage:
         f.fail(f"must be one of {', '.join(METHODS)}, got {method!r}", "method")
     if method == "growth" and any(k == "strain_rate" for k, _ in control):
         f.fail("growth (internal compaction) needs a stress goal on every active axis, not a strain rate", "method")
-    max_mult = f.number("max_multiplier", 1.001, lo=1.0, lo_open=True)
-    final_mult = f.number("final_max_multiplier", 1.00001, lo=1.0, lo_open=True)
+    lo, hi = MULTIPLIER_RANGE
+    max_mult = f.number("max_multiplier", SERVO_DEFAULTS.max_multiplier, lo=lo, hi=hi, lo_open=True)
+    final_mult = f.number("final_max_multiplier", SERVO_DEFAULTS.final_max_multiplier, lo=lo, hi=hi, lo_open=True)
     if final_mult > max_mult:
         f.fail(f"must be <= max_multiplier ({max_mult!r}), got {final_mult!r}", "final_max_multiplier")
     stage = Stage(
         name=name,
         control=control,
         method=method,
-        max_vel=f.number("max_vel", 1.0, lo=0.0, lo_open=True),
-        stress_damping=f.number("stress_damping", 0.25, lo=0.0, hi=1.0, hi_open=True),
-        strain_damping=f.number("strain_damping", 0.99, lo=0.0, hi=1.0, hi_open=True),
+        max_vel=f.number("max_vel", SERVO_DEFAULTS.max_vel, lo=0.0, lo_open=True),
+        stress_damping=f.number("stress_damping", SERVO_DEFAULTS.stress_damping, lo=0.0, hi=1.0, hi_open=True),
+        strain_damping=f.number("strain_damping", SERVO_DEFAULTS.strain_damping, lo=0.0, hi=1.0, hi_open=True),
         max_multiplier=max_mult,
         final_max_multiplier=final_mult,
         friction_deg=f.number("friction_deg", None, lo=0.0, hi=90.0, hi_open=True),
@@ -506,3 +510,43 @@ class LabRun:
 def lab_engine(spec: LabSpec) -> TriaxialStressController:
     """The servo engine of a lab spec (configured for its first stage when the run starts)."""
     return TriaxialStressController(spec.walls, spec.thickness, spec.stress_update_every)
+
+
+class LabProtocol(Protocol):
+    """The stages of a triaxial or biaxial test as a :class:`refdem.runner.Runner` protocol.
+
+    The servo engine sits after the interaction loop (and the time stepper) and before Newton; a
+    sentinel engine does the per-step checks between the stage loop's full ones; the run length
+    comes from the stages (``resolved.steps`` / ``resolved.duration``, when set, cap it); the root
+    attribute ``lab_stages`` holds the stages as run (:class:`StageLog`, JSON).
+    """
+
+    monitor_class = LabStabilityMonitor
+    #: root attributes of this kind of test
+    kind_attrs: dict = {}
+
+    def __init__(self, resolved):
+        self.source = str(getattr(resolved.case, "source", None) or f"case {resolved.case.name}")
+        self.spec = self.parse(resolved.extra["lab"])
+
+    def parse(self, lab: dict):
+        return parse_lab(lab, self.source)
+
+    def simulation(self, resolved):
+        sim = make_simulation(resolved, boundary_engines=[lab_engine(self.spec)])
+        self.lab = LabRun(sim, self.spec, self.source)
+        return sim
+
+    @property
+    def record_values(self):
+        return self.lab.record_values
+
+    def prepare(self, runner) -> None:
+        runner.sim.engines.insert(0, SentinelEngine(runner.monitor))
+
+    def advance(self, runner) -> Outcome:
+        r = runner.resolved
+        out = self.lab.run(runner.recorder, runner.monitor, deadline=runner.deadline, max_steps=r.steps,
+                           max_time=r.duration, bar=runner.bar)
+        stages = json.dumps([dataclasses.asdict(log) for log in out.stages])
+        return Outcome(out.status, out.message, dict(lab_stages=stages, **self.kind_attrs))

@@ -1,20 +1,24 @@
 """Small wall-box samples built in code (tests, benchmarks): a jittered lattice of spheres inside
 six fixed boxes in TSC order.
 
-The arrays follow the resolved-state layout of :func:`demval.resolve.initial_state` (``pos, radius,
-half_size, ori, vel, angvel, material, blocked``), walls first (ids 0..5 = left, right, bottom,
+The bodies are a :class:`demval.contract.bodies.BodyState`, walls first (ids 0..5 = left, right, bottom,
 top, back, front), spheres after them.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from demval.contract.bodies import BodyState
+from refdem.engines import Simulation, build_pipeline
+from refdem.lab.protocol import LabRun, LabStabilityMonitor, lab_engine, parse_lab
 from refdem.lab.triaxial import WALL_AXIS, WALL_NAMES, WALL_SIGN
+from refdem.recorders import Recorder
+from refdem.scene import scene_from_state
 
 
 def lattice_sample(counts=(4, 4, 4), radius: float = 0.005, spread: float = 0.1, spacing: float = 2.4,
                    thickness: float = 0.01, seed: int = 0, kind: str = "triaxial", sphere_material: int = 0,
-                   wall_material: int = 0, gap: float = 0.2, jitter: float = 0.1) -> tuple[dict, dict]:
+                   wall_material: int = 0, gap: float = 0.2, jitter: float = 0.1) -> tuple[BodyState, dict]:
     """Spheres on a cubic lattice (pitch ``spacing * radius``) with radii uniform in
     ``radius (1 ± spread)``, centres jittered by up to ``jitter * radius``, in a box whose inner faces are
     ``gap * radius`` from the outermost spheres.
@@ -22,7 +26,7 @@ def lattice_sample(counts=(4, 4, 4), radius: float = 0.005, spread: float = 0.1,
     kind "biaxial": one layer in z = 0 (``counts[2]`` ignored), spheres with DOFs ``zXY`` blocked, the
     z walls placed so that the inner depth is exactly 1 m.
 
-    Returns ``(state, walls)``: state arrays (N = 6 + spheres) and ``{"left": 0, ...}``.
+    Returns ``(state, walls)``: the body state (N = 6 + spheres) and ``{"left": 0, ...}``.
     """
     rng = np.random.default_rng(seed)
     nx, ny, nz = counts
@@ -51,7 +55,7 @@ def lattice_sample(counts=(4, 4, 4), radius: float = 0.005, spread: float = 0.1,
     blocked[:6] = True
     if kind == "biaxial":
         blocked[6:, [2, 3, 4]] = True
-    state = dict(
+    state = BodyState(
         pos=np.concatenate((wall_pos, centres)),
         radius=np.concatenate((np.zeros(6), radii)),
         half_size=np.concatenate((wall_half, np.zeros((m, 3)))),
@@ -64,22 +68,16 @@ def lattice_sample(counts=(4, 4, 4), radius: float = 0.005, spread: float = 0.1,
     return state, dict(zip(WALL_NAMES, range(6)))
 
 
-def lab_simulation(state: dict, materials, lab: dict, *, dt: float, damping: float = 0.0,
+def lab_simulation(state: BodyState, materials, lab: dict, *, dt: float, damping: float = 0.0,
                    gravity=(0.0, 0.0, 0.0), skin: float | None = None, timestepper: str = "fixed"):
     """A :class:`~refdem.lab.protocol.LabRun` on a scene built from state arrays (no case file).
 
     skin defaults to half the smallest sphere radius. Returns the LabRun (``run.sim`` is the
     simulation, ``run.tsc`` the servo engine).
     """
-    from refdem.engines import Simulation, build_pipeline
-    from refdem.lab.protocol import LabRun, lab_engine, parse_lab
-    from refdem.scene import Scene
 
     spec = parse_lab(lab)
-    scene = Scene.from_arrays(
-        pos=state["pos"], radius=state["radius"], half_size=state["half_size"], material=state["material"],
-        materials=materials, dt=dt, vel=state["vel"], angvel=state["angvel"], ori=state["ori"],
-        blocked=state["blocked"], gravity=gravity, damping=damping)
+    scene = scene_from_state(state, materials, dt, gravity=gravity, damping=damping)
     if skin is None:
         skin = 0.5 * float(scene.bodies.radius[scene.bodies.is_sphere].min())
     engines = build_pipeline(scene, skin=skin, timestepper=timestepper, boundary_engines=[lab_engine(spec)])
@@ -89,8 +87,6 @@ def lab_simulation(state: dict, materials, lab: dict, *, dt: float, damping: flo
 def run_in_memory(lab_run, *, check_every: int = 100, max_overlap_fraction: float = 0.5,
                   energy_growth_factor: float = 1000.0, record_bodies: bool = False):
     """Run every stage of ``lab_run``; returns ``(outcome, series dict)`` (nothing written)."""
-    from refdem.lab.protocol import LabStabilityMonitor
-    from refdem.recorders import Recorder
 
     recorder = Recorder(record_bodies, extra=lab_run.record_values)
     monitor = LabStabilityMonitor(check_every, max_overlap_fraction, energy_growth_factor)

@@ -12,7 +12,7 @@ import pytest
 
 from demval.case import Case, CaseError, load_case
 from demval.case.loader import CASES_DIR
-from demval.engines import resolve_case
+from demval.runs import resolve_case
 from demval.lab import (FILE_OVERLAP_TOL, SampleError, read_sphere_text, sample_file_sha256, sample_state,
                         write_sphere_text)
 from demval.results import read_results
@@ -50,12 +50,12 @@ def test_the_bundled_text_case_loads_the_file_s_spheres_in_its_walls():
     case = load_case("triaxial-from-text")
     state, contacts = sample_state(case)
     pos, radii = _spheres()
-    assert contacts is None and len(state["pos"]) == 126
-    assert np.array_equal(state["pos"][6:], pos) and np.array_equal(state["radius"][6:], radii)
-    inner = np.array([state["pos"][1, 0] - state["half_size"][1, 0], state["pos"][3, 1] - state["half_size"][3, 1],
-                      state["pos"][5, 2] - state["half_size"][5, 2]])
+    assert contacts is None and len(state.pos) == 126
+    assert np.array_equal(state.pos[6:], pos) and np.array_equal(state.radius[6:], radii)
+    inner = np.array([state.pos[1, 0] - state.half_size[1, 0], state.pos[3, 1] - state.half_size[3, 1],
+                      state.pos[5, 2] - state.half_size[5, 2]])
     assert np.allclose(inner, case.sample.box, rtol=0, atol=1e-15)  # walls at [0, box]
-    assert np.all(state["material"][:6] == 1) and np.all(state["material"][6:] == 0)  # wall, sand
+    assert np.all(state.material[:6] == 1) and np.all(state.material[6:] == 0)  # wall, sand
 
 
 def test_text_round_trip_is_bit_exact_and_yade_s_header_is_read(tmp_path):
@@ -69,7 +69,7 @@ def test_a_packing_file_starts_the_loading_from_its_state_and_contacts(tmp_path)
     case = _case(tmp_path, file=str(PACKING), box=None)
     state, contacts = sample_state(case)
     final = read_results(PACKING).final
-    assert np.array_equal(state["pos"], final["bodies"]["pos"])
+    assert np.array_equal(state.pos, final["bodies"]["pos"])
     assert np.array_equal(contacts["shear_force"], final["contacts"]["shear_force"])
     assert np.array_equal(contacts["id1"], final["contacts"]["id1"])
 
@@ -81,7 +81,7 @@ def test_the_file_s_bytes_key_the_packing_and_the_cache(tmp_path):
     (tmp_path / "spheres.txt").write_text(_as_text(pos * (1 + 1e-12), radii))
     assert sample_file_sha256(case) != before
     from demval.lab import packing_key
-    from validation.runner import cache_key
+    from demval.cache import cache_key
 
     assert "sample_file_sha256" in cache_key(case, "ref")
     assert packing_key(case) != packing_key(load_case("triaxial-from-text"))
@@ -93,7 +93,7 @@ def test_a_case_without_preparation_runs_from_the_file(tmp_path):
     d["stages"][0]["stop"] = {"steps": 20}
     case = Case.from_dict(d, source=tmp_path / "case.toml")
     resolved = resolve_case(case, tmp_path / "out", progress=False)
-    assert np.array_equal(resolved.state["pos"][6:], _spheres()[0]) and resolved.contacts is None
+    assert np.array_equal(resolved.state.pos[6:], _spheres()[0]) and resolved.contacts is None
 
 
 # --- bad files: one clear error each --------------------------------------------------------------------
