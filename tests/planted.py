@@ -354,11 +354,14 @@ def plant_fault(monkeypatch, fault: str) -> None:
 import refdem.periodic.geometry  # noqa: E402
 import refdem.periodic.newton  # noqa: E402
 import refdem.periodic.stress  # noqa: E402
+import refdem.periodic.protocol  # noqa: E402
 
 PERIODIC_BUGS = {
     "periodic_no_shift_velocity": "the image of body 2 moves with body 2 only: no shift velocity L H_prev c",
     "periodic_no_homo_deform": "Newton without the velocity jump (L - L_prev) x of the homogeneous deformation",
     "periodic_solid_volume": "the cell stress divided by the volume of the solid instead of the cell's",
+    "periodic_shear_rate_yx": "the simple-shear rate on L_yx (v_y = rate x) instead of L_xy",
+    "periodic_stress_goal_sign": "the protocols' stress-controlled goals with the wrong sign (tension instead of compression)",
 }
 BUGS.update(PERIODIC_BUGS)
 _plant_before_periodic = plant
@@ -374,3 +377,20 @@ def plant(monkeypatch, bug: str) -> None:  # noqa: F811 - the periodic bugs, the
         monkeypatch.setattr(refdem.periodic.newton, "mean_field_jump", lambda d_vel_grad, pos: np.zeros_like(pos))
     elif bug == "periodic_solid_volume":
         monkeypatch.setattr(refdem.periodic.stress, "stress_volume", refdem.periodic.stress.solid_volume)
+    elif bug == "periodic_shear_rate_yx":
+        protocol = refdem.periodic.protocol
+        right = protocol.PeriodicSimpleShear.controls
+
+        def shear_on_yx(self, start_strain=(0.0, 0.0, 0.0)):
+            c = right(self, start_strain)
+            c["vel_grad_offdiag"] = [[0.0, 0.0, 0.0], [self.shear_rate, 0.0, 0.0], [0.0, 0.0, 0.0]]
+            return c
+        monkeypatch.setattr(protocol.PeriodicSimpleShear, "controls", shear_on_yx)
+    elif bug == "periodic_stress_goal_sign":
+        protocol = refdem.periodic.protocol
+        for cls in (protocol.CellPreparation, protocol.PeriodicTriaxial, protocol.PeriodicSimpleShear):
+            def flipped(self, start_strain=(0.0, 0.0, 0.0), _right=cls.controls):
+                c = _right(self, start_strain)
+                c["goal"] = [-g if c["stress_mask"] & (1 << k) else g for k, g in enumerate(c["goal"])]
+                return c
+            monkeypatch.setattr(cls, "controls", flipped)

@@ -22,6 +22,8 @@ from .measures import EscapeDomain, elastic_energies, kinetic_energy, rolling_el
 from .mindlin import (MINDLIN_ENERGY_KEYS, MINDLIN_LAW_LABEL, find_law_functor,
                       hertz_elastic_energies, mindlin_arrays, mindlin_energies,
                       mindlin_restart_arrays)
+from .periodic import PERIODIC_JOB_FORMAT, validate_periodic_job
+from .periodic import run_job as run_periodic_job
 from .records import Monitor, Recorder
 from .scene import (apply_disc_masses, make_bodies, make_engines, make_materials,
                     make_restart_contacts, mass_inertia, moment_settings, uses_moment_law)
@@ -310,6 +312,16 @@ def load_job(path):
     return validate_job(raw, source=path)
 
 
+def _periodic_job(path):
+    """The job if its ``format`` is the periodic one, else None (load_job reports any error)."""
+    try:
+        with open(path, "r", encoding="utf-8") as fh:
+            raw = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    return raw if isinstance(raw, dict) and raw.get("format") == PERIODIC_JOB_FORMAT else None
+
+
 def main(argv):
     """Entry point inside yade: ``argv = [__main__.py, job.json]``. Returns the exit code."""
     global _RUN
@@ -317,6 +329,14 @@ def main(argv):
         sys.stderr.write("usage: yade -j1 -x -n yadebridge/runner/__main__.py job.json\n")
         return EXIT_BAD_JOB
     remote_ports = close_remote_servers()
+    periodic_job = _periodic_job(argv[1])
+    if periodic_job is not None:     # the periodic laboratory protocols (.periodic)
+        try:
+            validate_periodic_job(periodic_job, argv[1])
+        except JobError as exc:
+            sys.stderr.write("demval runner: %s\n" % exc)
+            return EXIT_BAD_JOB
+        return run_periodic_job(periodic_job, argv[1])
     try:
         job = load_job(argv[1])
         if not os.path.isdir(job["output_dir"]):

@@ -1,0 +1,32 @@
+"""Write tests/data/periodic_packing_200.h5: 200 spheres prepared in the periodic cell by refdem.
+
+    .venv/bin/python tests/data/make_periodic_packing_200.py
+
+The preparation of refdem.periodic.protocol (``PREPARATION`` below: a random cloud, frictionless
+isotropic compaction with the PeriTriaxController to 50 kPa, then friction 30 deg) on refdem; the
+packing is the start of the cross-engine windows of tests/periodic/test_protocol_yade.py.
+Deterministic (same seed, same file); shipped, since the compaction is chaotic (a last-bit
+difference grows into another packing, validation/baseline.py).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from refdem.periodic.lab import prepare, save_packing
+from refdem.periodic.protocol import CellPreparation
+
+HERE = Path(__file__).resolve().parent
+PACKING = HERE / "periodic_packing_200.h5"
+#: E, Ks/Kn, density of the packing's FrictMat
+MATERIAL = dict(young=1e8, ks_ratio=0.5, density=2600.0)
+PREPARATION = CellPreparation(count=200, radius=0.005, stress=5e4, radius_spread=0.2, seed=1, friction_deg=30.0)
+
+
+def main():
+    packing, _ = prepare(PREPARATION, MATERIAL)
+    save_packing(packing, PACKING)
+    print(packing["made_by"])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,173 @@
+"""The periodic laboratory protocols inside YADE (job format :data:`PERIODIC_JOB_FORMAT`).
+
+:func:`.main.main` hands a job whose ``format`` is :data:`PERIODIC_JOB_FORMAT` to :func:`run_job`.
+The job holds numbers only (nothing of it is executed)::
+
+    format   "demval-yade-periodic/1"
+    output   path of the JSON written at the end: {"records": [raw records], "steps", "done"}
+    packing  pos, vel, angvel (N,3), radius (N,), hsize (3,3), material {young, ks_ratio,
+             density}, friction_deg, dt, damping (refdem.periodic.lab's packing, as lists)
+    damping  Cundall damping of the stage
+    stage    one protocol stage (refdem.periodic.protocol ``to_json``): kind preparation,
+             triaxial or simple_shear with exactly the keys of :data:`STAGE_KEYS`
+    controls PeriTriaxController settings of the stage (``controls()`` of the same dataclass, P1
+             there): goal, stress_mask, max_strain_rate, max_unbalanced, abs_stress_tol,
+             rel_stress_tol, glob_update, vel_grad_offdiag (3x3 or null)
+
+The scene: ``O.periodic = True``, ``O.cell.hSize`` from the packing (trsf starts at I), one
+FrictMat (poisson = ks_ratio), the spheres, ForceResetter, InsertionSortCollider, the
+sphere-sphere interaction loop with FrictPhys and Cundall-Strack, PeriTriaxController, Newton.
+The off-diagonal velocity gradient (simple shear) is assigned with ``O.cell.velGrad = L`` before
+the first step; the controller writes the diagonal. One step at a time; the stage ends as
+refdem.periodic.protocol says (preparation: the controller's done after its settle switch;
+triaxial: axial log strain at its goal; simple shear: F_xy at its goal) or at max_steps.
+
+Raw record (every record_every steps and at the end): step, trsf, hsize, utils.getStress(),
+utils.unbalancedForce(), n_loaded (real contacts with Fn != 0); the laboratory records are made
+from them by refdem.periodic.protocol.stage_record on the host, for both engines alike.
+"""
+
+import json
+import math
+
+from .formats import JobError
+
+PERIODIC_JOB_FORMAT = "demval-yade-periodic/1"
+
+#: the keys of each stage kind (tests/periodic/test_protocol.py derives them from the dataclasses
+#: of refdem.periodic.protocol and asserts equality, so they cannot drift)
+STAGE_KEYS = {
+    "preparation": ("kind", "count", "radius", "stress", "radius_spread", "seed", "cloud_fraction",
+                    "compaction_friction_deg", "friction_deg", "max_strain_rate", "settle_strain_rate",
+                    "settle_fraction", "max_unbalanced", "rel_stress_tol", "glob_update", "max_steps"),
+    "triaxial": ("kind", "confining_stress", "axial_strain", "strain_rate", "record_every", "axial_axis",
+                 "lateral_max_strain_rate", "rel_stress_tol", "glob_update", "max_steps"),
+    "simple_shear": ("kind", "normal_stress", "shear_rate", "shear_strain", "record_every",
+                     "normal_max_strain_rate", "rel_stress_tol", "glob_update", "max_steps"),
+}
+CONTROL_KEYS = ("goal", "stress_mask", "max_strain_rate", "max_unbalanced", "abs_stress_tol", "rel_stress_tol",
+                "glob_update", "vel_grad_offdiag")
+PACKING_KEYS = ("pos", "vel", "angvel", "radius", "hsize", "material", "friction_deg", "dt", "damping")
+JOB_KEYS = ("format", "output", "packing", "damping", "stage", "controls")
+
+
+def validate_periodic_job(job, source):
+    """Check the keys (exactly those above) and the kinds; raise JobError naming the field."""
+    def exact(d, name, keys, optional=()):
+        if not isinstance(d, dict):
+            raise JobError("job file %s: %s must be an object" % (source, name))
+        unknown = sorted(set(d) - set(keys) - set(optional))
+        missing = sorted(set(keys) - set(d))
+        if unknown or missing:
+            raise JobError("job file %s: %s: unknown keys %s, missing keys %s" % (source, name, unknown, missing))
+    exact(job, "the job", JOB_KEYS)
+    exact(job["packing"], "packing", PACKING_KEYS, ("preparation", "made_by"))
+    stage = job["stage"]
+    kind = stage.get("kind") if isinstance(stage, dict) else None
+    if kind not in STAGE_KEYS:
+        raise JobError("job file %s: stage.kind = %r; allowed: %s" % (source, kind, ", ".join(STAGE_KEYS)))
+    exact(stage, "stage", STAGE_KEYS[kind])
+    exact(job["controls"], "controls", CONTROL_KEYS)
+    n = len(job["packing"]["radius"])
+    for key in ("pos", "vel", "angvel"):
+        if len(job["packing"][key]) != n:
+            raise JobError("job file %s: packing.%s has %d rows, radius %d" % (source, key, len(job["packing"][key]), n))
+    return job
+
+
+def _vector3(Vector3, v):
+    return Vector3(*[float(x) for x in v])
+
+
+def _matrix3(Matrix3, rows):
+    return Matrix3(*[float(x) for row in rows for x in row])
+
+
+def _rows(m):
+    return [[float(m[i, j]) for j in range(3)] for i in range(3)]
+
+
+def raw_record(O, utils):
+    loaded = 0
+    for i in O.interactions:
+        if i.isReal and i.phys.normalForce.norm() != 0.0:
+            loaded += 1
+    unbalanced = utils.unbalancedForce()
+    return {"step": int(O.iter), "trsf": _rows(O.cell.trsf), "hsize": _rows(O.cell.hSize),
+            "stress": _rows(utils.getStress()), "n_loaded": loaded,
+            "unbalanced": None if math.isnan(unbalanced) else float(unbalanced)}
+
+
+def build_scene(yw, utils, Vector3, Matrix3, job):
+    """The periodic scene of the module docstring; returns the controller."""
+    O = yw.Omega()
+    p, c = job["packing"], job["controls"]
+    O.reset()
+    O.periodic = True
+    O.cell.hSize = _matrix3(Matrix3, p["hsize"])
+    m = p["material"]
+    mat = O.materials.append(yw.FrictMat(young=float(m["young"]), poisson=float(m["ks_ratio"]),
+                                         frictionAngle=math.radians(float(p["friction_deg"]) if job["stage"]["kind"] != "preparation"
+                                                                    else float(job["stage"]["compaction_friction_deg"])),
+                                         density=float(m["density"])))
+    for k, r in enumerate(p["radius"]):
+        body = utils.sphere(_vector3(Vector3, p["pos"][k]), float(r), material=mat)
+        body.state.vel = _vector3(Vector3, p["vel"][k])
+        body.state.angVel = _vector3(Vector3, p["angvel"][k])
+        O.bodies.append(body)
+    controller = yw.PeriTriaxController(goal=_vector3(Vector3, c["goal"]), stressMask=int(c["stress_mask"]),
+                                        maxStrainRate=_vector3(Vector3, c["max_strain_rate"]),
+                                        maxUnbalanced=float(c["max_unbalanced"]), absStressTol=float(c["abs_stress_tol"]),
+                                        relStressTol=float(c["rel_stress_tol"]), globUpdate=int(c["glob_update"]))
+    O.engines = [yw.ForceResetter(), yw.InsertionSortCollider([yw.Bo1_Sphere_Aabb()]),
+                 yw.InteractionLoop([yw.Ig2_Sphere_Sphere_ScGeom()], [yw.Ip2_FrictMat_FrictMat_FrictPhys()],
+                                    [yw.Law2_ScGeom_FrictPhys_CundallStrack()]),
+                 controller, yw.NewtonIntegrator(damping=float(job["damping"]))]
+    O.dt = float(p["dt"])
+    if c["vel_grad_offdiag"] is not None:
+        O.cell.velGrad = _matrix3(Matrix3, c["vel_grad_offdiag"])
+    return controller
+
+
+def finished(O, Vector3, controller, stage, state):
+    """The stage's end rule (refdem.periodic.protocol: ``settle_now`` and ``finished``)."""
+    kind = stage["kind"]
+    if kind == "preparation":
+        if not state["settled"]:
+            s = controller.stressTensor
+            if -(s[0, 0] + s[1, 1] + s[2, 2]) / 3.0 >= float(stage["settle_fraction"]) * float(stage["stress"]):
+                controller.maxStrainRate = _vector3(Vector3, [stage["settle_strain_rate"]] * 3)
+                state["settled"] = True
+        return state["done"]
+    if kind == "triaxial":
+        a = int(stage["axial_axis"])
+        return -math.log(O.cell.trsf[a, a]) >= float(stage["axial_strain"]) - 1e-6
+    return float(O.cell.trsf[0, 1]) >= float(stage["shear_strain"]) * (1.0 - 1e-9)
+
+
+def run_job(job, source):
+    """Build, run and write the output of one periodic job (module docstring). Returns 0."""
+    import yade.wrapper as yw
+    from yade import utils
+    from yade.minieigenHP import Matrix3, Vector3
+    validate_periodic_job(job, source)
+    O = yw.Omega()
+    stage = job["stage"]
+    controller = build_scene(yw, utils, Vector3, Matrix3, job)
+    state = {"settled": False, "done": False}
+    if stage["kind"] == "preparation":   # the controller's doneHook sets the flag (constant command)
+        import __main__
+        __main__.__dict__["demval_periodic_done"] = lambda: state.__setitem__("done", True)
+        controller.doneHook = "demval_periodic_done()"
+    every = int(stage.get("record_every", 0))
+    records, end = [], False
+    for k in range(1, int(stage["max_steps"]) + 1):
+        O.run(1, True)
+        end = finished(O, Vector3, controller, stage, state)
+        if end or k == int(stage["max_steps"]) or (every and k % every == 0):
+            records.append(raw_record(O, utils))
+        if end:
+            break
+    with open(job["output"], "w") as fh:
+        json.dump({"records": records, "steps": int(O.iter), "done": bool(end)}, fh)
+    return 0
