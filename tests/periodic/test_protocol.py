@@ -102,10 +102,11 @@ def triaxial_errors(steps: int = 20) -> dict:
 
 
 def shear_errors(steps: int = 20) -> dict:
-    """The normal goal 2 s0 is beyond reach: y runs at the clamp ``normal_max_strain_rate``."""
+    """The normal goal 10 s0 is beyond reach in the window (2e-8 of strain, 2.7 e0): y runs at the
+    clamp ``normal_max_strain_rate``."""
     gamma, e0 = 1e-8, E0_SHEAR
-    normal_rate = 0.2 * e0 / (steps * DT)
-    stage = PeriodicSimpleShear(normal_stress=2.0 * s0(e0), shear_rate=gamma / ((steps - 1) * DT), shear_strain=0.5,
+    normal_rate = 2e-8 / (steps * DT)
+    stage = PeriodicSimpleShear(normal_stress=10.0 * s0(e0), shear_rate=gamma / ((steps - 1) * DT), shear_strain=0.5,
                                 normal_max_strain_rate=normal_rate, record_every=steps, max_steps=steps)
     (rec,) = lab.run_stage(lattice_packing(e0), stage)
     expected_tau = KS * gamma / (4.0 * RADIUS)
