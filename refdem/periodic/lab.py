@@ -77,30 +77,40 @@ def _run(scene, stage, controls, record_every, skin):
     return run, records
 
 
-def prepare(prep: CellPreparation, material: dict, *, skin_fraction: float = 0.1) -> tuple[dict, list[dict]]:
-    """The packing of ``prep`` (module docstring) and the raw records of its compaction (its last record).
-
-    Radii and the cloud come from the project's generator (demval.lab.draw_radii / random_cloud)
-    in a cube of side (V_s / cloud_fraction)^(1/3); the cell is that cube.
-    """
+def cloud_packing(prep: CellPreparation, material: dict) -> dict:
+    """The start of ``prep``: radii and a random cloud from the project's generator
+    (demval.lab.draw_radii / random_cloud) in a cube of side (V_s / cloud_fraction)^(1/3), which is
+    the cell; at rest, the compaction friction and damping. A packing dict (module docstring)."""
     from demval.lab import draw_radii, random_cloud
 
     rng = np.random.default_rng(prep.seed)
     radius = draw_radii(dict(count=prep.count, radius=prep.radius, radius_spread=prep.radius_spread), rng)
     side = float((np.sum(4.0 / 3.0 * np.pi * radius**3) / prep.cloud_fraction) ** (1.0 / 3.0))
     pos = random_cloud(radius, np.full(3, side), rng)
-    dt = packing_dt(radius, material)
-    cell = PeriodicCell(np.diag([side] * 3))
-    scene = periodic_scene(pos, radius, material_table(material, prep.compaction_friction_deg), cell, dt,
-                           damping=PREPARATION_DAMPING)
-    run, records = _run(scene, prep, prep.controls(), 0, skin_fraction * float(radius.min()))
-    if not run.controller.done:
+    zeros = np.zeros_like(pos)
+    return dict(pos=pos, vel=zeros, angvel=zeros.copy(), radius=radius, hsize=np.diag([side] * 3),
+                material=dict(material), friction_deg=prep.compaction_friction_deg, dt=packing_dt(radius, material),
+                damping=PREPARATION_DAMPING)
+
+
+def run_preparation(cloud: dict, prep: CellPreparation, *, skin_fraction: float = 0.1):
+    """Compact ``cloud`` (:func:`cloud_packing`) as ``prep`` says; -> (scene, controller, raw records)."""
+    scene = packing_scene(cloud)
+    run, records = _run(scene, prep, prep.controls(), 0, skin_fraction * float(np.min(cloud["radius"])))
+    return scene, run.controller, records
+
+
+def prepare(prep: CellPreparation, material: dict, *, skin_fraction: float = 0.1) -> tuple[dict, list[dict]]:
+    """The packing of ``prep`` (module docstring) and the raw records of its compaction (its last record)."""
+    cloud = cloud_packing(prep, material)
+    scene, controller, records = run_preparation(cloud, prep, skin_fraction=skin_fraction)
+    if not controller.done:
         raise RuntimeError(f"periodic preparation: the compaction did not finish in max_steps = {prep.max_steps} steps")
-    b = scene.bodies
+    b, radius = scene.bodies, cloud["radius"]
     last = stage_record(records[-1], prep, solid_volume(scene), len(radius))
     packing = dict(pos=b.pos.copy(), vel=b.vel.copy(), angvel=b.angvel.copy(), radius=radius.copy(),
-                   hsize=cell.hsize.copy(), material=dict(material), friction_deg=prep.friction_deg, dt=dt,
-                   damping=PREPARATION_DAMPING, preparation=prep.to_json(),
+                   hsize=scene.cell.hsize.copy(), material=dict(material), friction_deg=prep.friction_deg,
+                   dt=cloud["dt"], damping=PREPARATION_DAMPING, preparation=prep.to_json(),
                    made_by=f"refdem.periodic.lab.prepare: {scene.step} steps, porosity {last['porosity']:.4f}, "
                            f"p {last['p']:.1f} Pa, coordination {last['coordination']:.3f}")
     return packing, records

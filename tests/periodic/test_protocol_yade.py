@@ -62,3 +62,25 @@ def test_simple_shear_window_on_both_engines(tmp_path):
                                 max_steps=STEPS)
     errors = window_errors(stage, tmp_path)
     assert max(errors.values()) <= WINDOW_TOL, errors
+
+
+def test_preparation_window_on_both_engines(tmp_path):
+    """The first 2000 steps of the shipped packing's compaction (from the same cloud), the last record:
+    the cell, the stress, the loaded contacts. Later the two drift apart as any chaotic preparation
+    does (validation/baseline.py): measured 1e-8 on trsf and 3e-5 on the stress at step 5000, where
+    1 to 3 contacts carry the load and set the controller's mean stiffness."""
+    import dataclasses
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_packing", PACKING.with_name("make_periodic_packing_200.py"))
+    maker = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(maker)
+    prep = dataclasses.replace(maker.PREPARATION, max_steps=2000)
+    cloud = lab.cloud_packing(prep, maker.MATERIAL)
+    _, _, (ref,) = lab.run_preparation(cloud, prep)
+    (yad,) = run_periodic_stage(cloud, prep, tmp_path, cloud["damping"])
+    assert ref["step"] == yad["step"] == 2000
+    assert ref["n_loaded"] == yad["n_loaded"] > 0
+    errors = {k: float(np.abs(np.asarray(ref[k]) - np.asarray(yad[k])).max() / np.abs(np.asarray(yad[k])).max())
+              for k in ("trsf", "hsize", "stress")}
+    assert max(errors.values()) <= WINDOW_TOL, errors

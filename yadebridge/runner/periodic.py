@@ -145,8 +145,36 @@ def finished(O, Vector3, controller, stage, state):
     return float(O.cell.trsf[0, 1]) >= float(stage["shear_strain"]) * (1.0 - 1e-9)
 
 
+class _StageRun:
+    """The per-step hook (PyRunner after Newton, constant command ``demval_periodic_step()``):
+    the stage's end rule and the records, read at the end of the step (step = O.iter + 1)."""
+
+    def __init__(self, O, utils, Vector3, controller, stage):
+        self.O, self.utils, self.Vector3, self.controller, self.stage = O, utils, Vector3, controller, stage
+        self.every, self.max_steps = int(stage.get("record_every", 0)), int(stage["max_steps"])
+        self.state = {"settled": False, "done": False}
+        self.records, self.end, self.error = [], False, None
+
+    def step(self):
+        try:
+            k = int(self.O.iter) + 1
+            self.end = finished(self.O, self.Vector3, self.controller, self.stage, self.state)
+            if self.end or k >= self.max_steps or (self.every and k % self.every == 0):
+                record = raw_record(self.O, self.utils)
+                record["step"] = k
+                self.records.append(record)
+            if self.end or k >= self.max_steps:
+                self.O.pause()
+        except BaseException as exc:   # reported by run_job after the loop
+            self.error = exc
+            self.O.pause()
+
+
 def run_job(job, source):
     """Build, run and write the output of one periodic job (module docstring). Returns 0."""
+    import __main__
+    import time
+
     import yade.wrapper as yw
     from yade import utils
     from yade.minieigenHP import Matrix3, Vector3
@@ -154,20 +182,19 @@ def run_job(job, source):
     O = yw.Omega()
     stage = job["stage"]
     controller = build_scene(yw, utils, Vector3, Matrix3, job)
-    state = {"settled": False, "done": False}
-    if stage["kind"] == "preparation":   # the controller's doneHook sets the flag (constant command)
-        import __main__
-        __main__.__dict__["demval_periodic_done"] = lambda: state.__setitem__("done", True)
+    run = _StageRun(O, utils, Vector3, controller, stage)
+    __main__.__dict__["demval_periodic_step"] = run.step
+    __main__.__dict__["demval_periodic_done"] = lambda: run.state.__setitem__("done", True)
+    if stage["kind"] == "preparation":   # the controller calls its doneHook when the goal is reached and balanced
         controller.doneHook = "demval_periodic_done()"
-    every = int(stage.get("record_every", 0))
-    records, end = [], False
-    for k in range(1, int(stage["max_steps"]) + 1):
-        O.run(1, True)
-        end = finished(O, Vector3, controller, stage, state)
-        if end or k == int(stage["max_steps"]) or (every and k % every == 0):
-            records.append(raw_record(O, utils))
-        if end:
-            break
+    O.engines = O.engines + [yw.PyRunner(command="demval_periodic_step()", iterPeriod=1)]
+    O.run(int(stage["max_steps"]) + 1, True)
+    # O.run returns when the loop flag drops; wait for the paused iteration to finish (main.Run.wait_stopped)
+    deadline = time.monotonic() + 60.0
+    while run.records and int(O.iter) < run.records[-1]["step"] and time.monotonic() < deadline:
+        time.sleep(0.001)
+    if run.error is not None:
+        raise run.error
     with open(job["output"], "w") as fh:
-        json.dump({"records": records, "steps": int(O.iter), "done": bool(end)}, fh)
+        json.dump({"records": run.records, "steps": int(O.iter), "done": bool(run.end)}, fh)
     return 0
