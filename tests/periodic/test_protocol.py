@@ -172,3 +172,14 @@ def test_bad_protocols_name_the_field():
         stage_from_json({"kind": "oedometer"})
     with pytest.raises(ProtocolError, match="shear_strain"):
         dataclasses.replace(_example(PeriodicSimpleShear), shear_strain=0.9)
+
+
+def test_runner_rejects_a_bad_job_naming_the_field():
+    from yadebridge.periodic import periodic_job
+    from yadebridge.runner.formats import JobError
+
+    job = periodic_job(lattice_packing(E0_TRIAXIAL), _example(PeriodicTriaxial), "out.json", 0.0)
+    runner_periodic.validate_periodic_job(job, "job.json")
+    job["stage"]["wall_friction"] = 0.1
+    with pytest.raises(JobError, match="job.json: stage: unknown keys \\['wall_friction'\\]"):
+        runner_periodic.validate_periodic_job(job, "job.json")

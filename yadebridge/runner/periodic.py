@@ -172,7 +172,7 @@ class _StageRun:
 
 def run_job(job, source):
     """Build, run and write the output of one periodic job (module docstring). Returns 0."""
-    import __main__
+    import sys
     import time
 
     import yade.wrapper as yw
@@ -183,8 +183,9 @@ def run_job(job, source):
     stage = job["stage"]
     controller = build_scene(yw, utils, Vector3, Matrix3, job)
     run = _StageRun(O, utils, Vector3, controller, stage)
-    __main__.__dict__["demval_periodic_step"] = run.step
-    __main__.__dict__["demval_periodic_done"] = lambda: run.state.__setitem__("done", True)
+    namespace = sys.modules["__main__"].__dict__   # where the PyRunner and doneHook commands execute
+    namespace["demval_periodic_step"] = run.step
+    namespace["demval_periodic_done"] = lambda: run.state.__setitem__("done", True)
     if stage["kind"] == "preparation":   # the controller calls its doneHook when the goal is reached and balanced
         controller.doneHook = "demval_periodic_done()"
     O.engines = O.engines + [yw.PyRunner(command="demval_periodic_step()", iterPeriod=1)]
