@@ -94,9 +94,10 @@ class CellPreparation(_Stage):
     ``maxStrainRate`` the same way), until the controller's maxUnbalanced test passes. Between
     its refreshes the controller predicts the stress with the mean contact stiffness over the
     face area, K_i r dt / (l_i A_i) a step, and at a clamped rate r this prediction crosses the
-    goal after one step: the rate then alternates in sign and the axis stalls in a dead band of
-    about that width. The settle rate must make it smaller than rel_stress_tol stress (at 100
-    spheres of 5 mm, E = 1e8, 50 kPa: 19 kPa at 0.5 1/s, 0.4 kPa at 0.01 1/s)."""
+    goal after one step: the rate then alternates in sign and an axis can stall in a dead band of
+    about that width (at 100 spheres of 5 mm, E = 1e8, 50 kPa: 19 kPa at 0.5 1/s). Measured: 200
+    and 400 spheres finish with these defaults; 100 spheres do not finish in 200 000 steps (seeds
+    1, 2), and a settle rate of 0.01 1/s made 200 spheres fail too (docs/periodic.md §9)."""
 
     count: int
     radius: float
@@ -107,7 +108,7 @@ class CellPreparation(_Stage):
     compaction_friction_deg: float = 0.0
     friction_deg: float = 30.0
     max_strain_rate: float = 5.0
-    settle_strain_rate: float = 0.01
+    settle_strain_rate: float = 0.5
     settle_fraction: float = 0.8
     max_unbalanced: float = 0.01
     rel_stress_tol: float = 0.01
