@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from demval.results import read_results
+from demval.sample import cell_cloud
 from refdem.periodic import lab
 from refdem.periodic.protocol import CellPreparation, PeriodicTriaxial
 from validation.metrics import lab_curve_metrics, loading_records
@@ -58,7 +59,7 @@ def wall_row(n: int, seed: int, out: Path) -> dict:
 
 def periodic_row(n: int, seed: int) -> dict:
     prep = CellPreparation(count=n, radius=0.005, stress=STRESS, radius_spread=0.2, seed=seed, friction_deg=FRICTION_DEG)
-    packing, _ = lab.prepare(prep, MATERIAL)
+    packing, _ = lab.prepare(prep, MATERIAL, cell_cloud(prep))
     every = max(1, int(AXIAL_STRAIN / STRAIN_RATE / packing["dt"] / 200))
     stage = PeriodicTriaxial(confining_stress=STRESS, axial_strain=AXIAL_STRAIN, strain_rate=STRAIN_RATE,
                              record_every=every)

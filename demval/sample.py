@@ -95,6 +95,16 @@ def random_cloud(radii: np.ndarray, box, rng: np.random.Generator, planar: bool 
     return pos
 
 
+def cell_cloud(prep) -> dict:
+    """The random cloud of a periodic-cell preparation (refdem.periodic.protocol.CellPreparation:
+    count, radius, radius_spread, cloud_fraction, seed): radii, then centres in a cube of side
+    (V_s / cloud_fraction)^(1/3), which is the cell. -> dict(radius, pos, side)."""
+    rng = np.random.default_rng(prep.seed)
+    radius = draw_radii(dict(count=prep.count, radius=prep.radius, radius_spread=prep.radius_spread), rng)
+    side = float((np.sum(4.0 / 3.0 * np.pi * radius**3) / prep.cloud_fraction) ** (1.0 / 3.0))
+    return dict(radius=radius, pos=random_cloud(radius, np.full(3, side), rng), side=side)
+
+
 def _cloud_fraction(radii, box, planar) -> float:
     if planar:
         return float(np.sum(np.pi * radii**2) / (box[0] * box[1]))

@@ -77,18 +77,13 @@ def _run(scene, stage, controls, record_every, skin):
     return run, records
 
 
-def cloud_packing(prep: CellPreparation, material: dict) -> dict:
-    """The start of ``prep``: radii and a random cloud from the project's generator
-    (demval.lab.draw_radii / random_cloud) in a cube of side (V_s / cloud_fraction)^(1/3), which is
-    the cell; at rest, the compaction friction and damping. A packing dict (module docstring)."""
-    from demval.lab import draw_radii, random_cloud
-
-    rng = np.random.default_rng(prep.seed)
-    radius = draw_radii(dict(count=prep.count, radius=prep.radius, radius_spread=prep.radius_spread), rng)
-    side = float((np.sum(4.0 / 3.0 * np.pi * radius**3) / prep.cloud_fraction) ** (1.0 / 3.0))
-    pos = random_cloud(radius, np.full(3, side), rng)
+def cloud_packing(cloud: dict, prep: CellPreparation, material: dict) -> dict:
+    """The start of ``prep`` from ``cloud`` (radius, pos, side: demval.sample.cell_cloud, which draws
+    them with the project's generator; refdem knows no case layer): at rest in the cubic cell of
+    that side, the compaction friction and damping. A packing dict (module docstring)."""
+    radius, pos = np.asarray(cloud["radius"], float), np.asarray(cloud["pos"], float)
     zeros = np.zeros_like(pos)
-    return dict(pos=pos, vel=zeros, angvel=zeros.copy(), radius=radius, hsize=np.diag([side] * 3),
+    return dict(pos=pos, vel=zeros, angvel=zeros.copy(), radius=radius, hsize=np.diag([float(cloud["side"])] * 3),
                 material=dict(material), friction_deg=prep.compaction_friction_deg, dt=packing_dt(radius, material),
                 damping=PREPARATION_DAMPING)
 
@@ -100,9 +95,10 @@ def run_preparation(cloud: dict, prep: CellPreparation, *, skin_fraction: float 
     return scene, run.controller, records
 
 
-def prepare(prep: CellPreparation, material: dict, *, skin_fraction: float = 0.1) -> tuple[dict, list[dict]]:
-    """The packing of ``prep`` (module docstring) and the raw records of its compaction (its last record)."""
-    cloud = cloud_packing(prep, material)
+def prepare(prep: CellPreparation, material: dict, cloud: dict, *, skin_fraction: float = 0.1) -> tuple[dict, list[dict]]:
+    """The packing of ``prep`` from ``cloud`` (demval.sample.cell_cloud) (module docstring) and the
+    raw records of its compaction (its last record)."""
+    cloud = cloud_packing(cloud, prep, material)
     scene, controller, records = run_preparation(cloud, prep, skin_fraction=skin_fraction)
     if not controller.done:
         raise RuntimeError(f"periodic preparation: the compaction did not finish in max_steps = {prep.max_steps} steps")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from demval.sample import cell_cloud
 from refdem.periodic.lab import prepare, save_packing
 from refdem.periodic.protocol import CellPreparation
 
@@ -23,7 +24,7 @@ PREPARATION = CellPreparation(count=200, radius=0.005, stress=5e4, radius_spread
 
 
 def main():
-    packing, _ = prepare(PREPARATION, MATERIAL)
+    packing, _ = prepare(PREPARATION, MATERIAL, cell_cloud(PREPARATION))
     save_packing(packing, PACKING)
     print(packing["made_by"])
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from demval.sample import cell_cloud
 from refdem.periodic import lab
 from refdem.periodic.protocol import PeriodicSimpleShear, PeriodicTriaxial
 from yadebridge.periodic import run_periodic_stage
@@ -76,7 +77,7 @@ def test_preparation_window_on_both_engines(tmp_path):
     maker = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(maker)
     prep = dataclasses.replace(maker.PREPARATION, max_steps=2000)
-    cloud = lab.cloud_packing(prep, maker.MATERIAL)
+    cloud = lab.cloud_packing(cell_cloud(prep), prep, maker.MATERIAL)
     _, _, (ref,) = lab.run_preparation(cloud, prep)
     (yad,) = run_periodic_stage(cloud, prep, tmp_path, cloud["damping"])
     assert ref["step"] == yad["step"] == 2000
