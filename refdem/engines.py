@@ -105,7 +105,8 @@ def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool
 
     With compiled kernels (``kernels``, see :func:`build_pipeline`) a plain frictional scene's
     tables go through the compiled passes of :mod:`refdem.compiled.sphere_contacts`, which also
-    sum the time stepper's stiffnesses when ``stiffness_sums``. A case of another contact model
+    sum the time stepper's stiffnesses when ``stiffness_sums``, and a moment-law scene's through
+    those of :mod:`refdem.compiled.moment_contacts`. A case of another contact model
     (``scene.materials.contact``, see :data:`refdem.laws.CONTACT_MODELS`) runs that model's
     physics and law (its compiled passes with compiled kernels)."""
     model = getattr(scene.materials, "contact", None)
@@ -135,7 +136,14 @@ def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool
         for name, shape in MOMENT_FIELDS.items():
             scene.contacts[functor.table].add_field(name, shape)
     physics = CohesiveFrictionalPhysics(moments)
-    return InteractionLoop(geometries, physics, CohesionMoment(scene, physics, moments.incremental))
+    from refdem.compiled import use_compiled
+
+    passes = []
+    if use_compiled(kernels):  # the same law in compiled loops (refdem.compiled.moment_contacts)
+        from refdem.compiled.moment_contacts import moment_passes
+
+        passes = moment_passes(scene, physics, moments.incremental)
+    return InteractionLoop(geometries, physics, CohesionMoment(scene, physics, moments.incremental), passes=passes)
 
 
 class Simulation:

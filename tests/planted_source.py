@@ -35,6 +35,16 @@ SOURCE_BUGS = {
     "compiled_orientation_sign": ("refdem/compiled/newton.py",
                                   [("o3 = aw * bz + ax * by - ay * bx + az * bw", "o3 = aw * bz + ax * by + ay * bx + az * bw", 1)],
                                   "one sign of the quaternion product of the orientation update, compiled Newton only"),
+    # the compiled cohesion-moment pass (caught by tests/refdem/test_compiled_moment.py)
+    "compiled_incremental_twist_sign": ("refdem/compiled/moment_contacts.py",
+                                        [("- ktw * (x0 * dt)", "+ ktw * (x0 * dt)", 1)],
+                                        "the x component of the incremental twisting moment's increment with the "
+                                        "wrong sign, in the compiled moment pass only"),
+    "compiled_cohesion_kept_on_breaking": ("refdem/compiled/moment_contacts.py",
+                                           [("h_cohesive[p] = h_adh_n[p] = h_adh_s[p] = 0.0",
+                                             "h_cohesive[p] = h_adh_n[p] = 0.0", 1)],
+                                           "a fragile contact broken in shear keeps its shear adhesion, in the "
+                                           "compiled moment pass only"),
     "yade_friction_plus_1deg": ("yadebridge/runner_script.py",
                                 [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 1),
                                  ('math.radians(stage["friction_deg"])', 'math.radians(stage["friction_deg"] + 1.0)', 2)],

@@ -67,9 +67,10 @@ class CountingPass:
         return done
 
 
-def run(kernels: str, steps: int = 120, **scene_kw):
-    """State after ``steps`` steps, the steps each compiled pass did, the contacts that ended."""
-    scene = scene_of(**scene_kw)
+def run(kernels: str, steps: int = 120, make_scene=None, observe=None, **scene_kw):
+    """State after ``steps`` steps, the steps each compiled pass did, the contacts that ended
+    (on ``make_scene(**scene_kw)``, :func:`scene_of` by default; ``observe(scene)`` after each step)."""
+    scene = (make_scene or scene_of)(**scene_kw)
     sim = Simulation(scene, build_pipeline(scene, skin=2e-4, timestepper="global_stiffness", safety=0.5,
                                            kernels=kernels))
     loop = sim.engine(InteractionLoop)
@@ -79,6 +80,8 @@ def run(kernels: str, steps: int = 120, **scene_kw):
         table = scene.contacts["sphere_sphere"]
         before = table.real.copy()
         sim.step()
+        if observe is not None:
+            observe(scene)
         if len(before) == len(table.real):
             seen["ended"] += int((before & ~table.real).sum())
         seen["sphere_contacts"] = max(seen["sphere_contacts"], int(table.real.sum()))
@@ -143,25 +146,12 @@ def test_environment_forces_the_reference_path(monkeypatch):
         compiled.use_compiled("auto")
 
 
-def test_scenes_with_contact_moments_keep_the_reference_law():
-    """Rolling resistance or cohesion adds history fields the compiled loop does not have: such a
-    scene gets the cohesion-moment law and no compiled pass."""
-    import dataclasses
-
-    from refdem.laws.cohesion_moment import CohesionMoment
-    from refdem.physics_cohesive import CohesiveMaterials
-
+def test_plain_frictional_scenes_get_the_linear_passes():
+    """A scene without rolling or cohesion blocks gets the Cundall–Strack passes (the moment-law
+    scenes get theirs: tests/refdem/test_compiled_moment.py)."""
     scene = scene_of(1, tilted=False, centre_inside=False)
     assert {type(p) for p in build_pipeline(scene, skin=2e-4, kernels="compiled")[2].passes.values()} == {
         sphere_contacts.SphereContactPass, sphere_contacts.BoxContactPass}
-    one = np.ones(1)
-    moments = CohesiveMaterials(alpha_kr=one, alpha_ktw=one, eta_roll=0.1 * one, eta_twist=-one,
-                                rolling=np.ones(1, bool), cohesive=np.zeros(1, bool), normal_cohesion=0 * one,
-                                shear_cohesion=0 * one, fragile=np.ones(1, bool), disables_friction=np.zeros(1, bool))
-    scene = scene_of(1, tilted=False, centre_inside=False)
-    scene.materials = dataclasses.replace(scene.materials, moments=moments)
-    loop = build_pipeline(scene, skin=2e-4, kernels="compiled")[2]
-    assert not loop.passes and isinstance(loop.law, CohesionMoment)
 
 
 _COMPARE = """

@@ -1,0 +1,380 @@
+"""The cohesion-moment contacts of one step in compiled loops (Numba), one pass per contact table.
+
+The same arithmetic as the NumPy reference, term by term and in its order, for the scenes whose
+materials have a rolling or cohesion block (YADE ``Law2_ScGeom6D_CohFrictPhys_CohesionMoment``,
+yade-facts §1.6, §2.2, §3.2):
+
+1. :func:`_cohesive_force_loop`, per potential pair in table order: the geometry and the plane
+   rotation of the linear pass (:func:`refdem.compiled.sphere_contacts._pair_geometry`,
+   ``_plane_rotation_and_shear``); the physics of a new contact and the cohesion of YADE's Ip2
+   (:class:`refdem.physics_cohesive.CohesiveFrictionalPhysics`: kn, ks, tan(phi), kr, ktw, caps,
+   adhesions, fragility, reference orientations); the normal and shear part of
+   :class:`refdem.laws.cohesion_moment.CohesionMoment` (fragile end, normal plasticity, adhesion in
+   the shear strength, cohesion breaking, radial return) and the force and torque sums.
+2. The total form's relative rotation stays NumPy: the reference's own
+   :func:`~refdem.laws.cohesion_moment.relative_rotation` (its ``arctan2`` and the norms of
+   ``np.linalg.norm``, whose summation order a loop would not reproduce) on the contacts of the
+   moment law, with the normals the first loop wrote.
+3. :func:`_moment_loop`, per contact of the moment law in table order: the total or incremental
+   moments, the rolling and twisting caps (Eq. 7-8), the elastic energy and the moment sums.
+
+Sums over contacts that NumPy does with ``np.sum`` (the dissipations) are left to NumPy on the
+per-contact arrays the loops write; the torque sums keep the reference's four additions per body
+(contact-force torques of sides 1 and 2, then the moments of sides 1 and 2). The time stepper reads
+these tables' history (their contacts have rotational stiffness), as it does after the reference law.
+Bit identity: ``tests/refdem/test_compiled_moment.py``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from refdem.compiled.sphere_contacts import (SPHERE_SPHERE, BoxPairs, ContactPass, _add_row, _add_sums, _inline, _jit,
+                                             _pair_geometry, _plane_rotation_and_shear)
+from refdem.interactions import BASE_FIELDS
+from refdem.laws.cohesion_moment import relative_rotation
+from refdem.physics_cohesive import MOMENT_FIELDS, CohesiveMaterials, harmonic_or_zero
+
+#: history fields the force loop reads and writes, in its argument order
+HISTORY = ("normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force", "contact_point",
+           "ori1_0", "ori2_0", "moment_bending", "moment_twist", "kr", "ktw", "max_roll", "max_twist", "moment_law",
+           "cohesive", "normal_adhesion", "shear_adhesion", "fragile", "unp", "disables_friction", "rolling_energy")
+#: the cohesion the force loop sets: none, on new contacts (``set_on = "new_contacts"``), on every
+#: active contact of this step (``set_on = "initial"``, the first step of the run)
+NO_COHESION, COHESION_ON_NEW, COHESION_ON_ALL = 0, 1, 2
+#: rows of the per-material table :func:`material_rows` builds
+ETA_ROLL, ETA_TWIST, ROLLING, COHESIVE, NORMAL_COHESION, SHEAR_COHESION, FRAGILE, DISABLES_FRICTION = range(8)
+
+
+@_jit
+def _min(a, b):
+    """np.minimum of two floats (NaN propagates)."""
+    if a < b or a != a:
+        return a
+    return b
+
+
+@_jit
+def _cohesive_force_loop(kind, pos, vel, angvel, ori, radius, half_size, closest, material, young, stiffness_ratio,
+                         tan_phi_table, alpha_table, per_material, cohesion, id1, id2, real,
+                         h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp, h_ori1, h_ori2, h_mb, h_mt, h_kr,
+                         h_ktw, h_max_roll, h_max_twist, h_law, h_cohesive, h_adh_n, h_adh_s, h_fragile, h_unp,
+                         h_disables, h_energy, dt, f_side1, f_side2, t_side1, t_side2, law_row, law_axes, law_fresh,
+                         slip):
+    """Geometry, physics, cohesion and the force part of the cohesion-moment law of every pair.
+
+    Updates the history and ``real`` in place (an ending contact gets the zero history of
+    ``ContactTable.erase``), adds forces and contact-point torques to the per-side sums (N,3),
+    writes each kept contact of the moment law (table order) to ``law_row``, its plane-rotation axes
+    (o, t) to ``law_axes`` and whether its reference orientations were set in this step to
+    ``law_fresh``, and the positive slip work of each sliding contact to ``slip``.
+    Returns (active pairs, kept contacts, sliding contacts, moment-law contacts, slip entries).
+    """
+    active = 0
+    kept = 0
+    sliding = 0
+    laws = 0
+    slips = 0
+    for p in range(id1.shape[0]):
+        i = id1[p]
+        j = id2[p]
+        is_new = not real[p]
+        ok, un, n0, n1, n2, c0, c1, c2, v0, v1, v2, r1, r2, arm1, arm2 = _pair_geometry(
+            kind, p, i, j, is_new, pos, vel, angvel, radius, half_size, closest)
+        if not ok:
+            continue
+        active += 1
+        o0, o1, o2, t0, t1, t2, u0, u1, u2 = _plane_rotation_and_shear(
+            is_new, h_normal, p, n0, n1, n2, v0, v1, v2, angvel[i], angvel[j], dt)
+        ma, mb = material[i], material[j]
+        fresh = is_new
+        if is_new:  # Ip2 (yade-facts §2.1, §2.2)
+            kna = young[ma] * r1
+            knb = young[mb] * r2
+            h_kn[p] = 2.0 * kna * knb / (kna + knb)
+            ksa = kna * stiffness_ratio[ma]
+            ksb = knb * stiffness_ratio[mb]
+            ks = 2.0 * ksa * ksb / (ksa + ksb)
+            h_ks[p] = ks
+            h_tan[p] = tan_phi_table[ma, mb]
+            h_kr[p] = r1 * r2 * ks * alpha_table[0, ma, mb]
+            h_ktw[p] = r1 * r2 * ks * alpha_table[1, ma, mb]
+            h_max_roll[p] = _min(per_material[ETA_ROLL, ma] * r1, per_material[ETA_ROLL, mb] * r2)
+            h_max_twist[p] = _min(per_material[ETA_TWIST, ma] * r1, per_material[ETA_TWIST, mb] * r2)
+            h_law[p] = 1.0 if per_material[ROLLING, ma] != 0.0 and per_material[ROLLING, mb] != 0.0 else 0.0
+            h_unp[p] = h_energy[p] = h_adh_n[p] = h_adh_s[p] = h_cohesive[p] = 0.0
+            h_fragile[p] = 1.0
+            h_disables[p] = 0.0
+            for k in range(3):
+                h_shear[p, k] = h_mb[p, k] = h_mt[p, k] = 0.0
+            for k in range(4):
+                h_ori1[p, k] = ori[i, k]
+                h_ori2[p, k] = ori[j, k]
+            real[p] = True
+        if (cohesion == COHESION_ON_ALL or (cohesion == COHESION_ON_NEW and is_new)) and (
+                per_material[COHESIVE, ma] != 0.0 and per_material[COHESIVE, mb] != 0.0):
+            h_cohesive[p] = 1.0
+            r_min = _min(r1, r2)
+            r_sq = r_min * r_min
+            h_adh_n[p] = _min(per_material[NORMAL_COHESION, ma], per_material[NORMAL_COHESION, mb]) * r_sq
+            h_adh_s[p] = _min(per_material[SHEAR_COHESION, ma], per_material[SHEAR_COHESION, mb]) * r_sq
+            h_fragile[p] = 1.0 if per_material[FRAGILE, ma] != 0.0 or per_material[FRAGILE, mb] != 0.0 else 0.0
+            h_disables[p] = (1.0 if per_material[DISABLES_FRICTION, ma] != 0.0
+                             or per_material[DISABLES_FRICTION, mb] != 0.0 else 0.0)
+            for k in range(4):
+                h_ori1[p, k] = ori[i, k]
+                h_ori2[p, k] = ori[j, k]
+            fresh = True
+        # --- the law's normal part (Eq. 1, fragile end, normal plasticity) ---
+        kn = h_kn[p]
+        fn = kn * (un - h_unp[p])
+        adh_n = h_adh_n[p]
+        fragile = h_fragile[p] != 0.0
+        tension = -fn > adh_n
+        ending = fragile and tension
+        if tension and not fragile:
+            fn = -adh_n
+            h_unp[p] = un + adh_n / kn
+            ending = -h_unp[p] > 0.0
+        if ending:  # ContactTable.erase: a potential pair again, every history field zero
+            real[p] = False
+            h_kn[p] = h_ks[p] = h_tan[p] = h_un[p] = h_kr[p] = h_ktw[p] = h_max_roll[p] = h_max_twist[p] = 0.0
+            h_law[p] = h_cohesive[p] = h_adh_n[p] = h_adh_s[p] = h_fragile[p] = h_unp[p] = 0.0
+            h_disables[p] = h_energy[p] = 0.0
+            for k in range(3):
+                h_normal[p, k] = h_shear[p, k] = h_fn[p, k] = h_cp[p, k] = h_mb[p, k] = h_mt[p, k] = 0.0
+            for k in range(4):
+                h_ori1[p, k] = h_ori2[p, k] = 0.0
+            continue
+        # --- shear (Eq. 2-3 with cohesion) ---
+        ks, tan_phi = h_ks[p], h_tan[p]
+        fn0, fn1, fn2 = fn * n0, fn * n1, fn * n2
+        e0, e1, e2 = h_shear[p, 0], h_shear[p, 1], h_shear[p, 2]  # F -= F x o; F -= F x t; F -= ks dUs
+        g0 = e0 - (e1 * o2 - e2 * o1)
+        g1 = e1 - (e2 * o0 - e0 * o2)
+        g2 = e2 - (e0 * o1 - e1 * o0)
+        fs0 = (g0 - (g1 * t2 - g2 * t1)) - ks * u0
+        fs1 = (g1 - (g2 * t0 - g0 * t2)) - ks * u1
+        fs2 = (g2 - (g0 * t1 - g1 * t0)) - ks * u2
+        max_fs = h_adh_s[p]
+        if h_disables[p] == 0.0 or max_fs == 0.0:
+            max_fs += fn * tan_phi
+        max_fs = 0.0 if 0.0 >= max_fs else max_fs  # np.maximum(0, x)
+        size = math.sqrt((fs0 * fs0 + fs2 * fs2) + fs1 * fs1)
+        if size > max_fs:
+            if fragile and h_cohesive[p] != 0.0:  # the cohesion breaks for good
+                h_cohesive[p] = h_adh_n[p] = h_adh_s[p] = 0.0
+                max_fs = fn * tan_phi
+                max_fs = 0.0 if 0.0 >= max_fs else max_fs
+            ratio = max_fs / size
+            q0, q1, q2 = fs0 * ratio, fs1 * ratio, fs2 * ratio
+            y0, y1, y2 = (fs0 - q0) / ks, (fs1 - q1) / ks, (fs2 - q2) / ks
+            work = (y0 * q0 + y2 * q2) + y1 * q1
+            if work > 0.0:
+                slip[slips] = work
+                slips += 1
+            sliding += 1
+            fs0, fs1, fs2 = q0, q1, q2
+            if fn < 0.0:
+                fn0 = fn1 = fn2 = 0.0
+        h_normal[p, 0], h_normal[p, 1], h_normal[p, 2] = n0, n1, n2
+        h_un[p] = un
+        h_fn[p, 0], h_fn[p, 1], h_fn[p, 2] = fn0, fn1, fn2
+        h_shear[p, 0], h_shear[p, 1], h_shear[p, 2] = fs0, fs1, fs2
+        h_cp[p, 0], h_cp[p, 1], h_cp[p, 2] = c0, c1, c2
+        f0, f1, f2 = -fn0 - fs0, -fn1 - fs1, -fn2 - fs2  # on body 1, at the contact point
+        _add_row(f_side1, i, f0, f1, f2)
+        _add_row(f_side2, j, -f0, -f1, -f2)
+        b0, b1, b2 = c0 - pos[i, 0], c1 - pos[i, 1], c2 - pos[i, 2]
+        _add_row(t_side1, i, b1 * f2 - b2 * f1, b2 * f0 - b0 * f2, b0 * f1 - b1 * f0)
+        a0, a1, a2 = c0 - pos[j, 0], c1 - pos[j, 1], c2 - pos[j, 2]
+        _add_row(t_side2, j, -(a1 * f2 - a2 * f1), -(a2 * f0 - a0 * f2), -(a0 * f1 - a1 * f0))
+        if h_law[p] != 0.0:
+            law_row[laws] = p
+            law_axes[laws, 0], law_axes[laws, 1], law_axes[laws, 2] = o0, o1, o2
+            law_axes[laws, 3], law_axes[laws, 4], law_axes[laws, 5] = t0, t1, t2
+            law_fresh[laws] = fresh
+            laws += 1
+        kept += 1
+    return active, kept, sliding, laws, slips
+
+
+@_inline
+def _cap(m0, m1, m2, limit, stiffness, active):
+    """:func:`refdem.laws.cohesion_moment.cap` of one moment: (scaled moment, dissipation >= 0)."""
+    size = math.sqrt((m0 * m0 + m2 * m2) + m1 * m1)
+    if not (active and size > limit):
+        return m0, m1, m2, 0.0
+    ratio = limit / size
+    d = (size - limit) * limit / stiffness
+    return m0 * ratio, m1 * ratio, m2 * ratio, d if d > 0.0 else 0.0
+
+
+@_inline
+def _capped_potential(angle, stiffness, limit, active):
+    """:func:`refdem.laws.cohesion_moment.capped_potential` of one contact."""
+    angle = abs(angle)
+    if active and stiffness * angle > limit:
+        return limit * angle - 0.5 * (limit * limit) / stiffness
+    return 0.5 * stiffness * (angle * angle)
+
+
+@_jit
+def _moment_loop(incremental, laws, law_row, law_axes, law_fresh, bending, twist, id1, id2, angvel, dt, h_normal,
+                 h_fn, h_kr, h_ktw, h_max_roll, h_max_twist, h_mb, h_mt, h_energy, m_side1, m_side2, dissip):
+    """Moments of the contacts of the moment law (Eq. 4-8): total form from ``bending`` (L,3) and
+    ``twist`` (L,) (the reference's relative rotation), or incremental from the angular velocities
+    and the plane-rotation axes; caps, elastic energy (history ``rolling_energy``), ``dissip`` (L,)
+    per contact (rolling + twisting cap), and the moment sums per side (-M on body 1, +M on body 2)."""
+    for k in range(laws):
+        p = law_row[k]
+        i, j = id1[p], id2[p]
+        n0, n1, n2 = h_normal[p, 0], h_normal[p, 1], h_normal[p, 2]
+        kr, ktw = h_kr[p], h_ktw[p]
+        if incremental:  # Mb = rotate(Mb) - kr (dw - (n.dw) n) dt ; Mt = rotate(Mt) - ktw (n.dw) n dt
+            o0, o1, o2 = law_axes[k, 0], law_axes[k, 1], law_axes[k, 2]
+            t0, t1, t2 = law_axes[k, 3], law_axes[k, 4], law_axes[k, 5]
+            w0, w1, w2 = angvel[j, 0] - angvel[i, 0], angvel[j, 1] - angvel[i, 1], angvel[j, 2] - angvel[i, 2]
+            s = (n0 * w0 + n2 * w2) + n1 * w1
+            x0, x1, x2 = s * n0, s * n1, s * n2
+            e0, e1, e2 = h_mb[p, 0], h_mb[p, 1], h_mb[p, 2]
+            g0 = e0 - (e1 * o2 - e2 * o1)
+            g1 = e1 - (e2 * o0 - e0 * o2)
+            g2 = e2 - (e0 * o1 - e1 * o0)
+            mb0 = (g0 - (g1 * t2 - g2 * t1)) - kr * ((w0 - x0) * dt)
+            mb1 = (g1 - (g2 * t0 - g0 * t2)) - kr * ((w1 - x1) * dt)
+            mb2 = (g2 - (g0 * t1 - g1 * t0)) - kr * ((w2 - x2) * dt)
+            e0, e1, e2 = h_mt[p, 0], h_mt[p, 1], h_mt[p, 2]
+            g0 = e0 - (e1 * o2 - e2 * o1)
+            g1 = e1 - (e2 * o0 - e0 * o2)
+            g2 = e2 - (e0 * o1 - e1 * o0)
+            mt0 = (g0 - (g1 * t2 - g2 * t1)) - ktw * (x0 * dt)
+            mt1 = (g1 - (g2 * t0 - g0 * t2)) - ktw * (x1 * dt)
+            mt2 = (g2 - (g0 * t1 - g1 * t0)) - ktw * (x2 * dt)
+        else:  # Mb = kr bending, Mt = ktw twist n; zero rotation where the references were just set
+            if law_fresh[k]:
+                be0 = be1 = be2 = tw = 0.0
+            else:
+                be0, be1, be2, tw = bending[k, 0], bending[k, 1], bending[k, 2], twist[k]
+            s = tw * ktw
+            mt0, mt1, mt2 = s * n0, s * n1, s * n2
+            mb0, mb1, mb2 = be0 * kr, be1 * kr, be2 * kr
+        f0, f1, f2 = h_fn[p, 0], h_fn[p, 1], h_fn[p, 2]
+        fn_size = math.sqrt((f0 * f0 + f2 * f2) + f1 * f1)
+        max_roll, max_twist = h_max_roll[p], h_max_twist[p]
+        roll_cap, twist_cap = max_roll * fn_size, max_twist * fn_size
+        mb0, mb1, mb2, d_roll = _cap(mb0, mb1, mb2, roll_cap, kr, max_roll >= 0.0)  # Eq. 7-8
+        mt0, mt1, mt2, d_twist = _cap(mt0, mt1, mt2, twist_cap, ktw, max_twist >= 0.0)
+        dissip[k] = d_roll + d_twist
+        if incremental:
+            eb = ((mb0 * mb0 + mb2 * mb2) + mb1 * mb1) / kr if kr > 0 else 0.0
+            et = ((mt0 * mt0 + mt2 * mt2) + mt1 * mt1) / ktw if ktw > 0 else 0.0
+            h_energy[p] = 0.5 * (eb + et)
+        else:
+            angle = math.sqrt((be0 * be0 + be2 * be2) + be1 * be1)
+            h_energy[p] = (_capped_potential(angle, kr, roll_cap, max_roll >= 0.0)
+                           + _capped_potential(tw, ktw, twist_cap, max_twist >= 0.0))
+        h_mb[p, 0], h_mb[p, 1], h_mb[p, 2] = mb0, mb1, mb2
+        h_mt[p, 0], h_mt[p, 1], h_mt[p, 2] = mt0, mt1, mt2
+        m0, m1, m2 = mt0 + mb0, mt1 + mb1, mt2 + mb2
+        _add_row(m_side1, i, -m0, -m1, -m2)
+        _add_row(m_side2, j, m0, m1, m2)
+
+
+def material_rows(cm: CohesiveMaterials) -> np.ndarray:
+    """(8, M) per-material parameters in the rows ``ETA_ROLL`` ... ``DISABLES_FRICTION`` (flags 0/1)."""
+    return np.array([cm.eta_roll, cm.eta_twist, cm.rolling, cm.cohesive, cm.normal_cohesion, cm.shear_cohesion,
+                     cm.fragile, cm.disables_friction], float)
+
+
+def alpha_tables(cm: CohesiveMaterials) -> np.ndarray:
+    """(2, M, M): the pair values of alpha_kr and alpha_ktw, by the reference's
+    :func:`~refdem.physics_cohesive.harmonic_or_zero` (the same elementwise arithmetic)."""
+    return np.array([harmonic_or_zero(a[:, None], a[None, :]) for a in (cm.alpha_kr, cm.alpha_ktw)])
+
+
+_NO_ROTATION = (np.empty((0, 3)), np.empty(0))
+
+
+class _MomentPass(ContactPass):
+    """A table's geometry, cohesive physics and cohesion-moment law in the two compiled loops.
+
+    ``physics`` is the loop's :class:`~refdem.physics_cohesive.CohesiveFrictionalPhysics` (the
+    reference functor of the steps a pass declines): its materials, and the first step of the run
+    that ``set_on = "initial"`` refers to, are shared with it.
+    """
+
+    def __init__(self, physics, incremental: bool):
+        super().__init__()
+        self.physics = physics
+        self.incremental = bool(incremental)
+        self.per_material = material_rows(physics.cm)
+        self.alpha = alpha_tables(physics.cm)
+
+    def _cohesion_mode(self, scene) -> int:
+        """What :meth:`CohesiveFrictionalPhysics.__call__` would set in this step."""
+        cm = self.physics.cm
+        if not cm.cohesive.any():
+            return NO_COHESION
+        if cm.set_on == "new_contacts":
+            return COHESION_ON_NEW
+        first = self.physics.first_step
+        return COHESION_ON_ALL if first is None or first == scene.step else NO_COHESION
+
+    def run(self, scene, table, tan_phi_table, sums, record) -> None:
+        b, m, h = scene.bodies, scene.materials, table.history
+        n_pairs = len(table)
+        law_row, law_axes, law_fresh = np.empty(n_pairs, np.int64), np.empty((n_pairs, 6)), np.empty(n_pairs, bool)
+        slip = np.empty(n_pairs)
+        active, kept, sliding, laws, slips = _cohesive_force_loop(
+            self.kind, b.pos, b.vel, b.angvel, b.ori, b.radius, b.half_size, self.closest_points(scene, table),
+            b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table, self.alpha,
+            self.per_material, self._cohesion_mode(scene), table.id1, table.id2, table.real,
+            *(h[name] for name in HISTORY), float(scene.dt), *sums, law_row, law_axes, law_fresh, slip)
+        if active and self.physics.first_step is None:
+            self.physics.first_step = scene.step  # the reference physics ran in this step
+        if sliding:
+            scene.energy["friction_dissipation"] = (scene.energy.get("friction_dissipation", 0.0)
+                                                    + float(slip[:slips].sum()))
+        if kept == 0:
+            return
+        _add_sums(b.force, sums[0], sums[1])
+        _add_sums(b.torque, sums[2], sums[3])
+        if laws == 0:
+            return
+        rows = law_row[:laws]
+        bending, twist = _NO_ROTATION
+        if not self.incremental:  # the reference's function: its arctan2 and norms stay NumPy's
+            bending, twist = relative_rotation(b.ori[table.id1[rows]], h["ori1_0"][rows], b.ori[table.id2[rows]],
+                                               h["ori2_0"][rows], h["normal"][rows])
+        moments = np.zeros((2, len(b), 3))
+        dissip = np.empty(laws)
+        _moment_loop(self.incremental, laws, law_row, law_axes, law_fresh, bending, twist, table.id1, table.id2,
+                     b.angvel, float(scene.dt), h["normal"], h["normal_force"], h["kr"], h["ktw"], h["max_roll"],
+                     h["max_twist"], h["moment_bending"], h["moment_twist"], h["rolling_energy"], *moments, dissip)
+        if self.incremental:
+            scene.energy["rolling_dissipation"] += float(dissip.sum())
+        _add_sums(b.torque, moments[0], moments[1])
+
+
+class MomentSpherePass(_MomentPass):
+    """Geometry, physics and cohesion-moment law of the ``sphere_sphere`` table."""
+
+    table = "sphere_sphere"
+    kind = SPHERE_SPHERE
+
+
+class MomentBoxPass(BoxPairs, _MomentPass):
+    """The same for ``box_sphere`` (:class:`~refdem.compiled.sphere_contacts.BoxPairs`: the steps it
+    declines, rotated boxes)."""
+
+
+#: the history a table of a moment-law scene has (a table with other fields keeps the reference)
+FIELDS = {**BASE_FIELDS, **MOMENT_FIELDS}
+
+
+def moment_passes(scene, physics, incremental: bool) -> list:
+    """The compiled passes of the tables of ``scene`` that carry exactly the moment-law history."""
+    return [cls(physics, incremental) for cls in (MomentSpherePass, MomentBoxPass)
+            if cls.table in scene.contacts and scene.contacts[cls.table].fields == FIELDS]
