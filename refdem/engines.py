@@ -120,13 +120,14 @@ def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool
         return InteractionLoop(geometries, model.physics(), model.law(scene), passes=passes)
     moments = getattr(scene.materials, "moments", None)
     if moments is None:
+        from refdem import compiled
         from refdem.compiled import use_compiled
 
         passes = []
         if use_compiled(kernels):
             from refdem.compiled.sphere_contacts import BoxContactPass, SphereContactPass
 
-            passes = [cls(stiffness_sums) for cls in (SphereContactPass, BoxContactPass)
+            passes = [cls(stiffness_sums, compiled.threads()) for cls in (SphereContactPass, BoxContactPass)
                       if cls.table in scene.contacts and scene.contacts[cls.table].fields == BASE_FIELDS]
         return InteractionLoop(geometries, FrictionalPhysics(), CundallStrack(), passes=passes)
     from refdem.laws.cohesion_moment import CohesionMoment

@@ -45,6 +45,11 @@ SOURCE_BUGS = {
                                              "h_cohesive[p] = h_adh_n[p] = 0.0", 1)],
                                            "a fragile contact broken in shear keeps its shear adhesion, in the "
                                            "compiled moment pass only"),
+    # the parallel linear pass (caught by tests/refdem/test_compiled_threads.py)
+    "compiled_gather_reversed": ("refdem/compiled/sphere_contacts.py",
+                                 [("for q in range(start[b], start[b + 1]):",
+                                   "for q in range(start[b + 1] - 1, start[b] - 1, -1):", 1)],
+                                 "each body's contacts summed in reverse table order, in the parallel gather only"),
     "yade_friction_plus_1deg": ("yadebridge/runner_script.py",
                                 [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 1),
                                  ('math.radians(stage["friction_deg"])', 'math.radians(stage["friction_deg"] + 1.0)', 2)],

@@ -46,3 +46,22 @@ def use_compiled(choice: str = "auto") -> bool:
     if env != "auto":
         return use_compiled(env)
     return available()
+
+
+def threads() -> int:
+    """Threads of the compiled loops: ``REFDEM_THREADS`` in the environment, default 1 (the
+    one-thread loops). With 2 or more, the linear contact pass and Newton's update run their
+    parallel forms (:mod:`refdem.compiled.sphere_contacts`, :mod:`refdem.compiled.newton`), which
+    give the same bits: each body's sums are gathered in the one-thread loop's contact order."""
+    raw = os.environ.get("REFDEM_THREADS", "1")
+    count = int(raw) if raw.strip().isdigit() else 0
+    if count < 1:
+        raise ValueError(f"REFDEM_THREADS={raw!r}: allowed a whole number >= 1 (1: one thread)")
+    if count > 1:
+        import numba
+
+        if count > numba.config.NUMBA_NUM_THREADS:
+            raise ValueError(f"REFDEM_THREADS={raw!r}: allowed 1 to {numba.config.NUMBA_NUM_THREADS} "
+                             "(the threads Numba starts, NUMBA_NUM_THREADS)")
+        numba.set_num_threads(count)
+    return count

@@ -14,6 +14,10 @@ import math
 import numba
 
 _jit = numba.njit(cache=True, fastmath=False, boundscheck=False, error_model="numpy")
+#: the same loops over bodies compiled with ``parallel=True`` (their ``prange`` then splits the
+#: bodies over threads; each body's arithmetic is unchanged, so are the bits). Not cached on disk:
+#: Numba's cache keys a function by its source, which both forms share.
+_pjit = numba.njit(cache=False, fastmath=False, boundscheck=False, error_model="numpy", parallel=True)
 
 
 @_jit
@@ -28,14 +32,13 @@ def _sign(x):
     return x
 
 
-@_jit
-def advance_velocities(force, torque, mass, inertia, free_t, free_r, gravity, has_gravity, damp_gravity,
+def _advance_velocities(force, torque, mass, inertia, free_t, free_r, gravity, has_gravity, damp_gravity,
                        damping, dt, vel, angvel, pos, work_damping_t, work_gravity, work_damping_r):
     """vel, angvel and pos (N,3) advanced in place; ``work_*`` (N,3) receive m a_removed v_mean,
     m g v_mean and I alpha_removed w_mean per DOF (when damping / gravity are on)."""
     half_dt = 0.5 * dt
     damped = damping > 0.0
-    for b in range(vel.shape[0]):
+    for b in numba.prange(vel.shape[0]):
         m = mass[b]
         for k in range(3):
             free = free_t[b, k]
@@ -85,11 +88,10 @@ def rotation_halves(angvel, dt, angle, half):
     return some, every
 
 
-@_jit
-def turn_orientations(ori, angvel, dt, angle, sin_half, cos_half):
+def _turn_orientations(ori, angvel, dt, angle, sin_half, cos_half):
     """Second half: ``q <- normalize(q(|w| dt, w/|w|) q)`` for every spinning body, in place, with
     the reference's products in its order (``sin_half``, ``cos_half``: NumPy's of ``half``)."""
-    for b in range(ori.shape[0]):
+    for b in numba.prange(ori.shape[0]):
         w0, w1, w2 = angvel[b, 0], angvel[b, 1], angvel[b, 2]
         if not ((w0 * w0 + w2 * w2) + w1 * w1) != 0.0:
             continue  # a body that does not spin keeps its orientation
@@ -103,3 +105,28 @@ def turn_orientations(ori, angvel, dt, angle, sin_half, cos_half):
         o3 = aw * bz + ax * by - ay * bx + az * bw
         norm = math.sqrt(((o0 * o0 + o1 * o1) + o2 * o2) + o3 * o3)
         ori[b, 0], ori[b, 1], ori[b, 2], ori[b, 3] = o0 / norm, o1 / norm, o2 / norm, o3 / norm
+
+
+_ONE_THREAD = {"velocities": _jit(_advance_velocities), "orientations": _jit(_turn_orientations)}
+_PARALLEL = {}
+
+
+def _loop(name: str):
+    """The compiled loop ``name``, in its parallel form when :func:`refdem.compiled.threads` > 1."""
+    from refdem.compiled import threads
+
+    if threads() == 1:
+        return _ONE_THREAD[name]
+    if name not in _PARALLEL:
+        _PARALLEL[name] = _pjit(_advance_velocities if name == "velocities" else _turn_orientations)
+    return _PARALLEL[name]
+
+
+def advance_velocities(*args):
+    """:func:`_advance_velocities` (one thread, or in parallel)."""
+    return _loop("velocities")(*args)
+
+
+def turn_orientations(*args):
+    """:func:`_turn_orientations` (one thread, or in parallel)."""
+    return _loop("orientations")(*args)

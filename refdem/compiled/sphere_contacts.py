@@ -28,6 +28,8 @@ from refdem.scene import BoxRotations
 from refdem.timestep import StiffnessInput
 
 _jit = numba.njit(cache=True, fastmath=False, boundscheck=False, error_model="numpy")
+#: the parallel loops (``numba.prange``; refdem.compiled.threads)
+_pjit = numba.njit(cache=True, fastmath=False, boundscheck=False, error_model="numpy", parallel=True)
 
 
 @_jit
@@ -124,12 +126,92 @@ def _plane_rotation_and_shear(is_new, h_normal, p, n0, n1, n2, v0, v1, v2, wb, w
     return o0, o1, o2, t0, t1, t2, u0, u1, u2
 
 
+#: what :func:`_linear_pair` found: not a contact, a contact that ended, a contact kept
+NO_CONTACT, ENDED, KEPT = 0, 1, 2
+
+
+@_inline
+def _linear_pair(kind, p, i, j, pos, vel, angvel, radius, half_size, closest, material, young, stiffness_ratio,
+                 tan_phi_table, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp, dt):
+    """Geometry (``kind``), new-contact physics and Cundall–Strack law of pair p = (i, j); writes
+    only row p of the history and ``real`` (so pairs may run in any order, or at once).
+
+    -> (NO_CONTACT / ENDED / KEPT, n (3), kn, ks, r1, r2, arm1, arm2, force on body 1 (3),
+    n x force (3), |Fn| != 0, sliding, slip work ((F_trial - F)/ks) . F)."""
+    ok, un, n0, n1, n2, c0, c1, c2, v0, v1, v2, r1, r2, arm1, arm2 = _pair_geometry(
+        kind, p, i, j, not real[p], pos, vel, angvel, radius, half_size, closest)
+    if not ok:  # not (yet) a contact
+        return (NO_CONTACT, 0.0, 0.0, 0.0, 0.0, 0.0, r1, r2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False,
+                0.0)
+    is_new = not real[p]
+    o0, o1, o2, t0, t1, t2, u0, u1, u2 = _plane_rotation_and_shear(
+        is_new, h_normal, p, n0, n1, n2, v0, v1, v2, angvel[i], angvel[j], dt)
+    # --- physics of a new contact (yade-facts §2.1) ---
+    if is_new:
+        ma, mb = material[i], material[j]
+        kna = young[ma] * r1
+        knb = young[mb] * r2
+        h_kn[p] = 2.0 * kna * knb / (kna + knb)
+        ksa = kna * stiffness_ratio[ma]
+        ksb = knb * stiffness_ratio[mb]
+        h_ks[p] = 2.0 * ksa * ksb / (ksa + ksb)
+        h_tan[p] = tan_phi_table[ma, mb]
+        h_shear[p, 0] = h_shear[p, 1] = h_shear[p, 2] = 0.0
+        real[p] = True
+    # --- law (seed Eq. 1-3) ---
+    if un < 0.0:  # the contact ends: a potential pair again, with a fresh history
+        real[p] = False
+        h_kn[p] = h_ks[p] = h_tan[p] = h_un[p] = 0.0
+        for k in range(3):
+            h_normal[p, k] = h_shear[p, k] = h_fn[p, k] = h_cp[p, k] = 0.0
+        return (ENDED, 0.0, 0.0, 0.0, 0.0, 0.0, r1, r2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False, 0.0)
+    kn, ks, tan_phi = h_kn[p], h_ks[p], h_tan[p]
+    knun = kn * un
+    fn0, fn1, fn2 = knun * n0, knun * n1, knun * n2  # Eq. 1
+    e0, e1, e2 = h_shear[p, 0], h_shear[p, 1], h_shear[p, 2]  # Eq. 2: F -= F x o; F -= F x t; F -= ks dUs
+    g0 = e0 - (e1 * o2 - e2 * o1)
+    g1 = e1 - (e2 * o0 - e0 * o2)
+    g2 = e2 - (e0 * o1 - e1 * o0)
+    fs0 = (g0 - (g1 * t2 - g2 * t1)) - ks * u0
+    fs1 = (g1 - (g2 * t0 - g0 * t2)) - ks * u1
+    fs2 = (g2 - (g0 * t1 - g1 * t0)) - ks * u2
+    fs_sq = (fs0 * fs0 + fs2 * fs2) + fs1 * fs1
+    fn_sq = (fn0 * fn0 + fn2 * fn2) + fn1 * fn1
+    max_sq = fn_sq * (tan_phi * tan_phi)
+    sliding = fs_sq > max_sq
+    work = 0.0
+    if sliding:  # Eq. 3, radial return; dissipation ((F_trial - F)/ks) . F
+        ratio = math.sqrt(max_sq) / math.sqrt(fs_sq)
+        q0, q1, q2 = ratio * fs0, ratio * fs1, ratio * fs2
+        y0, y1, y2 = (fs0 - q0) / ks, (fs1 - q1) / ks, (fs2 - q2) / ks
+        work = (y0 * q0 + y2 * q2) + y1 * q1
+        fs0, fs1, fs2 = q0, q1, q2
+    h_normal[p, 0], h_normal[p, 1], h_normal[p, 2] = n0, n1, n2
+    h_un[p] = un
+    h_fn[p, 0], h_fn[p, 1], h_fn[p, 2] = fn0, fn1, fn2
+    h_shear[p, 0], h_shear[p, 1], h_shear[p, 2] = fs0, fs1, fs2
+    h_cp[p, 0], h_cp[p, 1], h_cp[p, 2] = c0, c1, c2
+    f0, f1, f2 = -fn0 - fs0, -fn1 - fs1, -fn2 - fs2  # on body 1
+    x0, x1, x2 = n1 * f2 - n2 * f1, n2 * f0 - n0 * f2, n0 * f1 - n1 * f0  # n x f (times the arms: the torques)
+    return (KEPT, n0, n1, n2, kn, ks, r1, r2, arm1, arm2, f0, f1, f2, x0, x1, x2, fn_sq != 0.0, sliding, work)
+
+
+@_inline
+def _stiffness_terms(n0, n1, n2, kn, ks):
+    """refdem.timestep, per loaded contact: K_t (both bodies) and K_r / r^2 (3 each)."""
+    a0, a1, a2 = n0 * n0, n1 * n1, n2 * n2
+    dk = kn - ks
+    n2_sum = (a0 + a1) + a2
+    b0, b1, b2 = (n2_sum - a0) * ks, (n2_sum - a1) * ks, (n2_sum - a2) * ks
+    return a0 * dk + ks, a1 * dk + ks, a2 * dk + ks, b0, b1, b2
+
+
 @_jit
 def _contact_loop(kind, pos, vel, angvel, radius, half_size, closest, material, young, stiffness_ratio,
                   tan_phi_table, id1, id2, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp,
                   dt, f_side1, f_side2, t_side1, t_side2, kt_side1, kt_side2, kr_side1, kr_side2,
                   out_idx, out_normal, out_kn, out_ks, out_loaded, out_r1, out_r2, slip):
-    """Geometry (``kind``), new-contact physics and law of every pair of one table.
+    """Geometry (``kind``), new-contact physics and law of every pair of one table (:func:`_linear_pair`).
 
     Updates the history arrays and ``real`` in place; adds each contact's force, torque and (when
     ``kt_side1`` has rows) stiffness to the per-side sums (N,3); writes the kept contacts to
@@ -143,70 +225,21 @@ def _contact_loop(kind, pos, vel, angvel, radius, half_size, closest, material, 
     for p in range(id1.shape[0]):
         i = id1[p]
         j = id2[p]
-        is_new = not real[p]
-        ok, un, n0, n1, n2, c0, c1, c2, v0, v1, v2, r1, r2, arm1, arm2 = _pair_geometry(
-            kind, p, i, j, is_new, pos, vel, angvel, radius, half_size, closest)
-        if not ok:
-            continue  # not (yet) a contact
-        o0, o1, o2, t0, t1, t2, u0, u1, u2 = _plane_rotation_and_shear(
-            is_new, h_normal, p, n0, n1, n2, v0, v1, v2, angvel[i], angvel[j], dt)
-        # --- physics of a new contact (yade-facts §2.1) ---
-        if is_new:
-            ma, mb = material[i], material[j]
-            kna = young[ma] * r1
-            knb = young[mb] * r2
-            h_kn[p] = 2.0 * kna * knb / (kna + knb)
-            ksa = kna * stiffness_ratio[ma]
-            ksb = knb * stiffness_ratio[mb]
-            h_ks[p] = 2.0 * ksa * ksb / (ksa + ksb)
-            h_tan[p] = tan_phi_table[ma, mb]
-            h_shear[p, 0] = h_shear[p, 1] = h_shear[p, 2] = 0.0
-            real[p] = True
-        # --- law (seed Eq. 1-3) ---
-        if un < 0.0:  # the contact ends: a potential pair again, with a fresh history
-            real[p] = False
-            h_kn[p] = h_ks[p] = h_tan[p] = h_un[p] = 0.0
-            for k in range(3):
-                h_normal[p, k] = h_shear[p, k] = h_fn[p, k] = h_cp[p, k] = 0.0
+        (status, n0, n1, n2, kn, ks, r1, r2, arm1, arm2, f0, f1, f2, x0, x1, x2, loaded, slid,
+         work) = _linear_pair(kind, p, i, j, pos, vel, angvel, radius, half_size, closest, material, young,
+                              stiffness_ratio, tan_phi_table, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un,
+                              h_fn, h_cp, dt)
+        if status != KEPT:
             continue
-        kn, ks, tan_phi = h_kn[p], h_ks[p], h_tan[p]
-        knun = kn * un
-        fn0, fn1, fn2 = knun * n0, knun * n1, knun * n2  # Eq. 1
-        e0, e1, e2 = h_shear[p, 0], h_shear[p, 1], h_shear[p, 2]  # Eq. 2: F -= F x o; F -= F x t; F -= ks dUs
-        g0 = e0 - (e1 * o2 - e2 * o1)
-        g1 = e1 - (e2 * o0 - e0 * o2)
-        g2 = e2 - (e0 * o1 - e1 * o0)
-        fs0 = (g0 - (g1 * t2 - g2 * t1)) - ks * u0
-        fs1 = (g1 - (g2 * t0 - g0 * t2)) - ks * u1
-        fs2 = (g2 - (g0 * t1 - g1 * t0)) - ks * u2
-        fs_sq = (fs0 * fs0 + fs2 * fs2) + fs1 * fs1
-        fn_sq = (fn0 * fn0 + fn2 * fn2) + fn1 * fn1
-        max_sq = fn_sq * (tan_phi * tan_phi)
-        if fs_sq > max_sq:  # Eq. 3, radial return; dissipation ((F_trial - F)/ks) . F
-            ratio = math.sqrt(max_sq) / math.sqrt(fs_sq)
-            q0, q1, q2 = ratio * fs0, ratio * fs1, ratio * fs2
-            y0, y1, y2 = (fs0 - q0) / ks, (fs1 - q1) / ks, (fs2 - q2) / ks
-            slip[sliding] = (y0 * q0 + y2 * q2) + y1 * q1
+        if slid:
+            slip[sliding] = work
             sliding += 1
-            fs0, fs1, fs2 = q0, q1, q2
-        h_normal[p, 0], h_normal[p, 1], h_normal[p, 2] = n0, n1, n2
-        h_un[p] = un
-        h_fn[p, 0], h_fn[p, 1], h_fn[p, 2] = fn0, fn1, fn2
-        h_shear[p, 0], h_shear[p, 1], h_shear[p, 2] = fs0, fs1, fs2
-        h_cp[p, 0], h_cp[p, 1], h_cp[p, 2] = c0, c1, c2
-        f0, f1, f2 = -fn0 - fs0, -fn1 - fs1, -fn2 - fs2  # on body 1
         _add_row(f_side1, i, f0, f1, f2)
         _add_row(f_side2, j, -f0, -f1, -f2)
-        x0, x1, x2 = n1 * f2 - n2 * f1, n2 * f0 - n0 * f2, n0 * f1 - n1 * f0  # n x f, times the arms
         _add_row(t_side1, i, arm1 * x0, arm1 * x1, arm1 * x2)
         _add_row(t_side2, j, arm2 * x0, arm2 * x1, arm2 * x2)
-        loaded = fn_sq != 0.0
         if loaded and stiffness_sums:  # refdem.timestep: K_t and K_r of both bodies
-            a0, a1, a2 = n0 * n0, n1 * n1, n2 * n2
-            dk = kn - ks
-            n2_sum = (a0 + a1) + a2
-            b0, b1, b2 = (n2_sum - a0) * ks, (n2_sum - a1) * ks, (n2_sum - a2) * ks
-            z0, z1, z2 = a0 * dk + ks, a1 * dk + ks, a2 * dk + ks
+            z0, z1, z2, b0, b1, b2 = _stiffness_terms(n0, n1, n2, kn, ks)
             _add_row(kt_side1, i, z0, z1, z2)
             _add_row(kt_side2, j, z0, z1, z2)
             rr1, rr2 = r1 * r1, r2 * r2
@@ -221,6 +254,103 @@ def _contact_loop(kind, pos, vel, angvel, radius, half_size, closest, material, 
         out_r2[kept] = r2
         kept += 1
     return kept, sliding
+
+
+@_pjit
+def _contact_pairs_parallel(kind, pos, vel, angvel, radius, half_size, closest, material, young, stiffness_ratio,
+                            tan_phi_table, id1, id2, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp, dt,
+                            status, force, nxf, arms, loaded, slid, work):
+    """The pairs of :func:`_contact_loop` at once (:func:`_linear_pair`, which writes only its own
+    row): per pair its status, and for a kept contact its force on body 1, n x force, the arms and
+    radii (arm1, arm2, r1, r2), whether it is loaded, whether it slid and its slip work."""
+    for p in numba.prange(id1.shape[0]):
+        (st, n0, n1, n2, kn, ks, r1, r2, arm1, arm2, f0, f1, f2, x0, x1, x2, ld, sl,
+         w) = _linear_pair(kind, p, id1[p], id2[p], pos, vel, angvel, radius, half_size, closest, material, young,
+                           stiffness_ratio, tan_phi_table, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn,
+                           h_cp, dt)
+        status[p] = st
+        if st != KEPT:
+            continue
+        force[p, 0], force[p, 1], force[p, 2] = f0, f1, f2
+        nxf[p, 0], nxf[p, 1], nxf[p, 2] = x0, x1, x2
+        arms[p, 0], arms[p, 1], arms[p, 2], arms[p, 3] = arm1, arm2, r1, r2
+        loaded[p] = ld
+        slid[p] = sl
+        work[p] = w
+
+
+@_pjit
+def _gather_sides(start1, order1, start2, order2, status, force, nxf, arms, loaded, h_normal, h_kn, h_ks,
+                  f_side1, f_side2, t_side1, t_side2, kt_side1, kt_side2, kr_side1, kr_side2):
+    """Per body at once: the per-side sums of :func:`_contact_loop`, gathered from the kept pairs in
+    which the body is body 1 (pairs ``order1[start1[b]:start1[b+1]]``) and body 2 (``order2``), each
+    list in table order: the same additions in the same order as the one-thread loop's scatters."""
+    stiffness_sums = kt_side1.shape[0] > 0
+    for b in numba.prange(f_side1.shape[0]):
+        for side in range(2):
+            start, order = (start1, order1) if side == 0 else (start2, order2)
+            for q in range(start[b], start[b + 1]):
+                p = order[q]
+                if status[p] != KEPT:
+                    continue
+                x0, x1, x2 = nxf[p, 0], nxf[p, 1], nxf[p, 2]
+                arm, r = arms[p, side], arms[p, 2 + side]
+                if side == 0:
+                    _add_row(f_side1, b, force[p, 0], force[p, 1], force[p, 2])
+                    _add_row(t_side1, b, arm * x0, arm * x1, arm * x2)
+                else:
+                    _add_row(f_side2, b, -force[p, 0], -force[p, 1], -force[p, 2])
+                    _add_row(t_side2, b, arm * x0, arm * x1, arm * x2)
+                if loaded[p] and stiffness_sums:
+                    z0, z1, z2, b0, b1, b2 = _stiffness_terms(h_normal[p, 0], h_normal[p, 1], h_normal[p, 2],
+                                                              h_kn[p], h_ks[p])
+                    rr = r * r
+                    kt, kr = (kt_side1, kr_side1) if side == 0 else (kt_side2, kr_side2)
+                    _add_row(kt, b, z0, z1, z2)
+                    _add_row(kr, b, rr * b0, rr * b1, rr * b2)
+
+
+@_jit
+def _compact(status, slid, work, loaded, arms, h_normal, h_kn, h_ks, out_idx, out_normal, out_kn, out_ks, out_loaded,
+             out_r1, out_r2, slip):
+    """The kept contacts' record and the slip works in table order, as :func:`_contact_loop` writes
+    them; -> (kept, sliding)."""
+    kept = 0
+    sliding = 0
+    for p in range(status.shape[0]):
+        if status[p] != KEPT:
+            continue
+        if slid[p]:
+            slip[sliding] = work[p]
+            sliding += 1
+        out_idx[kept] = p
+        out_normal[kept, 0], out_normal[kept, 1], out_normal[kept, 2] = h_normal[p, 0], h_normal[p, 1], h_normal[p, 2]
+        out_kn[kept] = h_kn[p]
+        out_ks[kept] = h_ks[p]
+        out_loaded[kept] = loaded[p]
+        out_r1[kept] = arms[p, 2]
+        out_r2[kept] = arms[p, 3]
+        kept += 1
+    return kept, sliding
+
+
+class BodyGroups:
+    """Each body's pairs as body 1 and as body 2, in table order (``start``/``order`` arrays of
+    :func:`_gather_sides`), computed again only when the collider replaced the table's pairs."""
+
+    def __init__(self):
+        self._key = None
+        self.groups = None
+
+    def __call__(self, table, n_bodies: int) -> tuple:
+        if self._key is None or self._key[0] is not table.id1 or self._key[1] != n_bodies:
+            bounds = np.arange(n_bodies + 1)
+            groups = []
+            for ids in (table.id1, table.id2):
+                order = np.argsort(ids, kind="stable")
+                groups += [np.searchsorted(ids[order], bounds).astype(np.int64), order.astype(np.int64)]
+            self._key, self.groups = (table.id1, n_bodies), tuple(groups)
+        return self.groups
 
 
 @_jit
@@ -322,23 +452,43 @@ class ContactPass:
 
 
 class _CompiledPass(ContactPass):
-    """A table's geometry, physics and law in :func:`_contact_loop`; the record and sums it leaves."""
+    """A table's geometry, physics and law in :func:`_contact_loop`; the record and sums it leaves.
 
-    def __init__(self, stiffness_sums: bool = False):
+    With ``threads`` > 1 (:func:`refdem.compiled.threads`) the same pairs run at once
+    (:func:`_contact_pairs_parallel`), then each body gathers its sums (:func:`_gather_sides`) in the
+    order the one-thread loop adds them: the same bits (tests/refdem/test_compiled_threads.py)."""
+
+    def __init__(self, stiffness_sums: bool = False, threads: int = 1):
         super().__init__()
         #: compute the per-body stiffness sums of the global-stiffness time step in the same loop
         self.stiffness_sums = bool(stiffness_sums)
+        self.threads = int(threads)
+        self._groups = BodyGroups()
+        self._buffers = None
+
+    def _pair_buffers(self, n_pairs: int) -> tuple:
+        """Per-pair outputs of the parallel loop, kept while the number of pairs is the same."""
+        if self._buffers is None or len(self._buffers[0]) != n_pairs:
+            self._buffers = (np.empty(n_pairs, np.int64), np.empty((n_pairs, 3)), np.empty((n_pairs, 3)),
+                             np.empty((n_pairs, 4)), np.empty(n_pairs, bool), np.empty(n_pairs, bool), np.empty(n_pairs))
+        return self._buffers
 
     def run(self, scene, table, tan_phi_table, sums, record) -> None:
         b, m, h = scene.bodies, scene.materials, table.history
         side = (len(b), 3) if self.stiffness_sums else (0, 3)
         stiffness = np.zeros((4, *side))  # K_t and K_r, body sides 1 and 2
         slip = np.empty(len(table))
-        kept, sliding = _contact_loop(
-            self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.material,
-            np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table,
-            table.id1, table.id2, table.real, *(h[name] for name in HISTORY), float(scene.dt),
-            *sums, *stiffness, *record, slip)
+        arguments = (self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table),
+                     b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table,
+                     table.id1, table.id2, table.real, *(h[name] for name in HISTORY), float(scene.dt))
+        if self.threads > 1:
+            status, force, nxf, arms, loaded, slid, work = per_pair = self._pair_buffers(len(table))
+            _contact_pairs_parallel(*arguments, *per_pair)
+            _gather_sides(*self._groups(table, len(b)), status, force, nxf, arms, loaded, h["normal"], h["kn"],
+                          h["ks"], *sums, *stiffness)
+            kept, sliding = _compact(status, slid, work, loaded, arms, h["normal"], h["kn"], h["ks"], *record, slip)
+        else:
+            kept, sliding = _contact_loop(*arguments, *sums, *stiffness, *record, slip)
         if sliding:
             scene.energy["friction_dissipation"] = (scene.energy.get("friction_dissipation", 0.0)
                                                     + float(slip[:sliding].sum()))

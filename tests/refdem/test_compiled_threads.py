@@ -1,0 +1,102 @@
+"""Two threads give the bits of one (REFDEM_THREADS, refdem.compiled.threads).
+
+The parallel linear contact pass computes every pair at once and then gathers each body's sums in
+table order (sphere_contacts._gather_sides); Newton's loops split the bodies. The scenes of
+tests/refdem/test_compiled.py (contacts that start, slide and end, walls and a rotated floor, the
+steps the box pass declines, the global-stiffness step whose sums the pass makes, blocked DOFs) run
+with 1 and with 2 threads and every state array must be equal.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+numba = pytest.importorskip("numba")
+import test_compiled as linear  # noqa: E402
+
+from refdem import compiled  # noqa: E402
+from refdem.compiled import newton  # noqa: E402
+
+TWO = numba.config.NUMBA_NUM_THREADS >= 2
+needs_two = pytest.mark.skipif(not TWO, reason="Numba sees one core (NUMBA_NUM_THREADS = 1): no second thread")
+
+
+def run_with(monkeypatch, threads: int, **kw):
+    monkeypatch.setenv("REFDEM_THREADS", str(threads))
+    state, used, seen = linear.run("compiled", **kw)
+    return state, used, seen
+
+
+@needs_two
+@pytest.mark.parametrize("seed, tilted, inside, newton_kw", [
+    (1, False, False, {}),                                        # walls; both passes every step
+    (3, True, False, {}),                                         # rotated floor
+    (4, False, True, {}),                                         # a centre inside the floor: declined steps
+    (5, False, False, dict(damping=0.0, blocked_spheres=True)),   # Newton without damping, blocked DOFs
+])
+def test_two_threads_give_the_bits_of_one(monkeypatch, seed, tilted, inside, newton_kw):
+    kw = dict(seed=seed, tilted=tilted, centre_inside=inside, **newton_kw)
+    one, used_one, seen_one = run_with(monkeypatch, 1, **kw)
+    two, used_two, seen_two = run_with(monkeypatch, 2, **kw)
+    assert one.keys() == two.keys()
+    differing = [key for key in one if not np.array_equal(one[key], two[key])]
+    assert not differing, differing
+    assert used_one == used_two and used_two["sphere_sphere"] == (120, 0)
+    assert seen_two["ended"] > 0 and seen_two["box_contacts"] > 5 and dict(two["energy"].tolist())["friction_dissipation"] > 0
+
+
+@needs_two
+def test_the_thread_count_reaches_the_passes_and_newton(monkeypatch):
+    from refdem.engines import build_pipeline
+
+    monkeypatch.setenv("REFDEM_THREADS", "2")
+    scene = linear.scene_of(1, tilted=False, centre_inside=False)
+    loop = build_pipeline(scene, skin=2e-4, kernels="compiled")[2]
+    assert {p.threads for p in loop.passes.values()} == {2}
+    assert newton._loop("velocities") is not newton._ONE_THREAD["velocities"]
+    monkeypatch.setenv("REFDEM_THREADS", "1")
+    assert newton._loop("velocities") is newton._ONE_THREAD["velocities"]
+    scene = linear.scene_of(1, tilted=False, centre_inside=False)
+    assert {p.threads for p in build_pipeline(scene, skin=2e-4, kernels="compiled")[2].passes.values()} == {1}
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "two", "1.5", "999"])
+def test_a_bad_thread_count_names_the_variable_and_the_range(monkeypatch, value):
+    monkeypatch.setenv("REFDEM_THREADS", value)
+    with pytest.raises(ValueError, match=f"REFDEM_THREADS='{value}': allowed"):
+        compiled.threads()
+
+
+def test_one_thread_is_the_default(monkeypatch):
+    monkeypatch.delenv("REFDEM_THREADS", raising=False)
+    assert compiled.threads() == 1
+
+
+_COMPARE = """
+import os, sys
+sys.path.append({tests!r})
+import numpy as np
+import test_compiled as t
+kw = dict(seed=1, tilted=False, centre_inside=False)
+os.environ["REFDEM_THREADS"] = "1"
+one, _, _ = t.run("compiled", **kw)
+os.environ["REFDEM_THREADS"] = "2"
+two, used, _ = t.run("compiled", **kw)
+print(used["sphere_sphere"], sorted(k for k in one if not np.array_equal(one[k], two[k])))
+"""
+
+
+@needs_two
+def test_a_gather_out_of_table_order_breaks_the_bits(tmp_path):
+    """A bug planted in the parallel gather only (each body's contacts summed in reverse order: the
+    same forces up to rounding) is caught by the comparison above."""
+    from pathlib import Path
+
+    from planted_source import planted_copy, run_python
+
+    copy = planted_copy("compiled_gather_reversed", tmp_path / "copy")
+    out = run_python(copy, _COMPARE.format(tests=str(Path(__file__).resolve().parent)))
+    assert out.returncode == 0, out.stderr[-3000:]
+    last = out.stdout.strip().splitlines()[-1]
+    assert last.startswith("(120, 0) ["), last
+    assert "'pos'" in last and "'vel'" in last, last
