@@ -143,7 +143,7 @@ def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool
     if use_compiled(kernels):  # the same law in compiled loops (refdem.compiled.moment_contacts)
         from refdem.compiled.moment_contacts import moment_passes
 
-        passes = moment_passes(scene, physics, moments.incremental)
+        passes = moment_passes(scene, physics, moments.incremental, stiffness_sums)
     return InteractionLoop(geometries, physics, CohesionMoment(scene, physics, moments.incremental), passes=passes)
 
 

@@ -21,7 +21,7 @@ yade-facts §1.6, §2.2, §3.2):
 Sums over contacts that NumPy does with ``np.sum`` (the dissipations) are left to NumPy on the
 per-contact arrays the loops write; the torque sums keep the reference's four additions per body
 (contact-force torques of sides 1 and 2, then the moments of sides 1 and 2). The time stepper reads
-these tables' history (their contacts have rotational stiffness), as it does after the reference law.
+the stiffness sums the force loop makes (with the moment stiffnesses), as after the linear pass.
 Bit identity: ``tests/refdem/test_compiled_moment.py``.
 """
 from __future__ import annotations
@@ -31,7 +31,7 @@ import math
 import numpy as np
 
 from refdem.compiled.sphere_contacts import (SPHERE_SPHERE, BoxPairs, ContactPass, _add_row, _add_sums, _inline, _jit,
-                                             _pair_geometry, _plane_rotation_and_shear)
+                                             _pair_geometry, _plane_rotation_and_shear, _stiffness_terms, publish)
 from refdem.interactions import BASE_FIELDS
 from refdem.laws.cohesion_moment import relative_rotation
 from refdem.physics_cohesive import MOMENT_FIELDS, CohesiveMaterials, harmonic_or_zero
@@ -60,17 +60,22 @@ def _cohesive_force_loop(kind, pos, vel, angvel, ori, radius, half_size, closest
                          tan_phi_table, alpha_table, per_material, cohesion, id1, id2, real,
                          h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp, h_ori1, h_ori2, h_mb, h_mt, h_kr,
                          h_ktw, h_max_roll, h_max_twist, h_law, h_cohesive, h_adh_n, h_adh_s, h_fragile, h_unp,
-                         h_disables, h_energy, dt, f_side1, f_side2, t_side1, t_side2, law_row, law_axes, law_fresh,
-                         slip):
+                         h_disables, h_energy, dt, f_side1, f_side2, t_side1, t_side2, kt_side1, kt_side2, kr_side1,
+                         kr_side2, out_idx, out_normal, out_kn, out_ks, out_loaded, out_r1, out_r2, law_row, law_axes,
+                         law_fresh, slip):
     """Geometry, physics, cohesion and the force part of the cohesion-moment law of every pair.
 
     Updates the history and ``real`` in place (an ending contact gets the zero history of
-    ``ContactTable.erase``), adds forces and contact-point torques to the per-side sums (N,3),
-    writes each kept contact of the moment law (table order) to ``law_row``, its plane-rotation axes
+    ``ContactTable.erase``), adds forces and contact-point torques to the per-side sums (N,3) and
+    (when ``kt_side1`` has rows) the time stepper's stiffnesses of the loaded contacts, with the
+    moment stiffnesses (as :class:`refdem.timestep.GlobalStiffnessTimeStepper` sums them), writes the
+    kept contacts to ``out_*`` in table order (the record of
+    :func:`refdem.compiled.sphere_contacts.publish`), writes each kept contact of the moment law (table order) to ``law_row``, its plane-rotation axes
     (o, t) to ``law_axes`` and whether its reference orientations were set in this step to
     ``law_fresh``, and the positive slip work of each sliding contact to ``slip``.
     Returns (active pairs, kept contacts, sliding contacts, moment-law contacts, slip entries).
     """
+    stiffness_sums = kt_side1.shape[0] > 0
     active = 0
     kept = 0
     sliding = 0
@@ -190,6 +195,23 @@ def _cohesive_force_loop(kind, pos, vel, angvel, ori, radius, half_size, closest
         _add_row(t_side1, i, b1 * f2 - b2 * f1, b2 * f0 - b0 * f2, b0 * f1 - b1 * f0)
         a0, a1, a2 = c0 - pos[j, 0], c1 - pos[j, 1], c2 - pos[j, 2]
         _add_row(t_side2, j, -(a1 * f2 - a2 * f1), -(a2 * f0 - a0 * f2), -(a0 * f1 - a1 * f0))
+        loaded = ((fn0 * fn0 + fn2 * fn2) + fn1 * fn1) != 0.0
+        if loaded and stiffness_sums:  # K_t; K_r + (ktw - kr) n n + kr (yade-facts §5)
+            z0, z1, z2, b0, b1, b2 = _stiffness_terms(n0, n1, n2, kn, ks)
+            _add_row(kt_side1, i, z0, z1, z2)
+            _add_row(kt_side2, j, z0, z1, z2)
+            kr, dk = h_kr[p], h_ktw[p] - h_kr[p]
+            m0, m1, m2 = n0 * n0 * dk + kr, n1 * n1 * dk + kr, n2 * n2 * dk + kr
+            rr1, rr2 = r1 * r1, r2 * r2
+            _add_row(kr_side1, i, rr1 * b0 + m0, rr1 * b1 + m1, rr1 * b2 + m2)
+            _add_row(kr_side2, j, rr2 * b0 + m0, rr2 * b1 + m1, rr2 * b2 + m2)
+        out_idx[kept] = p
+        out_normal[kept, 0], out_normal[kept, 1], out_normal[kept, 2] = n0, n1, n2
+        out_kn[kept] = kn
+        out_ks[kept] = ks
+        out_loaded[kept] = loaded
+        out_r1[kept] = r1
+        out_r2[kept] = r2
         if h_law[p] != 0.0:
             law_row[laws] = p
             law_axes[laws, 0], law_axes[laws, 1], law_axes[laws, 2] = o0, o1, o2
@@ -305,10 +327,12 @@ class _MomentPass(ContactPass):
     that ``set_on = "initial"`` refers to, are shared with it.
     """
 
-    def __init__(self, physics, incremental: bool):
+    def __init__(self, physics, incremental: bool, stiffness_sums: bool = False):
         super().__init__()
         self.physics = physics
         self.incremental = bool(incremental)
+        #: compute the per-body stiffness sums of the global-stiffness time step in the same loop
+        self.stiffness_sums = bool(stiffness_sums)
         self.per_material = material_rows(physics.cm)
         self.alpha = alpha_tables(physics.cm)
 
@@ -327,11 +351,13 @@ class _MomentPass(ContactPass):
         n_pairs = len(table)
         law_row, law_axes, law_fresh = np.empty(n_pairs, np.int64), np.empty((n_pairs, 6)), np.empty(n_pairs, bool)
         slip = np.empty(n_pairs)
+        stiffness = np.zeros((4, *((len(b), 3) if self.stiffness_sums else (0, 3))))  # K_t, K_r; sides 1, 2
         active, kept, sliding, laws, slips = _cohesive_force_loop(
             self.kind, b.pos, b.vel, b.angvel, b.ori, b.radius, b.half_size, self.closest_points(scene, table),
             b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table, self.alpha,
             self.per_material, self._cohesion_mode(scene), table.id1, table.id2, table.real,
-            *(h[name] for name in HISTORY), float(scene.dt), *sums, law_row, law_axes, law_fresh, slip)
+            *(h[name] for name in HISTORY), float(scene.dt), *sums, *stiffness, *record, law_row, law_axes, law_fresh,
+            slip)
         if active and self.physics.first_step is None:
             self.physics.first_step = scene.step  # the reference physics ran in this step
         if sliding:
@@ -339,8 +365,7 @@ class _MomentPass(ContactPass):
                                                     + float(slip[:slips].sum()))
         if kept == 0:
             return
-        _add_sums(b.force, sums[0], sums[1])
-        _add_sums(b.torque, sums[2], sums[3])
+        publish(scene, table, sums, record, kept, tuple(stiffness) if self.stiffness_sums else None)
         if laws == 0:
             return
         rows = law_row[:laws]
@@ -374,7 +399,7 @@ class MomentBoxPass(BoxPairs, _MomentPass):
 FIELDS = {**BASE_FIELDS, **MOMENT_FIELDS}
 
 
-def moment_passes(scene, physics, incremental: bool) -> list:
+def moment_passes(scene, physics, incremental: bool, stiffness_sums: bool = False) -> list:
     """The compiled passes of the tables of ``scene`` that carry exactly the moment-law history."""
-    return [cls(physics, incremental) for cls in (MomentSpherePass, MomentBoxPass)
+    return [cls(physics, incremental, stiffness_sums) for cls in (MomentSpherePass, MomentBoxPass)
             if cls.table in scene.contacts and scene.contacts[cls.table].fields == FIELDS]
