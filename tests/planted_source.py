@@ -45,6 +45,10 @@ SOURCE_BUGS = {
                                              "h_cohesive[p] = h_adh_n[p] = 0.0", 1)],
                                            "a fragile contact broken in shear keeps its shear adhesion, in the "
                                            "compiled moment pass only"),
+    "compiled_reference_not_conjugated": ("refdem/compiled/moment_contacts.py",
+                                          [("h_ori1[p, 0], -h_ori1[p, 1]", "h_ori1[p, 0], h_ori1[p, 1]", 1)],
+                                          "body 1's reference orientation not conjugated in the total form's relative "
+                                          "rotation, in the compiled moment pass only"),
     # the parallel linear pass (caught by tests/refdem/test_compiled_threads.py)
     "compiled_gather_reversed": ("refdem/compiled/sphere_contacts.py",
                                  [("for q in range(start[b], start[b + 1]):",

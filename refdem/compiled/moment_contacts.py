@@ -11,12 +11,15 @@ yade-facts §1.6, §2.2, §3.2):
    adhesions, fragility, reference orientations); the normal and shear part of
    :class:`refdem.laws.cohesion_moment.CohesionMoment` (fragile end, normal plasticity, adhesion in
    the shear strength, cohesion breaking, radial return) and the force and torque sums.
-2. The total form's relative rotation stays NumPy: the reference's own
-   :func:`~refdem.laws.cohesion_moment.relative_rotation` (its ``arctan2`` and the norms of
-   ``np.linalg.norm``, whose summation order a loop would not reproduce) on the contacts of the
-   moment law, with the normals the first loop wrote.
-3. :func:`_moment_loop`, per contact of the moment law in table order: the total or incremental
-   moments, the rolling and twisting caps (Eq. 7-8), the elastic energy and the moment sums.
+2. The total form's relative rotation (:func:`~refdem.laws.cohesion_moment.relative_rotation`,
+   yade-facts §1.6): :func:`_rotation_deltas` makes the quaternions
+   delta = normalize((q1 q1_0*)(q2_0 q2*)) and |delta_v| with the reference's products and sums in
+   its order (``np.linalg.norm`` over 4 components adds them left to right, einsum's three-term dot
+   as ``(a0 b0 + a2 b2) + a1 b1``); ``arctan2`` stays NumPy's, called on the same arrays as the
+   reference calls it (whether a compiled ``atan2`` rounds as NumPy's is not guaranteed).
+3. :func:`_moment_loop`, per contact of the moment law in table order: the rotation vector from
+   those (total form) or the incremental moments, the rolling and twisting caps (Eq. 7-8), the
+   elastic energy and the moment sums.
 
 Sums over contacts that NumPy does with ``np.sum`` (the dissipations) are left to NumPy on the
 per-contact arrays the loops write; the torque sums keep the reference's four additions per body
@@ -33,7 +36,6 @@ import numpy as np
 from refdem.compiled.sphere_contacts import (SPHERE_SPHERE, BoxPairs, ContactPass, _add_row, _add_sums, _inline, _jit,
                                              _pair_geometry, _plane_rotation_and_shear, _stiffness_terms, publish)
 from refdem.interactions import BASE_FIELDS
-from refdem.laws.cohesion_moment import relative_rotation
 from refdem.physics_cohesive import MOMENT_FIELDS, CohesiveMaterials, harmonic_or_zero
 
 #: history fields the force loop reads and writes, in its argument order
@@ -242,13 +244,40 @@ def _capped_potential(angle, stiffness, limit, active):
     return 0.5 * stiffness * (angle * angle)
 
 
+@_inline
+def _product(aw, ax, ay, az, bw, bx, by, bz):
+    """Hamilton product a b, as :func:`refdem.quaternion.multiply` writes it."""
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
 @_jit
-def _moment_loop(incremental, laws, law_row, law_axes, law_fresh, bending, twist, id1, id2, angvel, dt, h_normal,
-                 h_fn, h_kr, h_ktw, h_max_roll, h_max_twist, h_mb, h_mt, h_energy, m_side1, m_side2, dissip):
-    """Moments of the contacts of the moment law (Eq. 4-8): total form from ``bending`` (L,3) and
-    ``twist`` (L,) (the reference's relative rotation), or incremental from the angular velocities
-    and the plane-rotation axes; caps, elastic energy (history ``rolling_energy``), ``dissip`` (L,)
-    per contact (rolling + twisting cap), and the moment sums per side (-M on body 1, +M on body 2)."""
+def _rotation_deltas(laws, law_row, id1, id2, ori, h_ori1, h_ori2, delta, vector_norm):
+    """delta = normalize((q1 q1_0*)(q2_0 q2*)) (L,4) and |delta_v| (L,) of the moment-law contacts, in
+    the order of :func:`refdem.laws.cohesion_moment.relative_rotation` (* = conjugate: the vector
+    part negated, then the same product)."""
+    for k in range(laws):
+        p = law_row[k]
+        i, j = id1[p], id2[p]
+        a = _product(ori[i, 0], ori[i, 1], ori[i, 2], ori[i, 3], h_ori1[p, 0], -h_ori1[p, 1], -h_ori1[p, 2], -h_ori1[p, 3])
+        b = _product(h_ori2[p, 0], h_ori2[p, 1], h_ori2[p, 2], h_ori2[p, 3], ori[j, 0], -ori[j, 1], -ori[j, 2], -ori[j, 3])
+        d0, d1, d2, d3 = _product(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
+        norm = math.sqrt(((d0 * d0 + d1 * d1) + d2 * d2) + d3 * d3)  # np.linalg.norm's order
+        d0, d1, d2, d3 = d0 / norm, d1 / norm, d2 / norm, d3 / norm
+        delta[k, 0], delta[k, 1], delta[k, 2], delta[k, 3] = d0, d1, d2, d3
+        vector_norm[k] = math.sqrt((d1 * d1 + d3 * d3) + d2 * d2)  # einsum's order
+
+
+@_jit
+def _moment_loop(incremental, laws, law_row, law_axes, law_fresh, delta, vector_norm, half_angle, id1, id2, angvel,
+                 dt, h_normal, h_fn, h_kr, h_ktw, h_max_roll, h_max_twist, h_mb, h_mt, h_energy, m_side1, m_side2,
+                 dissip):
+    """Moments of the contacts of the moment law (Eq. 4-8): total form from the rotation vector of
+    ``delta``, ``vector_norm`` (:func:`_rotation_deltas`) and ``half_angle`` = NumPy's
+    arctan2(|delta_v|, |delta_w|): angle 2 half_angle about sign(delta_w) delta_v/|delta_v|, split about
+    n into twist and bending; or incremental from the angular velocities and the plane-rotation
+    axes; caps, elastic energy (history ``rolling_energy``), ``dissip`` (L,) per contact (rolling +
+    twisting cap), and the moment sums per side (-M on body 1, +M on body 2)."""
     for k in range(laws):
         p = law_row[k]
         i, j = id1[p], id2[p]
@@ -275,10 +304,19 @@ def _moment_loop(incremental, laws, law_row, law_axes, law_fresh, bending, twist
             mt1 = (g1 - (g2 * t0 - g0 * t2)) - ktw * (x1 * dt)
             mt2 = (g2 - (g0 * t1 - g1 * t0)) - ktw * (x2 * dt)
         else:  # Mb = kr bending, Mt = ktw twist n; zero rotation where the references were just set
-            if law_fresh[k]:
+            if law_fresh[k]:  # YADE: initRotations sets them to 0
                 be0 = be1 = be2 = tw = 0.0
-            else:
-                be0, be1, be2, tw = bending[k, 0], bending[k, 1], bending[k, 2], twist[k]
+            else:  # relative_rotation: V = angle axis ; twist = V.n ; bending = V - twist n
+                norm = vector_norm[k]
+                r0 = r1 = r2 = 0.0
+                if norm != 0.0:
+                    angle = 2.0 * half_angle[k]
+                    sign = -1.0 if delta[k, 0] < 0.0 else 1.0
+                    r0 = angle * (sign * delta[k, 1] / norm)
+                    r1 = angle * (sign * delta[k, 2] / norm)
+                    r2 = angle * (sign * delta[k, 3] / norm)
+                tw = (r0 * n0 + r2 * n2) + r1 * n1
+                be0, be1, be2 = r0 - tw * n0, r1 - tw * n1, r2 - tw * n2
             s = tw * ktw
             mt0, mt1, mt2 = s * n0, s * n1, s * n2
             mb0, mb1, mb2 = be0 * kr, be1 * kr, be2 * kr
@@ -316,7 +354,7 @@ def alpha_tables(cm: CohesiveMaterials) -> np.ndarray:
     return np.array([harmonic_or_zero(a[:, None], a[None, :]) for a in (cm.alpha_kr, cm.alpha_ktw)])
 
 
-_NO_ROTATION = (np.empty((0, 3)), np.empty(0))
+_NO_ROTATION = (np.empty((0, 4)), np.empty(0), np.empty(0))
 
 
 class _MomentPass(ContactPass):
@@ -368,14 +406,14 @@ class _MomentPass(ContactPass):
         publish(scene, table, sums, record, kept, tuple(stiffness) if self.stiffness_sums else None)
         if laws == 0:
             return
-        rows = law_row[:laws]
-        bending, twist = _NO_ROTATION
-        if not self.incremental:  # the reference's function: its arctan2 and norms stay NumPy's
-            bending, twist = relative_rotation(b.ori[table.id1[rows]], h["ori1_0"][rows], b.ori[table.id2[rows]],
-                                               h["ori2_0"][rows], h["normal"][rows])
+        rotation = _NO_ROTATION
+        if not self.incremental:  # relative rotations: compiled products, NumPy's arctan2
+            delta, vector_norm = np.empty((laws, 4)), np.empty(laws)
+            _rotation_deltas(laws, law_row, table.id1, table.id2, b.ori, h["ori1_0"], h["ori2_0"], delta, vector_norm)
+            rotation = (delta, vector_norm, np.arctan2(vector_norm, np.abs(delta[:, 0])))
         moments = np.zeros((2, len(b), 3))
         dissip = np.empty(laws)
-        _moment_loop(self.incremental, laws, law_row, law_axes, law_fresh, bending, twist, table.id1, table.id2,
+        _moment_loop(self.incremental, laws, law_row, law_axes, law_fresh, *rotation, table.id1, table.id2,
                      b.angvel, float(scene.dt), h["normal"], h["normal_force"], h["kr"], h["ktw"], h["max_roll"],
                      h["max_twist"], h["moment_bending"], h["moment_twist"], h["rolling_energy"], *moments, dissip)
         if self.incremental:

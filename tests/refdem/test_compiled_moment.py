@@ -158,6 +158,7 @@ print(used["sphere_sphere"], sorted(k for k in fast if not np.array_equal(fast[k
 @pytest.mark.parametrize("bug, name, differing", [
     ("compiled_incremental_twist_sign", "incremental-plastic", ("'sphere_sphere.moment_twist'", "'angvel'")),
     ("compiled_cohesion_kept_on_breaking", "total-initial-rotated", ("'sphere_sphere.shear_adhesion'",)),
+    ("compiled_reference_not_conjugated", "total-no-cohesion", ("'sphere_sphere.moment_bending'", "'angvel'")),
 ])
 def test_a_bug_planted_in_the_compiled_moment_pass_only_breaks_the_bits(tmp_path, bug, name, differing):
     """The bit-identity test above catches a bug planted in the compiled copy only."""
