@@ -61,7 +61,7 @@ def memory_of(sim, steps: int = 3) -> tuple[int, int]:
 
 
 def measure(n: int, steps: int, cache_dir, warmup: int = 20, law: str = "linear") -> dict:
-    from refdem.compiled import use_compiled
+    from refdem.compiled import threads, use_compiled
     from refdem.engines import Collider
 
     import numpy as np  # noqa: F401  (imported before the baseline, as YADE has its libraries loaded)
@@ -78,7 +78,7 @@ def measure(n: int, steps: int, cache_dir, warmup: int = 20, law: str = "linear"
     resident, transient = memory_of(sim)
     return {"engine": "refdem", "steps": steps, "state_bytes": resident, "step_peak_bytes": transient, "warmup": warmup, "wall_s": wall, "cpu_s": cpu,
             "bodies": len(sim.scene.bodies),
-            "kernels": "compiled" if use_compiled() else "numpy", "contacts_start": contacts0,
+            "kernels": "compiled" if use_compiled() else "numpy", "threads": threads(), "contacts_start": contacts0,
             "contacts_end": real_contacts(sim.scene),
             "searches": sim.engine(Collider).verlet.n_searches - searches0,
             "max_rss_before_bytes": rss_before, "max_rss_bytes": max_rss_bytes()}

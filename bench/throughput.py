@@ -82,18 +82,20 @@ REFDEM_VARIANTS = {"refdem": "auto", "refdem-numpy": "numpy"}
 
 
 def run_refdem(n: int, steps: int, cache_dir, work: Path, timeout_s: float, engine: str = "refdem",
-               law: str = "linear") -> dict:
+               law: str = "linear", threads: int = 1) -> dict:
     """One refdem variant (:data:`REFDEM_VARIANTS`): ``refdem`` runs the compiled contact passes
-    when Numba is installed, ``refdem-numpy`` always the NumPy reference path."""
-    label = engine_label(engine, law)
+    when Numba is installed, ``refdem-numpy`` always the NumPy reference path; ``threads`` > 1 (row
+    ``refdem-{threads}t``) the compiled loops' parallel forms (``REFDEM_THREADS``)."""
+    label = engine_label(engine, law) + (f"-{threads}t" if threads > 1 else "")
     out = work / f"{label}-{n}.json"
-    env = dict(_child_env(), REFDEM_KERNELS=REFDEM_VARIANTS[engine])
+    env = dict(_child_env(), REFDEM_KERNELS=REFDEM_VARIANTS[engine], REFDEM_THREADS=str(threads))
     subprocess.run([sys.executable, "-m", "bench.refdem_steps", str(n), str(steps), str(cache_dir), str(out), "20",
                     law], check=True, env=env, timeout=timeout_s, cwd=REPO, stdin=subprocess.DEVNULL)
     return dict(json.loads(out.read_text()), engine=label)
 
 
-def run_yade(n: int, steps: int, cache_dir, work: Path, timeout_s: float, law: str = "linear") -> dict:
+def run_yade(n: int, steps: int, cache_dir, work: Path, timeout_s: float, law: str = "linear", threads: int = 1) -> dict:
+    """``yade -j{threads}`` on the bench packing (row ``yade``, or ``yade-j{threads}``)."""
     from demval.lab import resolve_loading
     from yadebridge.bridge import job_from_resolved
     from yadebridge.job import write_job
@@ -101,13 +103,14 @@ def run_yade(n: int, steps: int, cache_dir, work: Path, timeout_s: float, law: s
 
     case = bench_case(n, law)
     resolved = resolve_loading(case, prepare(n, cache_dir, progress=False, law=law))
-    label = engine_label("yade", law)
+    label = engine_label("yade", law) + (f"-j{threads}" if threads > 1 else "")
     job = write_job(job_from_resolved(resolved, work), work / f"job-{label}-{n}.json")
     out = work / f"{label}-{n}.json"
     log = work / f"{label}-{n}.log"
     with open(log, "w", encoding="utf-8") as fh:
-        subprocess.run([find_yade(), "-j1", "-x", "-n", str(REPO / "bench" / "yade_steps.py"), str(job),
-                        str(steps), str(out)], check=True, env=_child_env(), timeout=timeout_s, cwd=work,
+        subprocess.run([find_yade(), f"-j{threads}", "-x", "-n", str(REPO / "bench" / "yade_steps.py"), str(job),
+                        str(steps), str(out)], check=True, env=dict(_child_env(), OMP_NUM_THREADS=str(threads)),
+                       timeout=timeout_s, cwd=work,
                        stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
     return dict(json.loads(out.read_text()), engine=label)
 
