@@ -119,7 +119,8 @@ def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool
 
     With compiled kernels (``kernels``, see :func:`build_pipeline`) a plain frictional scene's
     tables go through the compiled passes of :mod:`refdem.compiled.sphere_contacts`, which also
-    sum the time stepper's stiffnesses when ``stiffness_sums``. A case of another contact model
+    sum the time stepper's stiffnesses when ``stiffness_sums``, and a moment-law scene's through
+    those of :mod:`refdem.compiled.moment_contacts`. A case of another contact model
     (``scene.materials.contact``, see :data:`refdem.laws.CONTACT_MODELS`) runs that model's
     physics and law (its compiled passes with compiled kernels)."""
     model = contact_settings(getattr(scene.materials, "contact", None))
@@ -133,13 +134,14 @@ def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool
         return InteractionLoop(geometries, model.physics(), model.law(scene), passes=passes)
     moments = getattr(scene.materials, "moments", None)
     if moments is None:
+        from refdem import compiled
         from refdem.compiled import use_compiled
 
         passes = []
         if use_compiled(kernels):
             from refdem.compiled.sphere_contacts import BoxContactPass, SphereContactPass
 
-            passes = [cls(stiffness_sums) for cls in (SphereContactPass, BoxContactPass)
+            passes = [cls(stiffness_sums, compiled.threads()) for cls in (SphereContactPass, BoxContactPass)
                       if cls.table in scene.contacts and scene.contacts[cls.table].fields == BASE_FIELDS]
         return InteractionLoop(geometries, FrictionalPhysics(), CundallStrack(), passes=passes)
 
@@ -147,7 +149,14 @@ def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool
         for name, shape in MOMENT_FIELDS.items():
             scene.contacts[functor.table].add_field(name, shape)
     physics = CohesiveFrictionalPhysics(moments)
-    return InteractionLoop(geometries, physics, CohesionMoment(scene, physics, moments.incremental))
+    from refdem.compiled import use_compiled
+
+    passes = []
+    if use_compiled(kernels):  # the same law in compiled loops (refdem.compiled.moment_contacts)
+        from refdem.compiled.moment_contacts import moment_passes
+
+        passes = moment_passes(scene, physics, moments.incremental, stiffness_sums)
+    return InteractionLoop(geometries, physics, CohesionMoment(scene, physics, moments.incremental), passes=passes)
 
 
 class Simulation:

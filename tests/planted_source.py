@@ -36,6 +36,25 @@ SOURCE_BUGS = {
     "compiled_orientation_sign": ("refdem/compiled/newton.py",
                                   [("o3 = aw * bz + ax * by - ay * bx + az * bw", "o3 = aw * bz + ax * by + ay * bx + az * bw", 1)],
                                   "one sign of the quaternion product of the orientation update, compiled Newton only"),
+    # the compiled cohesion-moment pass (caught by tests/refdem/test_compiled_moment.py)
+    "compiled_incremental_twist_sign": ("refdem/compiled/moment_contacts.py",
+                                        [("- ktw * (x0 * dt)", "+ ktw * (x0 * dt)", 1)],
+                                        "the x component of the incremental twisting moment's increment with the "
+                                        "wrong sign, in the compiled moment pass only"),
+    "compiled_cohesion_kept_on_breaking": ("refdem/compiled/moment_contacts.py",
+                                           [("h_cohesive[p] = h_adh_n[p] = h_adh_s[p] = 0.0",
+                                             "h_cohesive[p] = h_adh_n[p] = 0.0", 1)],
+                                           "a fragile contact broken in shear keeps its shear adhesion, in the "
+                                           "compiled moment pass only"),
+    "compiled_reference_not_conjugated": ("refdem/compiled/moment_contacts.py",
+                                          [("h_ori1[p, 0], -h_ori1[p, 1]", "h_ori1[p, 0], h_ori1[p, 1]", 1)],
+                                          "body 1's reference orientation not conjugated in the total form's relative "
+                                          "rotation, in the compiled moment pass only"),
+    # the parallel linear pass (caught by tests/refdem/test_compiled_threads.py)
+    "compiled_gather_reversed": ("refdem/compiled/sphere_contacts.py",
+                                 [("for q in range(start[b], start[b + 1]):",
+                                   "for q in range(start[b + 1] - 1, start[b] - 1, -1):", 1)],
+                                 "each body's contacts summed in reverse table order, in the parallel gather only"),
     "yade_friction_plus_1deg": (("yadebridge/runner/scene.py", "yadebridge/runner/tsc.py",
                                  "yadebridge/runner/shear.py"),
                                 [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 1),
