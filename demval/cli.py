@@ -75,6 +75,11 @@ def positive_ints(text: str) -> list[int]:
     return [positive_int(p) for p in parts]
 
 
+def sizes_or_none(text: str) -> list[int]:
+    """:func:`positive_ints`, or ``''`` for none (``demval bench --small --sizes ""``: the small series alone)."""
+    return [] if not text.strip() else positive_ints(text)
+
+
 def output_dir(text: str) -> Path:
     path = Path(text)
     if path.exists() and not path.is_dir():
@@ -312,7 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
     cf.add_argument("--workers", type=positive_int)
     cf.set_defaults(func=cmd_calibrate)
     be = sub.add_parser("bench", help="throughput and memory of refdem beside yade -j1 on dense triaxial samples")
-    be.add_argument("--sizes", default="1000,4000,16000", type=positive_ints, help="comma-separated numbers of spheres")
+    be.add_argument("--sizes", default="1000,4000,16000", type=sizes_or_none, help="comma-separated numbers of spheres; '' for none")
     be.add_argument("--steps", type=positive_int, default=200, help="timed loading steps per engine and size")
     be.add_argument("--out", default="reports/latest", type=output_dir, help="writes OUT/bench/")
     be.add_argument("--cache", type=Path, default=None, help="packing cache (default OUT/bench/packings)")

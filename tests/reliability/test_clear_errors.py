@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from demval.case import load_case
-from demval.cli import main
+from demval.cli import build_parser, main
 from demval.results import read_results
 from planted import plant_fault
 
@@ -332,3 +332,10 @@ def test_a_sweep_without_positive_errors_still_plots(tmp_path, errors):
                               message=["", ""], wall_time_s=[0.0037, 0.25], steps=[20, 20], error=errors,
                               reference=[False, False]))
     assert pareto.plot_pareto(table, tmp_path / "p.png", "no errors").stat().st_size > 1000
+
+
+def test_bench_sizes_take_none_for_the_small_series_alone():
+    """``demval bench --small --sizes ""`` (docs/performance.md): no large-scene sizes, not an error."""
+    args = build_parser().parse_args(["bench", "--small", "--sizes", "", "--hertz-sizes", ""])
+    assert args.sizes == [] and args.small
+    assert build_parser().parse_args(["bench", "--sizes", "40,4000"]).sizes == [40, 4000]
