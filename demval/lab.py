@@ -23,7 +23,7 @@ import numpy as np
 from demval.contract.bodies import BodyState, blocked_mask, disc_mass_inertia, shape_mass_inertia
 from demval.contract.contact_physics import rotational_physics
 from demval.contract.fields import DOF_LETTERS, WALL_NAMES
-from demval.contract.protocol import ServoSettings
+from demval.contract.protocol import LAB_STOP_KEYS, ServoSettings
 from demval.resolve import (ResolvedRun, RestartError, check_restart_state, material_table, restart_state,
                             time_step)
 from demval.results import read_results
@@ -67,7 +67,7 @@ def stage_dict(stage, planar: bool) -> dict:
         "method": field_of(stage, "method", "walls"),
         **ServoSettings.from_json(stage).to_json(),
         "record_every": int(field_of(stage, "record_every", 100)),
-        "stop": {k: field_of(stop, k) for k in ("max_steps", "steps", "axial_strain", "unbalanced", "stress_tolerance")},
+        "stop": {k: field_of(stop, k) for k in LAB_STOP_KEYS},
     }
     phi = field_of(stage, "friction_deg")
     if phi is not None:

@@ -21,6 +21,7 @@ import numpy as np
 
 from demval.contract.bodies import BodyState
 from demval.contract.fields import WALL_NAMES  # noqa: F401
+from demval.contract.protocol import SHEAR_STOP_KEYS, ShearServoSettings
 from demval.resolve import material_table
 from demval.sample import SampleError, draw_radii, field_of, random_cloud, sample_of
 
@@ -75,11 +76,9 @@ def shear_stage_dict(stage) -> dict:
         "normal_stress": field_of(stage, "normal_stress"),
         "speed": field_of(stage, "speed"),
         "shear_speed": field_of(stage, "shear_speed"),
-        "max_vel": float(field_of(stage, "max_vel", 1.0)),
-        "wall_damping": float(field_of(stage, "wall_damping", 0.2)),
+        **ShearServoSettings.from_json(stage).to_json(),
         "record_every": int(field_of(stage, "record_every", 100)),
-        "stop": {k: field_of(stop, k) for k in ("max_steps", "steps", "shear_strain", "unbalanced",
-                                             "stress_tolerance")},
+        "stop": {k: field_of(stop, k) for k in SHEAR_STOP_KEYS},
     }
     phi = field_of(stage, "friction_deg")
     if phi is not None:

@@ -8,9 +8,13 @@ import dataclasses
 import pytest
 
 from yadebridge.runner import formats, lab_schema, mindlin, schema
+from demval.case import laboratory as case_lab
+from demval.case import shear as case_shear
 from demval.case.laboratory import STAGE
-from demval.contract import fields
+from demval.contract import fields, protocol
 from demval.contract.protocol import MULTIPLIER_RANGE, SERVO_DEFAULTS, ServoSettings
+from refdem.lab import protocol as refdem_lab
+from refdem.lab import shear as refdem_shear
 
 TABLES = [
     ("DOF letters", formats.DOF_LETTERS, fields.DOF_LETTERS),
@@ -25,6 +29,13 @@ TABLES = [
     ("Hertz-Mindlin restart fields", mindlin.MINDLIN_CONTACT_KEYS, tuple(fields.HERTZ_FIELDS)),
     ("TSC multipliers", (lab_schema.TSC_MAX_MULTIPLIER, lab_schema.TSC_FINAL_MAX_MULTIPLIER),
      (SERVO_DEFAULTS.max_multiplier, SERVO_DEFAULTS.final_max_multiplier)),
+    ("stop rules", ("max_steps", *lab_schema._STOP_OPTIONAL), protocol.LAB_STOP_KEYS),
+    ("shear stop rules", ("max_steps", *lab_schema._SHEAR_STOP_OPTIONAL), protocol.SHEAR_STOP_KEYS),
+    ("shear stage keys", sorted(lab_schema._SHEAR_STAGE_REQUIRED + lab_schema._SHEAR_STAGE_OPTIONAL),
+     sorted(protocol.SHEAR_STAGE_KEYS)),
+    ("shear control needs", sorted(lab_schema._SHEAR_NEEDS.items()), sorted(protocol.SHEAR_CONTROL_NEEDS.items())),
+    ("Kinem servo defaults", (lab_schema.KINEM_MAX_VEL, lab_schema.KINEM_WALL_DAMPING),
+     (protocol.SHEAR_SERVO_DEFAULTS.max_vel, protocol.SHEAR_SERVO_DEFAULTS.wall_damping)),
 ]
 
 
@@ -51,3 +62,35 @@ def test_servo_defaults_and_bounds_have_one_home():
     custom = ServoSettings(max_vel=0.5, max_multiplier=1.01)
     assert ServoSettings.from_json(custom.to_json()) == custom
     assert ServoSettings.from_json({}) == SERVO_DEFAULTS
+
+
+def _names(cls):
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
+#: each copy of the stop-rule and shear-stage keys in the schema and in refdem, and the contract's table
+KEY_COPIES = [
+    ("case stop rule", _names(case_lab.StopRule), protocol.LAB_STOP_KEYS),
+    ("case stop table", tuple(k.name for k in case_lab.STOP.entries), protocol.LAB_STOP_KEYS),
+    ("case shear stop", _names(case_shear.ShearStop), protocol.SHEAR_STOP_KEYS),
+    ("case shear stop table", tuple(k.name for k in case_shear.SHEAR_STOP.entries), protocol.SHEAR_STOP_KEYS),
+    ("case shear stage", tuple(n for n in _names(case_shear.ShearStage) if n != "prepare"), protocol.SHEAR_STAGE_KEYS),
+    ("refdem stop rule", _names(refdem_lab.StopRule), protocol.LAB_STOP_KEYS),
+    ("refdem shear stop rule", _names(refdem_shear.ShearStopRule), protocol.SHEAR_STOP_KEYS),
+    ("refdem shear stage", _names(refdem_shear.ShearStage), protocol.SHEAR_STAGE_KEYS),
+]
+
+
+@pytest.mark.parametrize("what, copy, contract_table", KEY_COPIES, ids=[t[0] for t in KEY_COPIES])
+def test_the_stop_and_shear_stage_keys_are_the_contracts(what, copy, contract_table):
+    assert tuple(copy) == tuple(contract_table), what
+
+
+def test_shear_servo_defaults_have_one_home():
+    """The case schema's shear servo defaults are the contract's, and they round-trip."""
+    keys = {k.name: k for k in case_shear.SHEAR_STAGE.entries}
+    for f in dataclasses.fields(protocol.ShearServoSettings):
+        assert keys[f.name].default == getattr(protocol.SHEAR_SERVO_DEFAULTS, f.name), f.name
+    custom = protocol.ShearServoSettings(max_vel=0.5, wall_damping=0.1)
+    assert protocol.ShearServoSettings.from_json(custom.to_json()) == custom
+    assert protocol.ShearServoSettings.from_json({}) == protocol.SHEAR_SERVO_DEFAULTS

@@ -25,7 +25,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from demval.contract.protocol import MULTIPLIER_RANGE, SERVO_DEFAULTS
+from demval.contract.protocol import DEFAULT_MAX_STEPS, MULTIPLIER_RANGE, SERVO_DEFAULTS
 
 from .errors import Invalid
 from .kinds import Kind, register_kind
@@ -397,7 +397,7 @@ STOP = Table(
     doc="When the stage ends: at the first rule that holds; `max_steps` always applies. Give "
         "at least one of `steps`, `axial_strain`, `unbalanced` (with `stress_tolerance`).",
     entries=(
-        Key("max_steps", INT, default=1_000_000, check=Interval(1, 10**9),
+        Key("max_steps", INT, default=DEFAULT_MAX_STEPS, check=Interval(1, 10**9),
             doc="Upper bound on the stage length; reaching it ends the stage (status ok, "
                 "with a note)."),
         Key("steps", INT, default=None, check=Interval(1, 10**9),

@@ -26,6 +26,9 @@ import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from demval.contract.protocol import (DEFAULT_MAX_STEPS, SHEAR_CONTROL_NEEDS, SHEAR_SERVO_DEFAULTS,
+                                      SHEAR_STOP_RULES)
+
 from .errors import Invalid
 from .kinds import Kind, register_kind
 from .laboratory import SAMPLE as _LAB_SAMPLE
@@ -166,7 +169,7 @@ SHEAR_STOP = Table(
         "Give at least one of `steps`, `shear_strain` (shear stages), `unbalanced` with "
         "`stress_tolerance` (compression stages).",
     entries=(
-        Key("max_steps", INT, default=1_000_000, check=Interval(1, 10**9),
+        Key("max_steps", INT, default=DEFAULT_MAX_STEPS, check=Interval(1, 10**9),
             doc="Upper bound on the stage length; reaching it ends the stage (status ok, with "
                 "a note)."),
         Key("steps", INT, default=None, check=Interval(1, 10**9),
@@ -186,10 +189,8 @@ SHEAR_STOP = Table(
 )
 
 #: keys each control needs (the others must be absent)
-_NEEDS = {"compression": ("normal_stress", "speed"), "cnl": ("shear_speed",),
-          "cnd": ("shear_speed",)}
-_RULES = {"compression": ("steps", "unbalanced"), "cnl": ("steps", "shear_strain"),
-          "cnd": ("steps", "shear_strain")}
+_NEEDS = SHEAR_CONTROL_NEEDS
+_RULES = SHEAR_STOP_RULES
 
 
 def _build_shear_stage(v: dict, path: str) -> ShearStage:
@@ -238,9 +239,9 @@ SHEAR_STAGE = Table(
             doc="Compression: speed of the top plate downwards (YADE compSpeed)."),
         Key("shear_speed", FLOAT, default=None, check=_POSITIVE, unit="m/s",
             doc="cnl / cnd: speed of the top plate along +x (YADE shearSpeed)."),
-        Key("max_vel", FLOAT, default=1.0, check=_POSITIVE, unit="m/s",
+        Key("max_vel", FLOAT, default=SHEAR_SERVO_DEFAULTS.max_vel, check=_POSITIVE, unit="m/s",
             doc="cnl: cap on the normal servo's plate speed (YADE max_vel)."),
-        Key("wall_damping", FLOAT, default=0.2, check=_FRACTION,
+        Key("wall_damping", FLOAT, default=SHEAR_SERVO_DEFAULTS.wall_damping, check=_FRACTION,
             doc="cnl: the normal servo moves by (1 - wall_damping) of the stiffness estimate "
                 "(YADE wallDamping)."),
         FRICTION_CHANGE,

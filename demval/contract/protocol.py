@@ -1,11 +1,13 @@
-"""The laboratory protocol's servo settings, defaults and bounds in one place.
+"""The laboratory protocol's key tables, servo settings, defaults and bounds in one place.
 
 A stage of a triaxial or biaxial test drives its walls (or grows its spheres) with YADE's
 TriaxialStressController (TSC); :class:`ServoSettings` holds the TSC keys of one stage with TSC's
 defaults, and :data:`MULTIPLIER_RANGE` the range of its growth factors. The case schema
 (demval.case.laboratory), the lab dict emitter (demval.lab) and refdem's parser
-(refdem.lab.protocol) take them from here; the YADE runner's copies are checked against them
-(tests/test_layering.py).
+(refdem.lab.protocol) take them from here; the shear box's stage keys, stop rules and servo
+(:class:`ShearServoSettings`) are here too, for demval.case.shear, demval.shearbox and
+refdem.lab.shear. The YADE runner's copies are checked against them
+(tests/test_contract_tables.py).
 """
 from __future__ import annotations
 
@@ -46,3 +48,49 @@ class ServoSettings:
 
 #: TSC's defaults
 SERVO_DEFAULTS = ServoSettings()
+
+
+# --- stop rules ----------------------------------------------------------------------------------------
+#: ``stop.max_steps`` when a stage does not give it; it always applies
+DEFAULT_MAX_STEPS = 1_000_000
+#: the stop-rule keys of a triaxial or biaxial stage (``unbalanced`` goes with ``stress_tolerance``)
+LAB_STOP_KEYS = ("max_steps", "steps", "axial_strain", "unbalanced", "stress_tolerance")
+#: the stop-rule keys of a shear-box stage
+SHEAR_STOP_KEYS = ("max_steps", "steps", "shear_strain", "unbalanced", "stress_tolerance")
+#: the stop rules (besides ``max_steps``) each shear-box control allows
+SHEAR_STOP_RULES = {"compression": ("steps", "unbalanced"), "cnl": ("steps", "shear_strain"),
+                    "cnd": ("steps", "shear_strain")}
+
+
+# --- the shear box's stages ----------------------------------------------------------------------------
+#: the keys of a shear-box stage of the lab dict (the case's stage has ``prepare`` besides)
+SHEAR_STAGE_KEYS = ("name", "control", "normal_stress", "speed", "shear_speed", "max_vel", "wall_damping",
+                    "friction_deg", "record_every", "stop")
+#: the targets each shear-box control needs; the others of these three must be absent
+SHEAR_CONTROL_NEEDS = {"compression": ("normal_stress", "speed"), "cnl": ("shear_speed",),
+                       "cnd": ("shear_speed",)}
+
+
+@dataclass(frozen=True)
+class ShearServoSettings:
+    """The normal servo of a ``cnl`` shear stage (KinemCNLEngine's names in brackets), with its defaults.
+
+    max_vel : cap on the top plate's normal speed [m/s] (``max_vel``), > 0
+    wall_damping : the plate moves by (1 - wall_damping) of the stiffness estimate (``wallDamping``), in [0, 1)
+    """
+
+    max_vel: float = 1.0
+    wall_damping: float = 0.2
+
+    def to_json(self) -> dict:
+        return {k: float(v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_json(cls, d: dict) -> "ShearServoSettings":
+        """From the keys of a stage (a dict or a schema object); missing ones take the defaults."""
+        get = d.get if isinstance(d, dict) else lambda k, default: getattr(d, k, default)
+        return cls(**{f.name: float(get(f.name, f.default)) for f in fields(cls)})
+
+
+#: KinemCNLEngine's defaults
+SHEAR_SERVO_DEFAULTS = ShearServoSettings()

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from demval.contract.protocol import MULTIPLIER_RANGE, SERVO_DEFAULTS
+from demval.contract.protocol import DEFAULT_MAX_STEPS, MULTIPLIER_RANGE, SERVO_DEFAULTS
 from refdem.lab.measures import LabMeasures, unbalanced_force
 from refdem.lab.triaxial import WALL_AXIS, WALL_NAMES, TriaxialStressController, box_size
 from refdem.monitors import Instability, SentinelEngine, StabilityMonitor
@@ -207,7 +207,7 @@ def _parse_control(raw, path: str, source: str, kind: str) -> tuple:
 def _parse_stop(raw, path: str, source: str) -> StopRule:
     f = _Fields(raw, path, source)
     rule = StopRule(
-        max_steps=f.integer("max_steps", 1_000_000),
+        max_steps=f.integer("max_steps", DEFAULT_MAX_STEPS),
         steps=f.integer("steps", None),
         axial_strain=f.number("axial_strain", None, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
         unbalanced=f.number("unbalanced", None, lo=0.0, lo_open=True),

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from demval.contract.bodies import BodyState
+from demval.contract.protocol import DEFAULT_MAX_STEPS, SHEAR_CONTROL_NEEDS, SHEAR_SERVO_DEFAULTS
 from demval.contract.fields import SHEAR_CONTROLS, SHEAR_SERIES  # noqa: F401
 from refdem.engines import Simulation, build_pipeline
 from refdem.lab.measures import coordination, love_weber_stress, unbalanced_force
@@ -96,7 +97,7 @@ class ShearSpec:
     stages: tuple[ShearStage, ...]
 
 
-_NEEDS = {"compression": ("normal_stress", "speed"), "cnl": ("shear_speed",), "cnd": ("shear_speed",)}
+_NEEDS = SHEAR_CONTROL_NEEDS
 
 
 def _parse_stage(raw, path: str, source: str) -> ShearStage:
@@ -117,7 +118,7 @@ def _parse_stage(raw, path: str, source: str) -> ShearStage:
             f.fail(f"is not used by a {control!r} stage, got {values[key]!r}", key)
     s = _Fields(f.get("stop"), f"{path}.stop", source)
     stop = ShearStopRule(
-        max_steps=s.integer("max_steps", 1_000_000),
+        max_steps=s.integer("max_steps", DEFAULT_MAX_STEPS),
         steps=s.integer("steps", None),
         shear_strain=s.number("shear_strain", None, lo=0.0, hi=1.0, lo_open=True),
         unbalanced=s.number("unbalanced", None, lo=0.0, lo_open=True),
@@ -132,8 +133,8 @@ def _parse_stage(raw, path: str, source: str) -> ShearStage:
         s.fail(f"the unbalanced rule belongs to compression stages, not {control!r}", "unbalanced")
     stage = ShearStage(
         name=name, control=control, **values,
-        max_vel=f.number("max_vel", 1.0, lo=0.0, lo_open=True),
-        wall_damping=f.number("wall_damping", 0.2, lo=0.0, hi=1.0, hi_open=True),
+        max_vel=f.number("max_vel", SHEAR_SERVO_DEFAULTS.max_vel, lo=0.0, lo_open=True),
+        wall_damping=f.number("wall_damping", SHEAR_SERVO_DEFAULTS.wall_damping, lo=0.0, hi=1.0, hi_open=True),
         friction_deg=f.number("friction_deg", None, lo=0.0, hi=90.0, hi_open=True),
         record_every=f.integer("record_every"),
         stop=stop,

@@ -195,6 +195,9 @@ _SHEAR_STAGE_REQUIRED = ("name", "control", "record_every", "stop")
 _SHEAR_STAGE_OPTIONAL = ("normal_stress", "speed", "shear_speed", "max_vel", "wall_damping",
                          "friction_deg")
 _SHEAR_STOP_OPTIONAL = ("steps", "shear_strain", "unbalanced", "stress_tolerance")
+#: KinemCNLEngine's defaults of the normal servo (pkg/dem/KinemSimpleShearBox.hpp)
+KINEM_MAX_VEL = 1.0
+KINEM_WALL_DAMPING = 0.2
 
 
 def _validate_shear_lab(c, lab, bodies):
@@ -235,9 +238,10 @@ def _validate_shear_stage(c, st, f):
         else:
             out[key] = None
     mv, wd = st.get("max_vel"), st.get("wall_damping")
-    out["max_vel"] = 1.0 if mv is None else c.number(mv, f + ".max_vel", lo=0.0, lo_open=True)
-    out["wall_damping"] = 0.2 if wd is None else c.number(wd, f + ".wall_damping", 0.0, 1.0,
-                                                          hi_open=True)
+    out["max_vel"] = KINEM_MAX_VEL if mv is None else c.number(mv, f + ".max_vel", lo=0.0,
+                                                               lo_open=True)
+    out["wall_damping"] = KINEM_WALL_DAMPING if wd is None else c.number(
+        wd, f + ".wall_damping", 0.0, 1.0, hi_open=True)
     phi = st.get("friction_deg")
     out["friction_deg"] = None if phi is None else c.number(phi, f + ".friction_deg", 0.0, 90.0,
                                                             hi_open=True)
