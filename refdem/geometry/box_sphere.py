@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from demval.contract.geometry import box_clamp
 from refdem.geometry.scgeom import (
     ContactGeometry,
     incident_velocity_at_point,
@@ -58,8 +59,7 @@ def closest_box_points(bodies, ib: np.ndarray, js: np.ndarray, box_rotations):
     else:  # one rotation matrix per box (a few), then one row per pair
         rot = _pair_rotations(bodies, box_rotations(bodies), ib)  # (P,3,3) box -> global
         local = np.einsum("pji,pj->pi", rot, rel)  # R^T rel
-    clamped = np.clip(local, -ext, ext)
-    inside = (clamped[:, 0] == local[:, 0]) & (clamped[:, 1] == local[:, 1]) & (clamped[:, 2] == local[:, 2])
+    clamped, inside = box_clamp(local, ext)
     on_box = clamped if rot is None else np.einsum("pij,pj->pi", rot, clamped)
     return rel, local, rot, ext, on_box, inside
 
