@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from demval.case import CaseError
-from demval.case.model import MAX_STEPS
+from demval.case.sections import MAX_STEPS
 from demval.contract.bodies import BodyState, blocked_mask, pwave_time_step, sphere_mass_inertia
 from demval.contract.fields import RESTART_CONTACT_FIELDS
 from demval.contract.materials import MaterialTable, cohesive_materials, contact_choice
