@@ -139,12 +139,12 @@ def test_a_rerun_redoes_failed_and_timed_out_runs_and_keeps_unstable_ones(tmp_pa
 
 
 def test_a_failing_run_is_a_row_not_a_crash(tmp_path, client, monkeypatch):
-    import demval.sweep as sweep
+    import demval.studies.sweep_run as sweep_run
 
     def broken(run, out, engine, packing=None):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(sweep, "execute", broken)
+    monkeypatch.setattr(sweep_run, "execute", broken)
     runs = plan("impact-head-on", {"dt_factor": [0.05]}, ("run.steps=10",))
     rows = run_sweep(runs, tmp_path, ("ref",), client=client, progress=False)
     assert rows[0]["status"] == "error" and rows[0]["message"] == "RuntimeError: disk full"

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 from demval.case import load_case
-from demval.sweep import grid_value, split_values
+from demval.studies.sweep_plan import grid_value, split_values
 
 
 #: the calibrated contact parameters, in the seed's order

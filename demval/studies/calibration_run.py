@@ -21,7 +21,8 @@ from demval.studies.calibration_plan import (PROTOCOL_METRICS, STEPS, TARGETS, C
                                              Target, base_parameters, family_requests, parameter_overrides,
                                              protocol_overrides, study_families)
 from demval.studies.calibration_report import paired_ratios, plot_family, trend, write_study_md
-from demval.sweep import LOADING_ONLY, SweepRun, dask_client, run_sweep
+from demval.studies.sweep_plan import LOADING_ONLY, SweepRun
+from demval.studies.sweep_run import dask_client, run_sweep
 from validation.metrics import metrics
 
 

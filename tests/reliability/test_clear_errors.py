@@ -243,9 +243,9 @@ def test_a_one_point_sweep_is_refused_before_running(tmp_path, capsys):
 
 
 def test_an_unreachable_scheduler_is_a_clear_error(tmp_path, capsys, monkeypatch):
-    import demval.sweep
+    import demval.studies.sweep_run
 
-    monkeypatch.setattr(demval.sweep, "SCHEDULER_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(demval.studies.sweep_run, "SCHEDULER_TIMEOUT_S", 1.0)
     argv = ["sweep", "impact-head-on", "--grid", "dt_factor=0.1,0.2", "--scheduler", "tcp://127.0.0.1:9",
             "--out", str(tmp_path), "--quiet", "--set", "run.steps=5"]
     assert main(argv) == 2

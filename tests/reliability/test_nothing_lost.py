@@ -233,16 +233,16 @@ def test_two_identical_sweeps_run_each_point_once(tmp_path):
 
 
 def test_planted_missing_lock_is_caught(tmp_path, monkeypatch):
-    import demval.sweep
+    import demval.studies.sweep_run
 
     plant_fault(monkeypatch, "no_lock")
-    original = demval.sweep.resolved_run
+    original = demval.studies.sweep_run.resolved_run
 
     def slower(*args):  # both processes check before either has written
         time.sleep(0.5)
         return original(*args)
 
-    monkeypatch.setattr(demval.sweep, "resolved_run", slower)
+    monkeypatch.setattr(demval.studies.sweep_run, "resolved_run", slower)
     assert runs_of_two_identical_sweeps(tmp_path) == 4
 
 
