@@ -18,8 +18,21 @@ from dataclasses import asdict, dataclass, fields
 MULTIPLIER_RANGE = (1, 1.1)
 
 
+class _StageNumbers:
+    """The float keys of a stage as a frozen dataclass: to and from the lab dict."""
+
+    def to_json(self) -> dict:
+        return {k: float(v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_json(cls, d):
+        """From the keys of a stage (a dict or a schema object); missing ones take the defaults."""
+        get = d.get if isinstance(d, dict) else lambda k, default: getattr(d, k, default)
+        return cls(**{f.name: float(get(f.name, f.default)) for f in fields(cls)})
+
+
 @dataclass(frozen=True)
-class ServoSettings:
+class ServoSettings(_StageNumbers):
     """The TSC keys of one stage (lab dict keys; TSC's names in brackets), with TSC's defaults.
 
     max_vel : wall speed limit per step [m/s], scaled per axis by 3 L_i/(w+h+d) (``max_vel``)
@@ -35,15 +48,6 @@ class ServoSettings:
     strain_damping: float = 0.99
     max_multiplier: float = 1.001
     final_max_multiplier: float = 1.00001
-
-    def to_json(self) -> dict:
-        return {k: float(v) for k, v in asdict(self).items()}
-
-    @classmethod
-    def from_json(cls, d: dict) -> "ServoSettings":
-        """From the keys of a stage (a dict or a schema object); missing ones take the defaults."""
-        get = d.get if isinstance(d, dict) else lambda k, default: getattr(d, k, default)
-        return cls(**{f.name: float(get(f.name, f.default)) for f in fields(cls)})
 
 
 #: TSC's defaults
@@ -72,7 +76,7 @@ SHEAR_CONTROL_NEEDS = {"compression": ("normal_stress", "speed"), "cnl": ("shear
 
 
 @dataclass(frozen=True)
-class ShearServoSettings:
+class ShearServoSettings(_StageNumbers):
     """The normal servo of a ``cnl`` shear stage (KinemCNLEngine's names in brackets), with its defaults.
 
     max_vel : cap on the top plate's normal speed [m/s] (``max_vel``), > 0
@@ -81,15 +85,6 @@ class ShearServoSettings:
 
     max_vel: float = 1.0
     wall_damping: float = 0.2
-
-    def to_json(self) -> dict:
-        return {k: float(v) for k, v in asdict(self).items()}
-
-    @classmethod
-    def from_json(cls, d: dict) -> "ShearServoSettings":
-        """From the keys of a stage (a dict or a schema object); missing ones take the defaults."""
-        get = d.get if isinstance(d, dict) else lambda k, default: getattr(d, k, default)
-        return cls(**{f.name: float(get(f.name, f.default)) for f in fields(cls)})
 
 
 #: KinemCNLEngine's defaults
