@@ -202,7 +202,7 @@ def refit_moment_contacts(resolved: ResolvedRun) -> None:
     """Give the restart contacts of ``resolved`` the rolling and twist physics of its own materials.
 
     In place: kr, ktw, max_roll, max_twist and moment_law of every contact (C,) from its frozen ks
-    and the radii, as YADE's Ip2 computes them when a contact is created (yade-facts §2.2; a
+    and the radii, as YADE's Ip2 computes them when a contact is created (yade-formulas §2.2; a
     box-sphere contact takes the sphere's radius for both). For a packing prepared with other
     rolling values than the loading's (a loading-only override, :mod:`demval.sweep`); a no-op
     without restart contacts or without a moment law.

@@ -13,7 +13,7 @@ the laboratory order::
     5   front   (L/2, H/2, W + t/2)       (2.5 L/2, H/2 + t, t/2)
 
 The lateral plates' centres are at mid-height, as the tilt law of the KinemSimpleShearBox engines
-assumes (yade-facts §7.4); the engines keep them there (they move by half the top plate's step).
+assumes (yade-formulas §7.4); the engines keep them there (they move by half the top plate's step).
 """
 from __future__ import annotations
 

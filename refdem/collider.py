@@ -1,7 +1,7 @@
 """Potential contact pairs with a Verlet skin: the collider of refdem.
 
 YADE's collider only decides which pairs are *potential*; a pair becomes a contact purely by the
-geometric overlap test of the Ig2 functors (yade-facts §6). Any collider that never misses an
+geometric overlap test of the Ig2 functors (yade-formulas §6). Any collider that never misses an
 overlapping pair therefore gives the same physics. This one lists, at a *search*,
 
 * sphere pairs ``(i, j)`` with ``|x_i - x_j| < r_i + r_j + skin``                  (:func:`pair_within_reach`)
@@ -106,7 +106,7 @@ large spheres among many small ones.
 
 Output: ``sphere_pairs`` (P,2) int64 global ids, ``i < j``, rows sorted lexicographically;
 ``box_pairs`` (Q,2) int64 ``(box id, sphere id)`` sorted lexicographically (body 1 = box, as in
-YADE, yade-facts §1.3).
+YADE, yade-formulas §1.3).
 """
 from __future__ import annotations
 
@@ -145,7 +145,7 @@ def pair_within_reach(pos: np.ndarray, radius: np.ndarray, i: np.ndarray, j: np.
 
 def box_point_distance(points: np.ndarray, centre: np.ndarray, rot: np.ndarray,
                        half: np.ndarray) -> np.ndarray:
-    """Distance from points to a solid oriented box, 0 inside (yade-facts §1.3 closest point).
+    """Distance from points to a solid oriented box, 0 inside (yade-formulas §1.3 closest point).
 
     points (M,3); centre (3,); rot (3,3) box frame -> global; half (3,) extents -> (M,).
     In the box frame ``c = R^T (x - centre)``; the closest box point is ``clamp(c, -e, e)``.

@@ -1,6 +1,6 @@
 """The engines of one time step, and the pipeline assembled from what a scene contains.
 
-One step, in YADE's order (yade-facts §0):
+One step, in YADE's order (yade-formulas §0):
 
     ForceResetter -> Collider -> InteractionLoop (geometry -> physics -> law, per shape pair)
     -> [time stepper] -> [boundary engines] -> NewtonIntegrator
@@ -115,7 +115,7 @@ def contact_settings(choice):
 
 def contact_loop(scene, geometries, kernels: str = "numpy", stiffness_sums: bool = False) -> InteractionLoop:
     """Cundall–Strack for plain frictional scenes; the cohesion-moment law (and its history fields)
-    only when some material has a rolling or cohesion block (YADE CohFrictMat, yade-facts §3.2).
+    only when some material has a rolling or cohesion block (YADE CohFrictMat, yade-formulas §3.2).
 
     With compiled kernels (``kernels``, see :func:`build_pipeline`) a plain frictional scene's
     tables go through the compiled passes of :mod:`refdem.compiled.sphere_contacts`, which also

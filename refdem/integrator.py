@@ -1,9 +1,9 @@
-"""Leapfrog integration with Cundall non-viscous damping (YADE ``NewtonIntegrator``, yade-facts §4).
+"""Leapfrog integration with Cundall non-viscous damping (YADE ``NewtonIntegrator``, yade-formulas §4).
 
 Per body and per DOF i (stored velocities are mid-step values v^{n-1/2}):
 
     a_i = f_i/m + g_i                   (free DOF; 0 on a blocked DOF, whose velocity is kept)
-    a_i *= 1 - lambda sign(a_i (v_i + dt/2 a_i))          Cundall damping (yade-facts §4)
+    a_i *= 1 - lambda sign(a_i (v_i + dt/2 a_i))          Cundall damping (yade-formulas §4)
     v += dt a ;   x += dt v             (x moves for every body, blocked or not)
     omega likewise with torque/inertia; q <- q(|omega| dt, omega/|omega|) q, normalised
 

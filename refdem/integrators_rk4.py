@@ -15,7 +15,7 @@ formula as leapfrog's). The forces come from refdem's own engines (collider, geo
 law) evaluated at each trial state, so the two integrators differ in nothing else.
 
 Scope: translational motion of frictionless scenes with a fixed time step. A frictional contact
-carries its shear force as history updated by increments (yade-facts §1.5), which is not a
+carries its shear force as history updated by increments (yade-formulas §1.5), which is not a
 function of the trial state; such scenes are refused. Velocities are on-step values v^n here
 (leapfrog stores v^{n-1/2}).
 """

@@ -2,7 +2,7 @@
 
 A table holds every *potential* pair the collider found (``id1``, ``id2``) and, for those that
 are *real* contacts, their history: the contact normal of the previous step, the shear force,
-the stiffnesses frozen at creation (yade-facts §0, §2.1). When the collider searches again the
+the stiffnesses frozen at creation (yade-formulas §0, §2.1). When the collider searches again the
 pairs change; :meth:`ContactTable.set_pairs` carries the history of every real contact over, so
 no shear force or reference orientation is ever lost by a re-search.
 

@@ -1,4 +1,4 @@
-"""Contact physics of new contacts (YADE ``Ip2_FrictMat_FrictMat_FrictPhys``, yade-facts §2.1).
+"""Contact physics of new contacts (YADE ``Ip2_FrictMat_FrictMat_FrictPhys``, yade-formulas §2.1).
 
 Stiffnesses and friction are computed once, when a contact is created, and frozen:
 

@@ -1,5 +1,5 @@
 """Contact physics with rolling resistance and cohesion (YADE ``CohFrictMat`` and
-``Ip2_CohFrictMat_CohFrictMat_CohFrictPhys``, yade-facts §2.2).
+``Ip2_CohFrictMat_CohFrictMat_CohFrictPhys``, yade-formulas §2.2).
 
 Used only when a case has a ``rolling`` or ``cohesion`` block on some material; otherwise the
 plain :class:`refdem.physics.FrictionalPhysics` runs. On creation of a contact between materials
@@ -22,7 +22,7 @@ orientations, so its total-form moment restarts from zero.
 
 Seed-paper link (Eq. 6): YADE's kr = alpha_kr R1 R2 Ks. If the seed's beta_r is read as
 Kr = beta_r r^2 Ks (the calibration literature), alpha_kr = beta_r; if read literally as
-beta_r = r^2 Ks / Kr, alpha_kr = 1 / beta_r (r^2 = R1 R2 either way, yade-facts §11).
+beta_r = r^2 Ks / Kr, alpha_kr = 1 / beta_r (r^2 = R1 R2 either way, yade-formulas §11).
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Time steppers: YADE's ``GlobalStiffnessTimeStepper`` (yade-facts §5).
+"""Time steppers: YADE's ``GlobalStiffnessTimeStepper`` (yade-formulas §5).
 
 The elastic critical step of each body from the diagonal stiffness its contacts give it:
 
@@ -117,7 +117,7 @@ class GlobalStiffnessTimeStepper:
             accumulate(kt, c.id1, k_trans, c.body1_3)
             accumulate(kt, c.id2, k_trans, c.body2_3)
             rot1, rot2 = scale_rows(c.radius1**2, k_rot), scale_rows(c.radius2**2, k_rot)
-            if "kr" in h:  # contact moments: + (ktw - kr) n n + kr (CohFrictPhys, yade-facts §5)
+            if "kr" in h:  # contact moments: + (ktw - kr) n n + kr (CohFrictPhys, yade-formulas §5)
                 k_moment = n2 * repeat3(h["ktw"][idx] - h["kr"][idx]) + repeat3(h["kr"][idx])
                 rot1, rot2 = rot1 + k_moment, rot2 + k_moment
             accumulate(kr, c.id1, rot1, c.body1_3)

@@ -161,7 +161,7 @@ TINY = ("sample.count=24", "sample.box=[0.03538, 0.03538, 0.03538]", "seed=2", "
 
 
 def _kr_factor(contacts, radius) -> np.ndarray:
-    """kr / (r1 r2 ks) of the sphere-sphere contacts: the alpha_kr they were given (yade-facts §2.2;
+    """kr / (r1 r2 ks) of the sphere-sphere contacts: the alpha_kr they were given (yade-formulas §2.2;
     the walls' material has no rolling block, so their contacts have kr = 0)."""
     ss = np.asarray(contacts["kind"]).astype(str) == "sphere_sphere"
     assert ss.sum() > 10 and np.all(np.asarray(contacts["kr"])[~ss] == 0.0)

@@ -100,7 +100,7 @@ def test_objectivity_catches(tmp_path, monkeypatch, bug):
 
 
 # --- contact stiffnesses of unequal materials and radii ------------------------------------------
-#: hand-derived from tests/analytic_cases/stiffness-unequal.toml (harmonic means, yade-facts §2.1):
+#: hand-derived from tests/analytic_cases/stiffness-unequal.toml (harmonic means, yade-formulas §2.1):
 #:   glass-steel spheres: E R = 4.8e10 * 0.01 = 4.8e8, 7e10 * 0.006 = 4.2e8
 #:     kn = 2 * 4.8e8 * 4.2e8 / 9.0e8 = 4.48e8;  ks = 2 * 1.2e8 * 1.26e8 / 2.46e8 = 1.2292682926829268e8
 #:   soft box - glass sphere, the sphere's radius on both sides: E R = 5e6, 4.8e8

@@ -1,8 +1,7 @@
 """Every "§N" the code and the docs cite resolves to a section of docs/yade-formulas.md.
 
-The citations read "yade-formulas §N.M" (older ones "yade-facts §N.M", the same sections), or a
-bare "§N" in a text that already named the page; lists such as "§2.2, §3.2" cite each number. A
-citation resolves when the page has a heading numbered N.M ("## 7. ..." or "### 7.1 ...").
+The citations read "yade-formulas §N.M", or a bare "§N" in a text that already named the page;
+lists such as "§2.2, §3.2" cite each number. A citation resolves when the page has a heading numbered N.M ("## 7. ..." or "### 7.1 ...").
 """
 from __future__ import annotations
 
@@ -60,7 +59,7 @@ def test_a_citation_without_a_heading_is_reported(tmp_path):
     (tmp_path / "docs").mkdir()
     page = tmp_path / "docs" / "yade-formulas.md"
     page.write_text("# YADE\n\n## 2. Materials\n\n### 2.1 FrictMat\n\n## 3. Laws\n")
-    (tmp_path / "law.py").write_text(f"# kn as in yade-facts {sign}2.1, the radial return of yade-formulas {sign}3.1\n"
+    (tmp_path / "law.py").write_text(f"# kn as in yade-formulas {sign}2.1, the radial return of yade-formulas {sign}3.1\n"
                                      f"x = 1  # the shear force of {sign}2.2, {sign}3\n")
     (tmp_path / "notes.md").write_text(f"See {sign}12.\n")
     (tmp_path / ".venv").mkdir()

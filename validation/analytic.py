@@ -119,7 +119,7 @@ def sticking_contact_force(d_created, d_sheared, d_now, r1: float, r2: float, kn
     to ``axis`` without spinning; d = x2 - x1 (records x 3 for ``d_sheared`` and ``d_now``).
 
     Write d = L (cos(theta), sin(theta)) in that plane. The relative tangential velocity at the
-    contact with the anti-ratcheting factor alpha = (r1 + r2)/L (yade-facts §1.5) is
+    contact with the anti-ratcheting factor alpha = (r1 + r2)/L (yade-formulas §1.5) is
     alpha L dtheta/dt t = (r1 + r2) dtheta/dt t, t = axis x n: an exact differential, so the shear
     displacement of a contact that turns with the pair is (r1 + r2)(theta - theta_created) however
     the bodies got there (a closed path leaves none: no ratcheting). Without alpha it would be
@@ -260,7 +260,7 @@ def oblique_stick_errors(case, res) -> dict[str, float]:
 
 def contact_stiffness(case, i: int, j: int) -> tuple[float, float, float]:
     """kn, ks, tan(phi) a case's material block implies for the contact of bodies i and j:
-    harmonic means of E R and E R Ks/Kn, tan(min phi) (yade-facts §2.1), with R each sphere's own
+    harmonic means of E R and E R Ks/Kn, tan(min phi) (yade-formulas §2.1), with R each sphere's own
     radius, or the sphere's radius on both sides of a box contact (§1.3)."""
     bodies = [case.bodies[i], case.bodies[j]]
     spheres = [b for b in bodies if b.shape == "sphere"]
@@ -303,7 +303,7 @@ def planar_shear_errors(case, res, axis=(0.0, 0.0, 1.0)) -> dict[str, float]:
     The final contacts are those of the last step N, computed from the positions x^(N-1) (the
     record before last); the shear displacement of step k uses the stored velocity v^(k-3/2), i.e.
     x^(k-2) -> x^(k-1), and the first step the initial velocity: the contact's reference is
-    x^(-1) = x^0 - v^0 dt (yade-facts §1.5). Each error is relative to ks (r1 + r2) max|theta|
+    x^(-1) = x^0 - v^0 dt (yade-formulas §1.5). Each error is relative to ks (r1 + r2) max|theta|
     over the run, by contact "id1-id2".
     """
     axis = np.asarray(axis, float)
@@ -331,7 +331,7 @@ def planar_shear_errors(case, res, axis=(0.0, 0.0, 1.0)) -> dict[str, float]:
 def _rolling_strength(case):
     """eta_roll of the sphere-box contact when it has a capped contact moment, else None: the
     moment law acts only when both materials have a rolling block and kr > 0 (harmonic mean of
-    the alpha_kr); the cap is min(eta_1 R, eta_2 R), both radii the sphere's (yade-facts §2.2)."""
+    the alpha_kr); the cap is min(eta_1 R, eta_2 R), both radii the sphere's (yade-formulas §2.2)."""
     rolls = [case.materials[b.material].rolling for b in case.bodies]
     if any(r is None for r in rolls) or min(r.alpha_kr for r in rolls) <= 0.0:
         return None

@@ -9,7 +9,7 @@ ratio and the height against the shear strain for the shear box). The error of a
 
 (a normalised RMS difference on ``POINTS`` abscissae up to the window end x_w), and the error of a
 run is the largest of its curves' errors. Beyond a few tenths of a percent of strain a 200-sphere
-sample is chaotic (yade-facts §10: 1e-12 m/s in one velocity gives 1e-3 in q at 1.6 % and 3 % at
+sample is chaotic (yade-formulas §10: 1e-12 m/s in one velocity gives 1e-3 in q at 1.6 % and 3 % at
 2.5 %), so a single-sample reference is meaningful only on a window of small strain; past it,
 compare ensembles: put ``seed`` on the grid and curves are averaged over the seeds of each point
 (and of the reference) before the error is taken.

@@ -162,7 +162,7 @@ def particle_stress(final: dict) -> np.ndarray:
         sigma_p = 1/V_p  sum_c sym( f_c (x) (x_p - x_c) ),   V_p = 4/3 pi r_p^3
 
     the Love-Weber average over the sphere volume, with ``f_c`` the force on body p at contact c
-    (Fn + Fs on body 2, -(Fn + Fs) on body 1: yade-facts §3.1) and ``x_c`` the contact point;
+    (Fn + Fs on body 2, -(Fn + Fs) on body 1: yade-formulas §3.1) and ``x_c`` the contact point;
     compression positive. Bodies with radius 0 (boxes) get zeros.
 
     The forces and contact points of ``final/`` are those of the last step, computed at the

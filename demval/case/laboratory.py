@@ -2,7 +2,7 @@
 
 A laboratory case has no ``[[bodies]]``: its sample (``[sample]``) is a random cloud of spheres
 in a box of six walls, and its ``[[stages]]`` drive the walls in order, as YADE's
-``TriaxialStressController`` (TSC, yade-facts §7.1) with its attributes changed between stages.
+``TriaxialStressController`` (TSC, yade-formulas §7.1) with its attributes changed between stages.
 The loading axis is y. Everything in the file is **compression positive**: a stress goal is a
 compressive stress, a positive strain rate shortens the axis, ``axial_strain`` is the shortening
 -ln(L_y / L_y0) since the start of the run; the engines convert to TSC's tension-positive goals.
@@ -10,7 +10,7 @@ compressive stress, a positive strain rate shortens the axis, ``axial_strain`` i
 * ``triaxial``: 3D, six active walls; ``sample.box = [w, h, d]``; every stage controls x, y, z.
 * ``biaxial``: 2D, spheres with blocked DOFs ``zXY`` in the plane z = 0, four active x / y walls,
   the two z walls idle at z = +-depth/2 with depth = 1 m (stresses are forces per unit length,
-  N/m, yade-facts §7.5); ``sample.box = [w, h]``; stages control x and y only.
+  N/m, yade-formulas §7.5); ``sample.box = [w, h]``; stages control x and y only.
 
 ``run.steps`` / ``run.duration`` are refused (the stages' stop rules set the run length) and
 ``numerics`` gains ``stress_update_every`` (TSC ``computeStressStrainInterval`` =

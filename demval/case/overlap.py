@@ -5,7 +5,7 @@ not overlap, and no sphere may penetrate a box. A tolerance of ``1e-12`` relativ
 lets bodies placed exactly in contact pass despite rounding. Box-box overlaps are not checked:
 boxes are walls and walls do not interact with each other.
 
-The sphere-box distance is the one YADE's ``Ig2_Box_Sphere_ScGeom`` uses (yade-facts §1.3): the
+The sphere-box distance is the one YADE's ``Ig2_Box_Sphere_ScGeom`` uses (yade-formulas §1.3): the
 sphere centre expressed in the box frame, clamped to the box extents.
 """
 
@@ -36,7 +36,7 @@ def closest_point_on_box(center: np.ndarray, rotation: np.ndarray, half_size: np
     """Closest point of a solid oriented box to each of ``points``.
 
     The point is expressed in the box frame, ``c = R^T (p - center)``, each component is clamped
-    to ``[-e_i, e_i]`` and the result is mapped back (yade-facts §1.3).
+    to ``[-e_i, e_i]`` and the result is mapped back (yade-formulas §1.3).
 
     Parameters
     ----------

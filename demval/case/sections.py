@@ -27,7 +27,7 @@ Vec3 = tuple[float, float, float]
 
 @dataclass(frozen=True)
 class Material:
-    """Linear elastic-frictional contact material (YADE ``FrictMat``, yade-facts §2.1).
+    """Linear elastic-frictional contact material (YADE ``FrictMat``, yade-formulas §2.1).
 
     Attributes
     ----------
@@ -90,7 +90,7 @@ class Contact:
 
 @dataclass(frozen=True)
 class Rolling:
-    """Contact moments of a material (YADE ``CohFrictMat`` with ``momentRotationLaw``, yade-facts §2.2).
+    """Contact moments of a material (YADE ``CohFrictMat`` with ``momentRotationLaw``, yade-formulas §2.2).
 
     kr = alpha_kr R1 R2 ks and ktw = alpha_ktw R1 R2 ks (harmonic means of the two materials'
     alphas); |M_bending| <= min(eta_roll_1 R1, eta_roll_2 R2) |Fn| and likewise for twist, no cap
@@ -142,7 +142,7 @@ class Body:
     fixed : bool
     blocked_dofs : str
         Blocked degrees of freedom, YADE ``State.blockedDOFs``: a blocked component gets no
-        acceleration but keeps its velocity (yade-facts §4).
+        acceleration but keeps its velocity (yade-formulas §4).
     """
 
     shape: str
@@ -234,7 +234,7 @@ ROLLING = Table(
     nullable=True,
     doc="Rolling resistance: the seed paper's contact moment (Eq. 4-8), YADE `CohFrictMat` with "
         "`momentRotationLaw = True` and `Law2_ScGeom6D_CohFrictPhys_CohesionMoment` "
-        "(`always_use_moment_law = True`), yade-facts §2.2, §3.2. A contact has moments only if "
+        "(`always_use_moment_law = True`), yade-formulas §2.2, §3.2. A contact has moments only if "
         "both its materials have this block. The seed's beta_r (Eq. 6) is alpha_kr when read "
         "as Kr = beta_r r^2 Ks, and 1/alpha_kr under the literal beta_r = r^2 Ks / Kr.",
     entries=(
@@ -266,7 +266,7 @@ COHESION = Table(
     required=False,
     nullable=True,
     doc="Cohesive contacts (YADE `CohFrictMat.normalCohesion/shearCohesion`, "
-        "`Ip2_CohFrictMat_CohFrictMat_CohFrictPhys`, yade-facts §2.2, §3.2): a contact between "
+        "`Ip2_CohFrictMat_CohFrictMat_CohFrictPhys`, yade-formulas §2.2, §3.2): a contact between "
         "two cohesive materials holds a tension up to a_n = min(normal) min(R1, R2)^2 and a "
         "shear force up to a_s + Fn tan(phi), a_s = min(shear) min(R1, R2)^2.",
     entries=(
@@ -299,7 +299,7 @@ MATERIAL = Table(
     entries=(
         Key("young", FLOAT, check=Interval(0, 1e13, lo_open=True), unit="Pa",
             doc="Contact modulus E: a contact's normal stiffness kn is the harmonic mean of "
-                "E_i R_i of its two bodies (YADE `FrictMat.young`, yade-facts §2.1)."),
+                "E_i R_i of its two bodies (YADE `FrictMat.young`, yade-formulas §2.1)."),
         Key("stiffness_ratio", FLOAT, default=None, check=Interval(0, 100, lo_open=True),
             doc="Ks/Kn of the linear law, required by it: ks is the harmonic mean of E_i R_i "
                 "ratio_i (YADE `FrictMat.poisson` reused; 0 is refused because YADE then computes "
@@ -392,7 +392,7 @@ NUMERICS = Table(
             doc="Fixed time step (1e-15 s to 1000 s)."),
         Key("dt_factor", FLOAT, default=None, check=Interval(0, 10, lo_open=True),
             doc="Time step as a fraction of the elastic critical step, the P-wave step "
-                "min_spheres R / sqrt(E / rho) (YADE `PWaveTimeStep`, yade-facts §5); with "
+                "min_spheres R / sqrt(E / rho) (YADE `PWaveTimeStep`, yade-formulas §5); with "
                 'timestepper = "global_stiffness" it is the stepper\'s safety coefficient '
                 "(YADE `timestepSafetyCoefficient`)."),
         Key("timestepper", STRING, default="fixed", check=Choice(("fixed", "global_stiffness")),

@@ -4,7 +4,7 @@ A random cloud of spheres (``[sample]``) in a box of six plates, body ids in the
 left (x-), right (x+), bottom (y-), top (y+), back (z-), front (z+); shear along +x, normal along
 y. The bottom and top plates have their own material (``plate_material``, frictional), the
 lateral (left/right) and front/back plates ``wall_material``. The ``[[stages]]`` drive the top
-plate as YADE's KinemSimpleShearBox engines (yade-facts §7.4):
+plate as YADE's KinemSimpleShearBox engines (yade-formulas §7.4):
 
 * ``control = "compression"``: KinemCTDEngine, the top plate moves down at ``speed`` until the
   normal stress F_top,y / S reaches ``normal_stress`` (S = inner length x inner width), then stops

@@ -2,7 +2,7 @@
 
 The same arithmetic as the NumPy reference, term by term and in its order, for the scenes whose
 materials have a rolling or cohesion block (YADE ``Law2_ScGeom6D_CohFrictPhys_CohesionMoment``,
-yade-facts §1.6, §2.2, §3.2):
+yade-formulas §1.6, §2.2, §3.2):
 
 1. :func:`_cohesive_force_loop`, per potential pair in table order: the geometry and the plane
    rotation of the linear pass (:func:`refdem.compiled.sphere_contacts._pair_geometry`,
@@ -12,7 +12,7 @@ yade-facts §1.6, §2.2, §3.2):
    :class:`refdem.laws.cohesion_moment.CohesionMoment` (fragile end, normal plasticity, adhesion in
    the shear strength, cohesion breaking, radial return) and the force and torque sums.
 2. The total form's relative rotation (:func:`~refdem.laws.cohesion_moment.relative_rotation`,
-   yade-facts §1.6): :func:`_rotation_deltas` makes the quaternions
+   yade-formulas §1.6): :func:`_rotation_deltas` makes the quaternions
    delta = normalize((q1 q1_0*)(q2_0 q2*)) and |delta_v| with the reference's products and sums in
    its order (``np.linalg.norm`` over 4 components adds them left to right, einsum's three-term dot
    as ``(a0 b0 + a2 b2) + a1 b1``); ``arctan2`` stays NumPy's, called on the same arrays as the
@@ -96,7 +96,7 @@ def _cohesive_force_loop(kind, pos, vel, angvel, ori, radius, half_size, closest
             is_new, h_normal, p, n0, n1, n2, v0, v1, v2, angvel[i], angvel[j], dt)
         ma, mb = material[i], material[j]
         fresh = is_new
-        if is_new:  # Ip2 (yade-facts §2.1, §2.2)
+        if is_new:  # Ip2 (yade-formulas §2.1, §2.2)
             kna = young[ma] * r1
             knb = young[mb] * r2
             h_kn[p] = 2.0 * kna * knb / (kna + knb)
@@ -198,7 +198,7 @@ def _cohesive_force_loop(kind, pos, vel, angvel, ori, radius, half_size, closest
         a0, a1, a2 = c0 - pos[j, 0], c1 - pos[j, 1], c2 - pos[j, 2]
         _add_row(t_side2, j, -(a1 * f2 - a2 * f1), -(a2 * f0 - a0 * f2), -(a0 * f1 - a1 * f0))
         loaded = ((fn0 * fn0 + fn2 * fn2) + fn1 * fn1) != 0.0
-        if loaded and stiffness_sums:  # K_t; K_r + (ktw - kr) n n + kr (yade-facts §5)
+        if loaded and stiffness_sums:  # K_t; K_r + (ktw - kr) n n + kr (yade-formulas §5)
             z0, z1, z2, b0, b1, b2 = _stiffness_terms(n0, n1, n2, kn, ks)
             _add_row(kt_side1, i, z0, z1, z2)
             _add_row(kt_side2, j, z0, z1, z2)

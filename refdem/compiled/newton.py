@@ -1,7 +1,7 @@
 """Newton's translational and rotational update in one compiled loop (Numba).
 
 The arithmetic of :class:`refdem.integrator.NewtonIntegrator` (leapfrog with Cundall damping,
-yade-facts §4), element by element in its order; the per-DOF products of the work bookkeeping are
+yade-formulas §4), element by element in its order; the per-DOF products of the work bookkeeping are
 written to arrays and summed by NumPy as the reference sums them, so the energies are the same
 bits too. In the orientation update only the sines and cosines stay NumPy (whether a compiled
 ``sin`` rounds as NumPy's does is not guaranteed on every machine): the angles before them and the

@@ -2,10 +2,10 @@
 
 Per potential pair, in table order, exactly what the NumPy reference does in three functors:
 
-1. geometry — sphere–sphere (:class:`refdem.geometry.SphereSphereGeometry`, yade-facts §1.1) or
+1. geometry — sphere–sphere (:class:`refdem.geometry.SphereSphereGeometry`, yade-formulas §1.1) or
    box–sphere with the sphere centre outside (:class:`refdem.geometry.BoxSphereGeometry`,
    §1.3); then what every ScGeom shares (§1.5): plane rotation of the old normal, shear increment;
-2. physics of a new contact (:func:`refdem.physics.frictional_contact_physics`, yade-facts §2.1);
+2. physics of a new contact (:func:`refdem.physics.frictional_contact_physics`, yade-formulas §2.1);
 3. the law (:class:`refdem.laws.CundallStrack`, seed Eq. 1–3): end a contact with ``un < 0``,
    ``Fn = kn un n``, rotate and increment ``Fs``, Mohr–Coulomb radial return, force and torque sums;
    and, for the global-stiffness time step, each body's stiffness sums (:mod:`refdem.timestep`).
@@ -55,7 +55,7 @@ def _pair_geometry(kind, p, i, j, is_new, pos, vel, angvel, radius, half_size, c
     every box has the identity orientation (the loop clamps in the global frame)."""
     wa0, wa1, wa2 = angvel[j, 0], angvel[j, 1], angvel[j, 2]
     wb0, wb1, wb2 = angvel[i, 0], angvel[i, 1], angvel[i, 2]
-    if kind == SPHERE_SPHERE:  # yade-facts §1.1
+    if kind == SPHERE_SPHERE:  # yade-formulas §1.1
         d0 = pos[j, 0] - pos[i, 0]
         d1 = pos[j, 1] - pos[i, 1]
         d2 = pos[j, 2] - pos[i, 2]
@@ -77,7 +77,7 @@ def _pair_geometry(kind, p, i, j, is_new, pos, vel, angvel, radius, half_size, c
         v0 = (alpha * (vel[j, 0] - vel[i, 0]) - (wa1 * a2 - wa2 * a1)) - (wb1 * b2 - wb2 * b1)
         v1 = (alpha * (vel[j, 1] - vel[i, 1]) - (wa2 * a0 - wa0 * a2)) - (wb2 * b0 - wb0 * b2)
         v2 = (alpha * (vel[j, 2] - vel[i, 2]) - (wa0 * a1 - wa1 * a0)) - (wb0 * b1 - wb1 * b0)
-    else:  # box i, sphere j with its centre outside (yade-facts §1.3)
+    else:  # box i, sphere j with its centre outside (yade-formulas §1.3)
         r1 = r2 = radius[j]
         x0, x1, x2 = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
         if closest.shape[0] > 0:  # rotated boxes: R clamp(R^T x), from the reference's function
@@ -146,7 +146,7 @@ def _linear_pair(kind, p, i, j, pos, vel, angvel, radius, half_size, closest, ma
     is_new = not real[p]
     o0, o1, o2, t0, t1, t2, u0, u1, u2 = _plane_rotation_and_shear(
         is_new, h_normal, p, n0, n1, n2, v0, v1, v2, angvel[i], angvel[j], dt)
-    # --- physics of a new contact (yade-facts §2.1) ---
+    # --- physics of a new contact (yade-formulas §2.1) ---
     if is_new:
         ma, mb = material[i], material[j]
         kna = young[ma] * r1
@@ -402,7 +402,7 @@ def publish(scene, table, sums, record, kept: int, stiffness=None) -> None:
 
 
 class FrictionTable:
-    """tan(min(phi1, phi2)) per material pair (yade-facts §2.1), computed again only when a friction
+    """tan(min(phi1, phi2)) per material pair (yade-formulas §2.1), computed again only when a friction
     angle changed since the last step (a laboratory stage may change them)."""
 
     def __init__(self):

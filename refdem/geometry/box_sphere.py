@@ -1,4 +1,4 @@
-"""Box–sphere contact geometry (YADE ``Ig2_Box_Sphere_ScGeom``, yade-facts §1.3).
+"""Box–sphere contact geometry (YADE ``Ig2_Box_Sphere_ScGeom``, yade-formulas §1.3).
 
 Body 1 is always the box. The sphere centre is expressed in the box frame and clamped to the
 box extents: the clamped point is the closest point of the box.

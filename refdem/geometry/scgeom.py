@@ -1,4 +1,4 @@
-"""What every sphere contact geometry shares (YADE ``ScGeom``, yade-facts §1.5).
+"""What every sphere contact geometry shares (YADE ``ScGeom``, yade-formulas §1.5).
 
 Array shapes: A = number of active contacts; vectors are (A,3).
 """
@@ -38,7 +38,7 @@ class ContactGeometry:
 
 
 def plane_rotation(n_old, n_new, w1, w2, dt, is_new):
-    """Axes of the first-order rotation of the contact plane over one step (yade-facts §1.5).
+    """Axes of the first-order rotation of the contact plane over one step (yade-formulas §1.5).
 
     orthonormal_axis = n_old x n_new ;  twist_axis = (dt/2 n_old.(w1 + w2)) n_old ; both 0 for new contacts.
     """
@@ -61,7 +61,7 @@ def rotate(vectors, orthonormal_axis, twist_axis):
 
 
 def incident_velocity_ratcheting(v1, v2, w1, w2, r1, r2, un, n):
-    """Relative velocity of 2 w.r.t. 1 with McNamara's anti-ratcheting factor (yade-facts §1.5).
+    """Relative velocity of 2 w.r.t. 1 with McNamara's anti-ratcheting factor (yade-formulas §1.5).
 
     vr = alpha (v2 - v1) + w2 x (-r2 n) - w1 x (r1 n),   alpha = (r1 + r2) / (r1 + r2 - un)
     """

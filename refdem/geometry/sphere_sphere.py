@@ -1,4 +1,4 @@
-"""Sphere–sphere contact geometry (YADE ``Ig2_Sphere_Sphere_ScGeom``, yade-facts §1.1)."""
+"""Sphere–sphere contact geometry (YADE ``Ig2_Sphere_Sphere_ScGeom``, yade-formulas §1.1)."""
 from __future__ import annotations
 
 import numpy as np

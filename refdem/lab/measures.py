@@ -1,5 +1,5 @@
 """What a laboratory test records: strains, wall stresses, porosity, coordination, unbalanced force
-and the Love–Weber stress of the sample (the laboratory-test contract, yade-facts §7.6).
+and the Love–Weber stress of the sample (the laboratory-test contract, yade-formulas §7.6).
 
 Everything here is **compression positive**: a shortening strain, a pushing wall and a
 contraction are positive. Each quantity is computed from the scene as it is at a record (positions
@@ -73,7 +73,7 @@ def coordination(scene) -> float:
 
 def unbalanced_force(scene) -> float:
     """YADE ``unbalancedForce()``: mean over dynamic bodies of |f + m g| over the mean |Fn + Fs| of
-    the real contacts (NaN without contacts, yade-facts §7.6)."""
+    the real contacts (NaN without contacts, yade-formulas §7.6)."""
     b = scene.bodies
     dyn = b.dynamic
     if not dyn.any():

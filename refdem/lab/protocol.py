@@ -314,7 +314,7 @@ def check_scene(spec: LabSpec, scene, source: str = "<lab>") -> None:
 
 
 def set_contact_friction(scene, angle_rad: float) -> None:
-    """YADE ``setContactFriction`` (yade-facts §7.6): the materials of dynamic bodies get the angle
+    """YADE ``setContactFriction`` (yade-formulas §7.6): the materials of dynamic bodies get the angle
     (a wall sharing such a material gets it too); every live contact gets tan(min(phi_1, phi_2)).
 
     New contacts take the new angle from the material table.

@@ -2,10 +2,10 @@
 
 Six fixed boxes in the laboratory order (left, right, bottom, top, back, front; the SimpleShear
 geometry of :mod:`demval.shearbox`); shear along +x, normal along y. The engine runs **after
-Newton**, as the SimpleShear preprocessor places the Kinem engines (yade-facts §0, §7.4): it reads
+Newton**, as the SimpleShear preprocessor places the Kinem engines (yade-formulas §0, §7.4): it reads
 the contact forces of the step just done and sets plate velocities that Newton integrates at the
 next step (``x += v dt``, ``q <- q(|w| dt, w/|w|) q``; fixed bodies keep the velocity they are
-given, yade-facts §4). Formulas (pkg/dem/KinemSimpleShearBox.cpp, pkg/dem/KinemC__Engine.cpp)::
+given, yade-formulas §4). Formulas (pkg/dem/KinemSimpleShearBox.cpp, pkg/dem/KinemC__Engine.cpp)::
 
     S = (x_right - e_right,x - x_left - e_left,x)(z_front - e_front,z - z_back - e_back,z)   Scontact
     letMove(dX, dY):  v_top = (dX, dY, 0)/dt ;  v_left = v_right = (dX, dY, 0)/(2 dt)
@@ -166,7 +166,7 @@ def parse_shear_lab(d, source: str = "<lab>") -> ShearSpec:
 
 
 # ------------------------------------------------------------------------------------------------
-# the formulas (yade-facts §7.4)
+# the formulas (yade-formulas §7.4)
 
 
 def contact_area(pos: np.ndarray, half_size: np.ndarray) -> float:

@@ -1,6 +1,6 @@
 """The servo-controlled wall box of laboratory tests: YADE's ``TriaxialStressController`` (TSC).
 
-Six fixed boxes, in TSC order (yade-facts §7.1)::
+Six fixed boxes, in TSC order (yade-formulas §7.1)::
 
     index  0 left (x-)  1 right (x+)  2 bottom (y-)  3 top (y+)  4 back (z-)  5 front (z+)
 
@@ -8,7 +8,7 @@ Each wall w acts along axis ``a_w`` with the inward normal ``n_w = s_w e_a`` (``
 left/bottom/back, ``-1`` for right/top/front). The engine runs after the interaction loop (and
 after a time stepper) and before Newton, so it sees the contact forces of the current step and sets
 the wall velocities that Newton then integrates (``x += v dt``; walls are fixed bodies that keep
-the velocity they are given, yade-facts §4).
+the velocity they are given, yade-formulas §4).
 
 Conventions: this engine works in TSC's own convention (tension positive): a stress goal is
 ``-sigma`` for a compressive ``sigma`` and a strain-rate goal is ``d ln(L)/dt`` (negative =
@@ -18,7 +18,7 @@ stage controls.
 Per step, with ``iter`` the number of steps completed before this one (``scene.step``)::
 
     L = (w, h, d) = centre distances of the wall pairs - thickness                   inner box size
-    max_vel_a = 3 L_a / (w + h + d) max_vel                                          (yade-facts §7.1)
+    max_vel_a = 3 L_a / (w + h + d) max_vel                                          (yade-formulas §7.1)
     iter % interval == 0 or iter < 100   ->  stiffness_w = sum kn of wall w's contacts with |Fn| != 0
     iter % interval == 0  ->  refresh stress, strain, mean stress
     walls:  stress-controlled wall:  R_w = s_w goal_a A_a e_a  (A_x = h d, A_y = w d, A_z = h w)
@@ -112,7 +112,7 @@ def growth_multiplier(sigma_iso: float, mean_stress: float, max_multiplier: floa
 
 
 def grow_particles(scene, multiplier: float) -> None:
-    """YADE ``growParticles(m, updateMass=True, dynamicOnly=True)`` (yade-facts §7.1).
+    """YADE ``growParticles(m, updateMass=True, dynamicOnly=True)`` (yade-formulas §7.1).
 
     Dynamic spheres: radius x m, mass x m^3, inertia x m^5; every real contact: kn, ks x m. The
     geometry functors read the radii again at the next step, so YADE's refR update is implicit.

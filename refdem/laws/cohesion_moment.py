@@ -1,5 +1,5 @@
 """Linear contact with cohesion and contact moments (YADE ``Law2_ScGeom6D_CohFrictPhys_CohesionMoment``
-with ``always_use_moment_law = True``; yade-facts §1.6, §3.2).
+with ``always_use_moment_law = True``; yade-formulas §1.6, §3.2).
 
 The seed paper's moment law (Eq. 4-8) on top of Eq. 1-3, per contact (forces and moments on body 2):
 
@@ -47,7 +47,7 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def relative_rotation(q1, q1_0, q2, q2_0, normal):
-    """Bending vector (A,3) and twist angle (A,) since the reference orientations (yade-facts §1.6).
+    """Bending vector (A,3) and twist angle (A,) since the reference orientations (yade-formulas §1.6).
 
     delta = normalize((q1 q1_0*)(q2_0 q2*)); angle = 2 atan2(|delta_v|, |delta_w|) in [0, pi],
     axis = sign(delta_w) delta_v/|delta_v| (Eigen's AngleAxis); V = angle axis;

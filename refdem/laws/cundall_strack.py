@@ -1,6 +1,6 @@
 """Linear elastic contact with Mohr–Coulomb sliding (YADE ``Law2_ScGeom_FrictPhys_CundallStrack``).
 
-Seed paper Eq. (1)-(3), in YADE's form (yade-facts §3.1), per contact:
+Seed paper Eq. (1)-(3), in YADE's form (yade-formulas §3.1), per contact:
 
     un < 0                         -> the contact ends (history erased)
     Fn = kn un n                                                     (Eq. 1)
@@ -24,7 +24,7 @@ from refdem.timestep import StiffnessInput
 
 
 def torque_arms(radius1, radius2, un):
-    """YADE's lever arms of a spherical contact: r_i - un/2 (yade-facts §3.1)."""
+    """YADE's lever arms of a spherical contact: r_i - un/2 (yade-formulas §3.1)."""
     return radius1 - 0.5 * un, radius2 - 0.5 * un
 
 

@@ -1,7 +1,7 @@
 """Potential sphere pairs across the periodic cell, with a Verlet skin.
 
 A pair is potential when some image of body 2 is within ``r1 + r2 + skin`` of body 1; as in the
-walled scenes (refdem.collider, yade-facts §6) the collider only proposes pairs, a contact is made
+walled scenes (refdem.collider, yade-formulas §6) the collider only proposes pairs, a contact is made
 by the geometry's overlap test, so the physics does not depend on how the pairs are found.
 
 Search, for any cell (orthorhombic or sheared): the reduced coordinates ``s = H^-1 x`` wrapped

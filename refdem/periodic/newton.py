@@ -1,6 +1,6 @@
 """Leapfrog in a deforming periodic cell (YADE ``NewtonIntegrator`` with ``Cell.homoDeform``).
 
-The step of refdem.integrator (yade-facts §4) with the terms of the homogeneous deformation
+The step of refdem.integrator (yade-formulas §4) with the terms of the homogeneous deformation
 (pkg/dem/NewtonIntegrator.cpp ``action``, ``leapfrogTranslate``, ``leapfrogSphericalRotate``;
 docs/periodic.md §3). With L the velocity gradient of this step (a deferred assignment
 ``next_vel_grad`` takes effect first), L_prev that of the previous step, ΔL = L - L_prev:

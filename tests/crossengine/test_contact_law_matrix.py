@@ -23,7 +23,7 @@ pytestmark = pytest.mark.yade
 if shutil.which("yade") is None:
     pytestmark = [pytest.mark.yade, pytest.mark.skip(reason="yade is not installed (apt-get install -y yade)")]
 
-TOLERANCE = 1e-9  # a re-implementation of the same formulas reaches 1e-11...1e-16 (yade-facts §10)
+TOLERANCE = 1e-9  # a re-implementation of the same formulas reaches 1e-11...1e-16 (yade-formulas §10)
 QUANTITIES = ("pos", "vel", "angvel", "force", "torque")
 
 GLASS = dict(young=4.8e10, stiffness_ratio=0.25, friction_deg=30.0, density=2500.0)

@@ -1,7 +1,7 @@
 """Laboratory tests on both engines from one shared packing.
 
 The packing (spheres, walls, contacts) is prepared once on refdem; both engines run the loading
-stage from that very state. Granular samples are chaotic (yade-facts §10): the engines start
+stage from that very state. Granular samples are chaotic (yade-formulas §10): the engines start
 1e-13 apart (summation order, one-ulp differences of kn and of the damping sign of resting
 spheres) and that difference grows ~10x every 30-60 steps of loading. Measured on these 120-sphere
 samples at a strain rate of 0.1/s (records every step): q agrees to 1e-8 up to 0.175 % (triaxial)

@@ -5,7 +5,7 @@ The 120-sphere triaxial sample of ``test_shared_state`` with a rolling block on 
 moments and reference orientations) is prepared once on refdem and both engines run the loading
 stage from it. Measured at a strain rate of 0.1/s, records every 10 steps (scratch script, same
 sample): q agrees to 1e-8 up to 0.24 % axial strain and to 1e-6 up to 0.29 % (incremental form),
-0.21 % and 0.24 % (total form), then diverges as the plain sample does (yade-facts §10). The
+0.21 % and 0.24 % (total form), then diverges as the plain sample does (yade-formulas §10). The
 window, 0.1 % axial strain, is the plain triaxial one (about half of that).
 
 Slow: each form prepares its own packing (~20 s of CPU for the compaction with moments;

@@ -4,7 +4,7 @@ The packing is prepared once on refdem (compression stages, KinemCTD law); refde
 YADE's own KinemCNLEngine then shear it. Measured on this 120-sphere box (records every 10 steps,
 ``python3 -m pytest tests/lab/test_shear_shared_state.py -s``): the height agrees to 1.2e-7
 over the whole 1 % of u/h; the stress ratio T/N agrees to 1e-11 up to u/h = 0.25 % and to 1e-6 up
-to 0.59 %, after which the round-off differences (summation order, yade-facts §10) have grown past
+to 0.59 %, after which the round-off differences (summation order, yade-formulas §10) have grown past
 it. On the 250-sphere ``shear-small`` the 1e-6 agreement of T/N ends at u/h = 0.64 % (step
 1430 of 2236) and the height stays within 3.6e-8 to 1 %. The window asserted below stops at
 about half the measured end, as the triaxial precedent (tests/lab/test_shared_state.py).

@@ -21,7 +21,7 @@ SCRIPT = Path(__file__).resolve().parent.parent / "data" / "yade_periodic.py"
 YADE_TIMEOUT_S = 600
 
 
-#: the lattice material: kn = E R, ks = 0.3 kn (YADE FrictMat, yade-facts §2.1)
+#: the lattice material: kn = E R, ks = 0.3 kn (YADE FrictMat, yade-formulas §2.1)
 LATTICE_MATERIAL = dict(young=1e8, ks_ratio=0.3, friction_rad=0.5, density=2600.0)
 LATTICE_DT = 1e-5
 #: steps of each loading phase of a lattice job, then steps at rest before the measurement
@@ -61,7 +61,7 @@ def lattice_job(lattice: str, loading: str, strain: float) -> dict:
 
 def lattice_expected_stress(job, trsf) -> np.ndarray:
     """(3,3) closed-form stress (validation.lattice) of a :func:`lattice_job` whose cell ended at ``trsf``;
-    kn = E R and ks = (Ks/Kn) kn for equal spheres (yade-facts §2.1)."""
+    kn = E R and ks = (Ks/Kn) kn for equal spheres (yade-formulas §2.1)."""
     radius = job["spheres"]["radius"][0]
     kn = job["material"]["young"] * radius
     ks = job["material"]["ks_ratio"] * kn

@@ -3,7 +3,7 @@ pre-compressed simple cubic lattice, and their agreement with the YADE runner's 
 
 The lattice: 4^3 spheres of radius R = 1/2 on a simple cubic lattice of pitch 2R (1 - e0) in a
 cubic cell of 4 pitches, so every one of the 3 N contacts overlaps by 2 R e0; kn = E R, ks = 0.3 kn
-(FrictMat between equal spheres, yade-facts §2.1); no damping, at rest.
+(FrictMat between equal spheres, yade-formulas §2.1); no damping, at rest.
 
 e0 a power of 2 (E0_TRIAXIAL, E0_SHEAR).
 

@@ -1,4 +1,4 @@
-"""Cohesive contacts on refdem: the pair breaks exactly at its adhesion (yade-facts §2.2, §3.2).
+"""Cohesive contacts on refdem: the pair breaks exactly at its adhesion (yade-formulas §2.2, §3.2).
 
 Two spheres touch (a contact is created, cohesive), then one step imposes a stretch or a tangential
 displacement that loads the contact to (1 -+ 1e-7) of its strength: below it holds, above it breaks.

@@ -1,4 +1,4 @@
-"""The servo engine (YADE TriaxialStressController, yade-facts §7.1) on small hand-made scenes.
+"""The servo engine (YADE TriaxialStressController, yade-formulas §7.1) on small hand-made scenes.
 
 Each check is paired with a planted bug (a wrong formula monkeypatched into
 ``refdem.lab.triaxial``) that the same check rejects.
@@ -42,7 +42,7 @@ def steady_speed_errors(steps=200, max_vel=0.5):
     run.sim.run(steps)
     b = run.sim.scene.bodies
     size = box_size(b.pos[:6], 0.01)
-    expected_axis = 3.75 * 3.0 * size / size.sum() * max_vel  # yade-facts §7.1: 3.75 x max_vel_i
+    expected_axis = 3.75 * 3.0 * size / size.sum() * max_vel  # yade-formulas §7.1: 3.75 x max_vel_i
     v = b.vel[np.arange(6), WALL_AXIS]
     inwards = np.sign(v) == WALL_SIGN
     return np.abs(np.abs(v) / expected_axis[WALL_AXIS] - 1.0), inwards
@@ -91,7 +91,7 @@ RAMP_TOL = 1e-5  # the target drifts with h: rate x time = 5e-6 relative over th
 def test_strain_rate_wall_ramps_like_0_99_power_n():
     err, ratios = strain_ramp_errors()
     assert err < RAMP_TOL
-    assert ratios[458, 0] == pytest.approx(0.99, abs=1e-4)  # ~460 steps to 99 % (yade-facts §7.1)
+    assert ratios[458, 0] == pytest.approx(0.99, abs=1e-4)  # ~460 steps to 99 % (yade-formulas §7.1)
 
 
 @pytest.mark.parametrize("bug", ["no_ramp", "no_half"])
@@ -127,7 +127,7 @@ def test_first_servo_step_matches_hand_computation():
     run, half = squeezed_sphere_run(max_vel=max_vel)
     run.sim.step()
     b = run.sim.scene.bodies
-    kn = 5e7 * 0.005  # harm(E R, E R) for a box contact (yade-facts §2.1)
+    kn = 5e7 * 0.005  # harm(E R, E R) for a box contact (yade-formulas §2.1)
     f_wall = kn * 1e-5  # contact force on each x wall, pushing it outwards
     w, h, d = 2 * half
     excess = 1e4 * h * d - f_wall  # n.(F - R): the wall carries less than the goal -> moves inwards
@@ -197,7 +197,7 @@ def test_growth_multiplier_rule():
 
 
 def growth_errors(grow, m=1.01):
-    """Relative errors of one growth against growParticles semantics (yade-facts §7.1)."""
+    """Relative errors of one growth against growParticles semantics (yade-formulas §7.1)."""
     run, _ = squeezed_sphere_run(overlap=1e-6)
     run.sim.step()
     scene = run.sim.scene

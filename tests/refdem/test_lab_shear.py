@@ -1,4 +1,4 @@
-"""The shear-box engine of refdem against the KinemSimpleShearBox formulas (yade-facts §7.4).
+"""The shear-box engine of refdem against the KinemSimpleShearBox formulas (yade-formulas §7.4).
 
 Each test computes the expected value from the formula written out independently here and
 fails on a planted bug (shown by the ``planted`` parametrisations).

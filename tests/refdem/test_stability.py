@@ -2,7 +2,7 @@
 naming the step, the body or contact and the quantity, within a few steps of the blow-up.
 
 The critical time step of a contact is analytic: leapfrog is stable for omega dt < 2, with
-kn = E R and ks = (Ks/Kn) kn for a box-sphere contact (yade-facts §2.1), m = 4/3 pi R^3 rho; in
+kn = E R and ks = (Ks/Kn) kn for a box-sphere contact (yade-formulas §2.1), m = 4/3 pi R^3 rho; in
 units of the P-wave step R / sqrt(E / rho) one contact's normal limit is 2 sqrt(4 pi / 3) = 4.094.
 Contacts are one-sided: a pumped oscillation grows until a contact opens, and then the stiffness
 that pumps it is gone (see test_pumped_oscillation_saturates_when_a_contact_opens).

@@ -13,7 +13,7 @@ pytestmark = needs_yade
 
 R, RHO, E, NU, G, DT, LAM = 0.01, 2500.0, 1e8, 0.3, 9.81, 1e-6, 0.2
 TAN_PHI = np.tan(np.radians(30.0))
-KN, KS = E * R, NU * E * R                 # box-sphere: both radii are R (yade-facts §1.3, §2.1)
+KN, KS = E * R, NU * E * R                 # box-sphere: both radii are R (yade-formulas §1.3, §2.1)
 M_S = RHO * 4.0 / 3.0 * np.pi * R ** 3
 I_S = 0.4 * M_S * R ** 2
 M_BOX = 8 * 1.0 * 1.0 * 0.01 * RHO

@@ -9,7 +9,7 @@ pytestmark = needs_yade
 
 R, RHO, E, DT, V = 0.01, 2500.0, 4.8e10, 1e-8, 1.0
 MASS = RHO * 4.0 / 3.0 * np.pi * R ** 3
-KN = E * R                                   # harmonic mean of E R and E R (yade-facts §2.1)
+KN = E * R                                   # harmonic mean of E R and E R (yade-formulas §2.1)
 M_STAR = MASS / 2.0
 
 

@@ -78,7 +78,7 @@ def test_global_stiffness_timestepper(tmp_path):
     run = run_job(job, tmp_path)
     assert run.status == "ok", run.message
     # one sphere-box contact with n = z: K_t = (ks, ks, kn), K_r = ks R^2 (1, 1, 0); the
-    # translational term m/kn is the smaller one (yade-facts §5)
+    # translational term m/kn is the smaller one (yade-formulas §5)
     m = 2500.0 * 4.0 / 3.0 * np.pi * R ** 3
     dt_gsts = 1.41044 * 0.8 * np.sqrt(m / (1e8 * R))
     dt = run.records["dt"]
