@@ -33,6 +33,7 @@ import math
 
 import numpy as np
 
+from demval.contract.contact_physics import cap_lengths
 from refdem.compiled.sphere_contacts import (SPHERE_SPHERE, BoxPairs, ContactPass, _add_row, _add_sums, _inline, _jit,
                                              _pair_geometry, _plane_rotation_and_shear, _stiffness_terms, publish)
 from refdem.interactions import BASE_FIELDS
@@ -343,8 +344,9 @@ def _moment_loop(incremental, laws, law_row, law_axes, law_fresh, delta, vector_
 
 
 def material_rows(cm: CohesiveMaterials) -> np.ndarray:
-    """(8, M) per-material parameters in the rows ``ETA_ROLL`` ... ``DISABLES_FRICTION`` (flags 0/1)."""
-    return np.array([cm.eta_roll, cm.eta_twist, cm.rolling, cm.cohesive, cm.normal_cohesion, cm.shear_cohesion,
+    """(8, M) per-material parameters in the rows ``ETA_ROLL`` ... ``DISABLES_FRICTION`` (flags 0/1);
+    a missing cap is -1, as the reference's contact fields have it (cap_lengths)."""
+    return np.array([cap_lengths(cm.eta_roll), cap_lengths(cm.eta_twist), cm.rolling, cm.cohesive, cm.normal_cohesion, cm.shear_cohesion,
                      cm.fragile, cm.disables_friction], float)
 
 

@@ -23,13 +23,18 @@ from refdem.laws.cohesion_moment import CohesionMoment  # noqa: E402
 from refdem.physics_cohesive import CohesiveMaterials  # noqa: E402
 
 
+def caps(eta):
+    """Both materials' cap strengths: ``None`` (no cap, as demval.contract has it) or a number."""
+    return (None, None) if eta is None else eta * np.ones(2)
+
+
 def moment_materials(form: str, set_on: str, *, cohesion: float, fragile=(True, True), disables=(False, False),
                      eta_roll=0.02, eta_twist=0.01) -> CohesiveMaterials:
     """Rolling blocks on both materials (alpha_kr = 1, alpha_ktw = 0.5 and 1: unequal pair means),
     caps low enough to be reached by the heap's spin; cohesion ``cohesion`` Pa (0: none)."""
     two = np.ones(2)
     return CohesiveMaterials(
-        alpha_kr=two, alpha_ktw=np.array([0.5, 1.0]), eta_roll=eta_roll * two, eta_twist=eta_twist * two,
+        alpha_kr=two, alpha_ktw=np.array([0.5, 1.0]), eta_roll=caps(eta_roll), eta_twist=caps(eta_twist),
         rolling=np.ones(2, bool), cohesive=np.full(2, cohesion > 0.0), normal_cohesion=cohesion * two,
         shear_cohesion=np.array([0.5, 1.0]) * cohesion, fragile=np.array(fragile), disables_friction=np.array(disables),
         form=form, set_on=set_on)
@@ -102,8 +107,8 @@ CASES = {
     "incremental-plastic": dict(moments=dict(form="incremental", set_on="initial", cohesion=5e3,
                                              fragile=(False, False), disables=(True, True)), seed=13, speed=3.0,
                                 events=("rolling_cap", "twisting_cap", "twisted", "cohesive", "cohesive_ended")),
-    # total form, rolling resistance without cohesion, no cap on twist
-    "total-no-cohesion": dict(moments=dict(form="total", set_on="new_contacts", cohesion=0.0, eta_twist=-1.0),
+    # total form, rolling resistance without cohesion, no cap on twist (None: the contacts' max_twist is -1)
+    "total-no-cohesion": dict(moments=dict(form="total", set_on="new_contacts", cohesion=0.0, eta_twist=None),
                               seed=14, speed=2.0, events=("rolling_cap", "twisted")),
 }
 
