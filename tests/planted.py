@@ -61,11 +61,11 @@ def plant(monkeypatch, bug: str) -> None:
     if bug not in BUGS:
         raise ValueError(f"unknown planted bug {bug!r} (known: {', '.join(BUGS)})")
     if bug == "compiled_ks_x1.1":
-        # the compiled loop computes ks inline, harm(E_i R_i ratio_i): its ratio argument x 1.1 is ks x 1.1
+        # the compiled pair loop computes ks inline, harm(E_i R_i ratio_i): its ratio argument x 1.1 is ks x 1.1
         import refdem.compiled.sphere_contacts as compiled
 
         monkeypatch.setenv("REFDEM_KERNELS", "compiled")
-        original = compiled._contact_loop
+        original = compiled._contact_pairs_loop
         import inspect
 
         ratio_arg = list(inspect.signature(original.py_func).parameters).index("stiffness_ratio")
@@ -75,7 +75,7 @@ def plant(monkeypatch, bug: str) -> None:
             args[ratio_arg] = 1.1 * args[ratio_arg]
             return original(*args)
 
-        monkeypatch.setattr(compiled, "_contact_loop", wrong)
+        monkeypatch.setattr(compiled, "_contact_pairs_loop", wrong)
         return
     monkeypatch.setenv("REFDEM_KERNELS", "numpy")
     if bug == "kn_x1.1":

@@ -50,11 +50,11 @@ SOURCE_BUGS = {
                                           [("h_ori1[p, 0], -h_ori1[p, 1]", "h_ori1[p, 0], h_ori1[p, 1]", 1)],
                                           "body 1's reference orientation not conjugated in the total form's relative "
                                           "rotation, in the compiled moment pass only"),
-    # the parallel linear pass (caught by tests/refdem/test_compiled_threads.py)
+    # the compiled linear pass's gather (caught by tests/refdem/test_compiled_threads.py)
     "compiled_gather_reversed": ("refdem/compiled/sphere_contacts.py",
                                  [("for q in range(start[b], start[b + 1]):",
                                    "for q in range(start[b + 1] - 1, start[b] - 1, -1):", 1)],
-                                 "each body's contacts summed in reverse table order, in the parallel gather only"),
+                                 "each body's contacts summed in reverse table order, in the compiled gather only"),
     "yade_friction_plus_1deg": (("yadebridge/runner/scene.py", "yadebridge/runner/tsc.py",
                                  "yadebridge/runner/shear.py"),
                                 [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 1),

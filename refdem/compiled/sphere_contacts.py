@@ -206,63 +206,13 @@ def _stiffness_terms(n0, n1, n2, kn, ks):
     return a0 * dk + ks, a1 * dk + ks, a2 * dk + ks, b0, b1, b2
 
 
-@_jit
-def _contact_loop(kind, pos, vel, angvel, radius, half_size, closest, material, young, stiffness_ratio,
-                  tan_phi_table, id1, id2, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp,
-                  dt, f_side1, f_side2, t_side1, t_side2, kt_side1, kt_side2, kr_side1, kr_side2,
-                  out_idx, out_normal, out_kn, out_ks, out_loaded, out_r1, out_r2, slip):
-    """Geometry (``kind``), new-contact physics and law of every pair of one table (:func:`_linear_pair`).
-
-    Updates the history arrays and ``real`` in place; adds each contact's force, torque and (when
-    ``kt_side1`` has rows) stiffness to the per-side sums (N,3); writes the kept contacts to
-    ``out_*`` in table order and the dissipation of each sliding one to ``slip``.
-    Returns (contacts kept, sliding contacts). One function for both tables, so that the law and
-    the plane rotation are written once (helper calls per contact would cost more than the step).
-    """
-    stiffness_sums = kt_side1.shape[0] > 0
-    kept = 0
-    sliding = 0
-    for p in range(id1.shape[0]):
-        i = id1[p]
-        j = id2[p]
-        (status, n0, n1, n2, kn, ks, r1, r2, arm1, arm2, f0, f1, f2, x0, x1, x2, loaded, slid,
-         work) = _linear_pair(kind, p, i, j, pos, vel, angvel, radius, half_size, closest, material, young,
-                              stiffness_ratio, tan_phi_table, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un,
-                              h_fn, h_cp, dt)
-        if status != KEPT:
-            continue
-        if slid:
-            slip[sliding] = work
-            sliding += 1
-        _add_row(f_side1, i, f0, f1, f2)
-        _add_row(f_side2, j, -f0, -f1, -f2)
-        _add_row(t_side1, i, arm1 * x0, arm1 * x1, arm1 * x2)
-        _add_row(t_side2, j, arm2 * x0, arm2 * x1, arm2 * x2)
-        if loaded and stiffness_sums:  # refdem.timestep: K_t and K_r of both bodies
-            z0, z1, z2, b0, b1, b2 = _stiffness_terms(n0, n1, n2, kn, ks)
-            _add_row(kt_side1, i, z0, z1, z2)
-            _add_row(kt_side2, j, z0, z1, z2)
-            rr1, rr2 = r1 * r1, r2 * r2
-            _add_row(kr_side1, i, rr1 * b0, rr1 * b1, rr1 * b2)
-            _add_row(kr_side2, j, rr2 * b0, rr2 * b1, rr2 * b2)
-        out_idx[kept] = p
-        out_normal[kept, 0], out_normal[kept, 1], out_normal[kept, 2] = n0, n1, n2
-        out_kn[kept] = kn
-        out_ks[kept] = ks
-        out_loaded[kept] = loaded
-        out_r1[kept] = r1
-        out_r2[kept] = r2
-        kept += 1
-    return kept, sliding
-
-
-@_pjit
-def _contact_pairs_parallel(kind, pos, vel, angvel, radius, half_size, closest, material, young, stiffness_ratio,
-                            tan_phi_table, id1, id2, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp, dt,
-                            status, force, nxf, arms, loaded, slid, work):
-    """The pairs of :func:`_contact_loop` at once (:func:`_linear_pair`, which writes only its own
-    row): per pair its status, and for a kept contact its force on body 1, n x force, the arms and
-    radii (arm1, arm2, r1, r2), whether it is loaded, whether it slid and its slip work."""
+def _contact_pairs(kind, pos, vel, angvel, radius, half_size, closest, material, young, stiffness_ratio,
+                   tan_phi_table, id1, id2, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp, dt,
+                   status, force, nxf, arms, loaded, slid, work):
+    """Geometry (``kind``), new-contact physics and law of every pair of one table
+    (:func:`_linear_pair`, which writes only its own row of the history and ``real``, so the pairs
+    may run at once): per pair its status, and for a kept contact its force on body 1, n x force,
+    the arms and radii (arm1, arm2, r1, r2), whether it is loaded, whether it slid and its slip work."""
     for p in numba.prange(id1.shape[0]):
         (st, n0, n1, n2, kn, ks, r1, r2, arm1, arm2, f0, f1, f2, x0, x1, x2, ld, sl,
          w) = _linear_pair(kind, p, id1[p], id2[p], pos, vel, angvel, radius, half_size, closest, material, young,
@@ -279,12 +229,12 @@ def _contact_pairs_parallel(kind, pos, vel, angvel, radius, half_size, closest, 
         work[p] = w
 
 
-@_pjit
 def _gather_sides(start1, order1, start2, order2, status, force, nxf, arms, loaded, h_normal, h_kn, h_ks,
                   f_side1, f_side2, t_side1, t_side2, kt_side1, kt_side2, kr_side1, kr_side2):
-    """Per body at once: the per-side sums of :func:`_contact_loop`, gathered from the kept pairs in
-    which the body is body 1 (pairs ``order1[start1[b]:start1[b+1]]``) and body 2 (``order2``), each
-    list in table order: the same additions in the same order as the one-thread loop's scatters."""
+    """Per body (at once with threads): the per-side sums (N,3) of the force, the torque and (when
+    ``kt_side1`` has rows) the stiffness, gathered from the kept pairs in which the body is body 1
+    (pairs ``order1[start1[b]:start1[b+1]]``) and body 2 (``order2``), each list in table order, so
+    that the sums do not depend on the number of threads."""
     stiffness_sums = kt_side1.shape[0] > 0
     for b in numba.prange(f_side1.shape[0]):
         for side in range(2):
@@ -310,11 +260,24 @@ def _gather_sides(start1, order1, start2, order2, status, force, nxf, arms, load
                     _add_row(kr, b, rr * b0, rr * b1, rr * b2)
 
 
+#: the two loops over pairs and bodies, compiled with ``parallel=True`` (cached): Numba outlines a
+#: ``prange`` body into a function of its own, which runs this long inlined pair arithmetic about
+#: 1.7x faster than the same loop compiled serially, even on one thread (docs/performance.md)
+_contact_pairs_loop = _pjit(_contact_pairs)
+_gather_sides_loop = _pjit(_gather_sides)
+
+
+def _loops(threads: int):
+    """(pairs, gather), run on ``threads`` threads (the same bits for any number)."""
+    numba.set_num_threads(threads)
+    return _contact_pairs_loop, _gather_sides_loop
+
+
 @_jit
 def _compact(status, slid, work, loaded, arms, h_normal, h_kn, h_ks, out_idx, out_normal, out_kn, out_ks, out_loaded,
              out_r1, out_r2, slip):
-    """The kept contacts' record and the slip works in table order, as :func:`_contact_loop` writes
-    them; -> (kept, sliding)."""
+    """The kept contacts' record and the slip works in table order;
+    -> (kept, sliding)."""
     kept = 0
     sliding = 0
     for p in range(status.shape[0]):
@@ -452,11 +415,10 @@ class ContactPass:
 
 
 class _CompiledPass(ContactPass):
-    """A table's geometry, physics and law in :func:`_contact_loop`; the record and sums it leaves.
-
-    With ``threads`` > 1 (:func:`refdem.compiled.threads`) the same pairs run at once
-    (:func:`_contact_pairs_parallel`), then each body gathers its sums (:func:`_gather_sides`) in the
-    order the one-thread loop adds them: the same bits (tests/refdem/test_compiled_threads.py)."""
+    """A table's geometry, physics and law, pair by pair (:func:`_contact_pairs`); then each body
+    gathers its sums (:func:`_gather_sides`) in table order, and the kept contacts are compacted in
+    table order (:func:`_compact`). With ``threads`` > 1 (:func:`refdem.compiled.threads`) both loops
+    run in parallel and give the same bits (tests/refdem/test_compiled_threads.py)."""
 
     def __init__(self, stiffness_sums: bool = False, threads: int = 1):
         super().__init__()
@@ -467,7 +429,7 @@ class _CompiledPass(ContactPass):
         self._buffers = None
 
     def _pair_buffers(self, n_pairs: int) -> tuple:
-        """Per-pair outputs of the parallel loop, kept while the number of pairs is the same."""
+        """Per-pair outputs of :func:`_contact_pairs`, kept while the number of pairs is the same."""
         if self._buffers is None or len(self._buffers[0]) != n_pairs:
             self._buffers = (np.empty(n_pairs, np.int64), np.empty((n_pairs, 3)), np.empty((n_pairs, 3)),
                              np.empty((n_pairs, 4)), np.empty(n_pairs, bool), np.empty(n_pairs, bool), np.empty(n_pairs))
@@ -481,14 +443,12 @@ class _CompiledPass(ContactPass):
         arguments = (self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table),
                      b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table,
                      table.id1, table.id2, table.real, *(h[name] for name in HISTORY), float(scene.dt))
-        if self.threads > 1:
-            status, force, nxf, arms, loaded, slid, work = per_pair = self._pair_buffers(len(table))
-            _contact_pairs_parallel(*arguments, *per_pair)
-            _gather_sides(*self._groups(table, len(b)), status, force, nxf, arms, loaded, h["normal"], h["kn"],
-                          h["ks"], *sums, *stiffness)
-            kept, sliding = _compact(status, slid, work, loaded, arms, h["normal"], h["kn"], h["ks"], *record, slip)
-        else:
-            kept, sliding = _contact_loop(*arguments, *sums, *stiffness, *record, slip)
+        pairs, gather = _loops(self.threads)
+        status, force, nxf, arms, loaded, slid, work = per_pair = self._pair_buffers(len(table))
+        pairs(*arguments, *per_pair)
+        gather(*self._groups(table, len(b)), status, force, nxf, arms, loaded, h["normal"], h["kn"], h["ks"], *sums,
+               *stiffness)
+        kept, sliding = _compact(status, slid, work, loaded, arms, h["normal"], h["kn"], h["ks"], *record, slip)
         if sliding:
             scene.energy["friction_dissipation"] = (scene.energy.get("friction_dissipation", 0.0)
                                                     + float(slip[:sliding].sum()))

@@ -1,7 +1,7 @@
 """Two threads give the bits of one (REFDEM_THREADS, refdem.compiled.threads).
 
-The parallel linear contact pass computes every pair at once and then gathers each body's sums in
-table order (sphere_contacts._gather_sides); Newton's loops split the bodies. The scenes of
+The linear contact pass computes the pairs (at once with threads) and then gathers each body's sums
+in table order (sphere_contacts._gather_sides); Newton's loops split the bodies. The scenes of
 tests/refdem/test_compiled.py (contacts that start, slide and end, walls and a rotated floor, the
 steps the box pass declines, the global-stiffness step whose sums the pass makes, blocked DOFs) run
 with 1 and with 2 threads and every state array must be equal.
@@ -78,18 +78,17 @@ sys.path.append({tests!r})
 import numpy as np
 import test_compiled as t
 kw = dict(seed=1, tilted=False, centre_inside=False)
-os.environ["REFDEM_THREADS"] = "1"
-one, _, _ = t.run("compiled", **kw)
+reference, _, _ = t.run("numpy", **kw)
 os.environ["REFDEM_THREADS"] = "2"
 two, used, _ = t.run("compiled", **kw)
-print(used["sphere_sphere"], sorted(k for k in one if not np.array_equal(one[k], two[k])))
+print(used["sphere_sphere"], sorted(k for k in reference if not np.array_equal(reference[k], two[k])))
 """
 
 
 @needs_two
 def test_a_gather_out_of_table_order_breaks_the_bits(tmp_path):
-    """A bug planted in the parallel gather only (each body's contacts summed in reverse order: the
-    same forces up to rounding) is caught by the comparison above."""
+    """A bug planted in the gather (each body's contacts summed in reverse order: the same forces up
+    to rounding; one and two threads then agree with each other) is caught against the NumPy path."""
     from pathlib import Path
 
     from planted_source import planted_copy, run_python
