@@ -28,7 +28,7 @@ import numpy as np
 
 from demval.case import list_bundled_cases, load_case
 from demval.results import read_results
-from validation import compare, plots
+from validation import compare, plots, runtime
 from validation import tolerances as tol
 from validation.junit import write_report_junit
 from validation.metrics import metric_table, metrics, unit_of
@@ -204,7 +204,8 @@ def build_report(out: Path, plan=None, engines=("ref", "yade"), *, jobs: int = 2
     budget = dict(jobs=jobs, wall_s=time.perf_counter() - t0, runs=sum(t.engine != "prepare" for t in done),
                   cached=sum(o.cached for o in done.values()),
                   run_s={e: sum(o.wall_s for t, o in done.items() if t.engine == e) for e in ("prepare", "ref", "yade")},
-                  cpu_s={e: sum(o.cpu_s for t, o in done.items() if t.engine == e) for e in ("prepare", "ref", "yade")})
+                  cpu_s={e: sum(o.cpu_s for t, o in done.items() if t.engine == e) for e in ("prepare", "ref", "yade")},
+                  case_cpu=[t.to_dict() for t in runtime.case_run_times(done)])
     return write_report(out, rows, engines, notes, budget, done)
 
 
@@ -313,6 +314,10 @@ def markdown(rows, engines, notes, budget, passed, failed, closest, extras) -> s
         L += ["", "Nothing failed."]
     if closest:
         L += ["", "Closest passes (value / tolerance): " + ", ".join(f"{lab} {c.kind} {c.name} {fmt(m)}" for m, lab, c in closest)]
+    if budget.get("case_cpu"):
+        L += ["", "## Run time", "", runtime.CAPTION, "", "| " + " | ".join(runtime.TABLE_HEAD) + " |",
+              "|" + "---|" * len(runtime.TABLE_HEAD)]
+        L += ["| " + " | ".join(row) + " |" for row in runtime.table_rows(budget["case_cpu"])]
     L += ["", "## Cases", "", "| case | kind | verdict | seeds | case hash |", "|---|---|---|---|---|"]
     L += [f"| [{r['label']}](#{r['label']}) | {r['kind']} | {'pass' if verdict(r) else 'FAIL'} | "
           f"{_seeds(r)} | {r['sha'][:12]} |"
@@ -382,6 +387,9 @@ def to_html(rows, engines, notes, budget, passed, failed, closest, extras) -> st
         B.append("<p>Closest passes (value / tolerance): " + e(", ".join(f"{lab} {c.kind} {c.name} {fmt(m)}" for m, lab, c in closest)) + "</p>")
     B.append("</div>")
     B += [f"<p>{e(n)}</p>" for n in notes]
+    if budget.get("case_cpu"):
+        B.append(f"<h2 id='run-time'>Run time</h2><p>{e(runtime.CAPTION)}</p>"
+                 + _table(runtime.TABLE_HEAD, [tuple(map(e, row)) for row in runtime.table_rows(budget["case_cpu"])]))
     B.append(_table(("case", "kind", "verdict", "seeds", "case hash"),
                     [(f"<a href='#{e(r['label'])}'>{e(r['label'])}</a>", r["kind"], _tag("pass" if verdict(r) else "FAIL"),
                       str(r["seeds"]), r["sha"][:12]) for r in rows]))
