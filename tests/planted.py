@@ -373,6 +373,9 @@ def plant(monkeypatch, bug: str) -> None:  # noqa: F811 - the periodic bugs, the
     """:func:`plant` for the periodic-cell bugs (``PERIODIC_BUGS``), the earlier ones otherwise."""
     if bug not in PERIODIC_BUGS:
         return _plant_before_periodic(monkeypatch, bug)
+    # the reference path: the compiled periodic pass is shown bit-identical to it
+    # (tests/periodic/test_compiled_periodic.py, with its own bugs planted in the compiled copy)
+    monkeypatch.setenv("REFDEM_KERNELS", "numpy")
     if bug == "periodic_no_shift_velocity":
         monkeypatch.setattr(refdem.periodic.geometry, "image_velocity", lambda velocity2, shift_velocity: velocity2)
     elif bug == "periodic_no_homo_deform":

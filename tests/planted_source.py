@@ -55,6 +55,20 @@ SOURCE_BUGS = {
                                  [("for q in range(start[b], start[b + 1]):",
                                    "for q in range(start[b + 1] - 1, start[b] - 1, -1):", 1)],
                                  "each body's contacts summed in reverse table order, in the compiled gather only"),
+    # the compiled periodic pass (caught by tests/periodic/test_compiled_periodic.py)
+    "compiled_periodic_no_shift_velocity": ("refdem/compiled/sphere_contacts.py",
+                                            [("u0, u1, u2 = u0 + closest[p, 3], u1 + closest[p, 4], u2 + closest[p, 5]",
+                                              "u0, u1, u2 = u0 + 0.0, u1 + 0.0, u2 + 0.0", 1)],
+                                            "the image of body 2 moves with body 2 only (no shift velocity "
+                                            "L H_prev c), in the compiled periodic pass only"),
+    "compiled_periodic_shift_sign": ("refdem/compiled/sphere_contacts.py",
+                                     [("x0, x1, x2 = x0 + closest[p, 0], x1 + closest[p, 1], x2 + closest[p, 2]",
+                                       "x0, x1, x2 = x0 - closest[p, 0], x1 - closest[p, 1], x2 - closest[p, 2]", 1)],
+                                     "body 2's image shifted by -H c instead of H c, in the compiled periodic pass only"),
+    "compiled_periodic_cell_dist_kept": ("refdem/compiled/periodic_contacts.py",
+                                         [("table[CELL_DIST][ended] = 0.0", "pass", 1)],
+                                         "an ended contact keeps its cell distance (the reference's erase zeroes "
+                                         "it), in the compiled periodic pass only"),
     "yade_friction_plus_1deg": (("yadebridge/runner/scene.py", "yadebridge/runner/tsc.py",
                                  "yadebridge/runner/shear.py"),
                                 [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 1),

@@ -52,13 +52,20 @@ def _pair_geometry(kind, p, i, j, is_new, pos, vel, angvel, radius, half_size, c
     the shear increment, r1, r2, torque arms r_i - un/2); "contact?" is False for a new pair with
     un < 0. ``closest``: for box–sphere pairs with rotated boxes, each pair's closest box point
     relative to the box centre (:func:`refdem.geometry.box_sphere.closest_box_points`); no rows when
-    every box has the identity orientation (the loop clamps in the global frame)."""
+    every box has the identity orientation (the loop clamps in the global frame). For sphere–sphere
+    pairs in a periodic cell, each pair's image terms (:mod:`refdem.compiled.periodic_contacts`):
+    the shift H c of body 2 (columns 0-2) and its velocity L H_prev c (3-5); no rows outside a cell."""
     wa0, wa1, wa2 = angvel[j, 0], angvel[j, 1], angvel[j, 2]
     wb0, wb1, wb2 = angvel[i, 0], angvel[i, 1], angvel[i, 2]
     if kind == SPHERE_SPHERE:  # yade-formulas §1.1
-        d0 = pos[j, 0] - pos[i, 0]
-        d1 = pos[j, 1] - pos[i, 1]
-        d2 = pos[j, 2] - pos[i, 2]
+        x0, x1, x2 = pos[j, 0], pos[j, 1], pos[j, 2]
+        u0, u1, u2 = vel[j, 0], vel[j, 1], vel[j, 2]
+        if closest.shape[0] > 0:  # the image of body 2 in a periodic cell: x2 + H c, v2 + L H_prev c
+            x0, x1, x2 = x0 + closest[p, 0], x1 + closest[p, 1], x2 + closest[p, 2]
+            u0, u1, u2 = u0 + closest[p, 3], u1 + closest[p, 4], u2 + closest[p, 5]
+        d0 = x0 - pos[i, 0]
+        d1 = x1 - pos[i, 1]
+        d2 = x2 - pos[i, 2]
         dist = math.sqrt((d0 * d0 + d2 * d2) + d1 * d1)
         r1 = radius[i]
         r2 = radius[j]
@@ -74,9 +81,9 @@ def _pair_geometry(kind, p, i, j, is_new, pos, vel, angvel, radius, half_size, c
         alpha = reach / (reach - un)
         a0, a1, a2 = r2 * n0, r2 * n1, r2 * n2
         b0, b1, b2 = r1 * n0, r1 * n1, r1 * n2
-        v0 = (alpha * (vel[j, 0] - vel[i, 0]) - (wa1 * a2 - wa2 * a1)) - (wb1 * b2 - wb2 * b1)
-        v1 = (alpha * (vel[j, 1] - vel[i, 1]) - (wa2 * a0 - wa0 * a2)) - (wb2 * b0 - wb0 * b2)
-        v2 = (alpha * (vel[j, 2] - vel[i, 2]) - (wa0 * a1 - wa1 * a0)) - (wb0 * b1 - wb1 * b0)
+        v0 = (alpha * (u0 - vel[i, 0]) - (wa1 * a2 - wa2 * a1)) - (wb1 * b2 - wb2 * b1)
+        v1 = (alpha * (u1 - vel[i, 1]) - (wa2 * a0 - wa0 * a2)) - (wb2 * b0 - wb0 * b2)
+        v2 = (alpha * (u2 - vel[i, 2]) - (wa0 * a1 - wa1 * a0)) - (wb0 * b1 - wb1 * b0)
     else:  # box i, sphere j with its centre outside (yade-formulas §1.3)
         r1 = r2 = radius[j]
         x0, x1, x2 = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]

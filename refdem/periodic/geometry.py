@@ -27,6 +27,18 @@ def image_velocity(velocity2: np.ndarray, shift_velocity: np.ndarray) -> np.ndar
     return velocity2 + shift_velocity
 
 
+def update_images(cell, pos: np.ndarray, table) -> np.ndarray:
+    """The table's cell distances after the nearest image of every pair that is not a contact has
+    been taken (the collider's choice; a contact keeps its own): -> ``table[CELL_DIST]`` (P,3).
+    The periodic geometry and the compiled periodic pass (refdem.compiled.periodic_contacts) call it."""
+    cell_dist = table[CELL_DIST]
+    potential = np.flatnonzero(~table.real)
+    if len(potential):
+        separation = take_rows(pos, table.id2.take(potential)) - take_rows(pos, table.id1.take(potential))
+        cell_dist[potential] = cell.nearest_image(separation)
+    return cell_dist
+
+
 class PeriodicSphereGeometry(SphereSphereGeometry):
     """Sphere–sphere geometry between body 1 and the image of body 2 shifted by its cell distance."""
 
@@ -34,13 +46,11 @@ class PeriodicSphereGeometry(SphereSphereGeometry):
         self.cell = cell
 
     def separation(self, bodies, table):
-        cell_dist = table[CELL_DIST]
-        potential = np.flatnonzero(~table.real)
-        if len(potential):
-            cell_dist[potential] = self.cell.nearest_image(take_rows(super().separation(bodies, table), potential))
+        cell_dist = update_images(self.cell, bodies.pos, table)
         # (x2 + H c) - x1 in YADE's order of the sums (the overlap is a small difference of these)
         return (take_rows(bodies.pos, table.id2) + self.cell.shift(cell_dist)) - take_rows(bodies.pos, table.id1)
 
     def velocity2(self, bodies, table, idx):
+        # the shift velocity of every pair, then the active rows: the compiled pass reads the same array
         return image_velocity(super().velocity2(bodies, table, idx),
-                              self.cell.shift_velocity(take_rows(table[CELL_DIST], idx)))
+                              take_rows(self.cell.shift_velocity(table[CELL_DIST]), idx))

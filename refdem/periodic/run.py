@@ -6,14 +6,17 @@ The step, in YADE's order (core/Scene.cpp ``moveToNextTimeStep``; docs/periodic.
     -> contact loop (periodic sphere geometry, FrictPhys, Cundall-Strack) -> [PeriTriaxController]
     -> Newton with the homogeneous deformation
 
-Spheres only, linear frictional contacts (YADE FrictMat), the NumPy functors: the compiled
-contact passes (refdem.compiled) are not used for periodic scenes, the NumPy path is the reference.
-This is the engine-level API the periodic tests use; the case schema does not know it yet.
+Spheres only, linear frictional contacts (YADE FrictMat). The NumPy functors are the reference;
+with compiled kernels (``kernels``, chosen as in the walled runs: ``auto`` = compiled when Numba
+imports unless ``REFDEM_KERNELS=numpy``, refdem.compiled.use_compiled) the contact loop runs
+:class:`refdem.compiled.periodic_contacts.PeriodicContactPass` instead, on ``REFDEM_THREADS``
+threads, with the same bits. This is the engine-level API the periodic tests use.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from refdem import compiled
 from refdem.engines import ForceResetter, InteractionLoop, Simulation
 from refdem.interactions import ContactTable
 from refdem.laws import CundallStrack
@@ -53,17 +56,28 @@ def periodic_scene(pos, radius, materials: MaterialTable, cell: PeriodicCell, dt
     return scene
 
 
+def contact_passes(cell, kernels: str = "auto") -> list:
+    """The compiled passes of the periodic contact loop: none with NumPy kernels, else the periodic
+    pass (refdem.compiled.periodic_contacts) on ``REFDEM_THREADS`` threads."""
+    if not compiled.use_compiled(kernels):
+        return []
+    from refdem.compiled.periodic_contacts import PeriodicContactPass
+
+    return [PeriodicContactPass(cell, compiled.threads())]
+
+
 class PeriodicRun:
     """A periodic scene with its pipeline; ``controller`` a :class:`~refdem.periodic.controller.PeriTriaxController` or None."""
 
-    def __init__(self, scene: Scene, *, skin: float = 0.0, controller=None):
+    def __init__(self, scene: Scene, *, skin: float = 0.0, controller=None, kernels: str = "auto"):
         if scene.cell is None:
             raise ValueError("PeriodicRun needs a scene with a cell (refdem.periodic.run.periodic_scene)")
         self.scene = scene
         self.controller = controller
         cell = scene.cell
         engines = [CellPrologue(), ForceResetter(), PeriodicCollider(cell, skin),
-                   InteractionLoop([PeriodicSphereGeometry(cell)], FrictionalPhysics(), CundallStrack())]
+                   InteractionLoop([PeriodicSphereGeometry(cell)], FrictionalPhysics(), CundallStrack(),
+                                   passes=contact_passes(cell, kernels))]
         if controller is not None:
             engines.append(controller)
         engines.append(PeriodicNewton(scene))
