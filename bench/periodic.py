@@ -1,14 +1,16 @@
 """refdem beside ``yade -j1`` in the periodic cell, in one run:
 
-    .venv/bin/python -m bench.periodic [--copies 2 2 5] [--steps 200] [--profile]
+    .venv/bin/python -m bench.periodic [--copies 2 2 5] [--steps 200] [--kernels numpy compiled] [--profile]
 
 The scene: the shipped 200-sphere periodic packing (tests/data/periodic_packing_200.h5) tiled
 ``copies`` times along the cell's axes (2 x 2 x 5 = 4000 spheres; a tiling of a periodic packing
 is a periodic packing, so this is a dense random packing at 50 kPa without a new preparation), in
 the periodic triaxial of refdem.periodic.protocol (strain rate 1/s, 50 kPa). ``warmup`` steps,
-then ``steps`` timed steps on each engine: refdem.periodic (NumPy path) in this process, YADE with
-bench/yade_periodic_steps.py (the runner's own scene). Prints ms/step of each and the ratio
-yade / refdem (> 1: refdem faster); ``--profile`` adds refdem's cProfile top entries.
+then ``steps`` timed steps on each engine: refdem.periodic in this process, once per ``kernels``
+choice (``numpy``: the reference functors; ``compiled``: refdem.compiled.periodic_contacts, on
+``REFDEM_THREADS`` threads), YADE with bench/yade_periodic_steps.py (the runner's own scene). Prints
+wall ms/step of each and the ratio yade / refdem (> 1: refdem faster); ``--profile`` adds refdem's
+cProfile top entries (of the last kernel choice).
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from refdem import compiled
 from refdem.periodic import lab
 from refdem.periodic.protocol import PeriodicTriaxial
 from refdem.periodic.run import PeriodicRun
@@ -56,9 +59,10 @@ def stage() -> PeriodicTriaxial:
     return PeriodicTriaxial(confining_stress=5e4, axial_strain=0.2, strain_rate=1.0, record_every=10**9)
 
 
-def time_refdem(packing, steps, warmup, profile=False):
+def time_refdem(packing, steps, warmup, profile=False, kernels="numpy"):
     scene = lab.packing_scene(packing, damping=DAMPING)
-    run = PeriodicRun(scene, skin=0.1 * float(np.min(packing["radius"])), controller=lab.controller_of(stage().controls()))
+    run = PeriodicRun(scene, skin=0.1 * float(np.min(packing["radius"])), controller=lab.controller_of(stage().controls()),
+                      kernels=kernels)
     run.run(warmup)
     contacts = len(scene.contacts["sphere_sphere"].real_ids())
     profiler = cProfile.Profile() if profile else None
@@ -90,16 +94,22 @@ def main(argv=None):
     ap.add_argument("--copies", type=int, nargs=3, default=[2, 2, 5])
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--warmup", type=int, default=20)
+    ap.add_argument("--kernels", nargs="+", choices=("numpy", "compiled"), default=["numpy", "compiled"])
     ap.add_argument("--profile", action="store_true")
     args = ap.parse_args(argv)
     packing = tiled(lab.load_packing(PACKING), args.copies)
     with tempfile.TemporaryDirectory() as tmp:
         yade = time_yade(packing, args.steps, args.warmup, Path(tmp))
-    ref, profile = time_refdem(packing, args.steps, args.warmup, args.profile)
-    ms_y, ms_r = 1e3 * yade["wall_s"] / args.steps, 1e3 * ref["wall_s"] / args.steps
-    print(f"{len(packing['radius'])} spheres, contacts {ref['contacts_start']} (refdem) / {yade['contacts_start']} (yade) "
-          f"after {args.warmup} steps; {args.steps} timed steps")
-    print(f"yade -j1: {ms_y:.2f} ms/step; refdem.periodic (NumPy): {ms_r:.2f} ms/step; ratio yade/refdem {ms_y / ms_r:.2f}")
+    ms_y = 1e3 * yade["wall_s"] / args.steps
+    print(f"{len(packing['radius'])} spheres, {yade['contacts_start']} contacts (yade) after {args.warmup} steps; "
+          f"{args.steps} timed steps; REFDEM_THREADS={compiled.threads()}")
+    print(f"yade -j1: {ms_y:.2f} ms/step")
+    profile = ""
+    for kernels in args.kernels:
+        ref, profile = time_refdem(packing, args.steps, args.warmup, args.profile, kernels)
+        ms_r = 1e3 * ref["wall_s"] / args.steps
+        print(f"refdem.periodic ({kernels}): {ms_r:.2f} ms/step, {ref['contacts_start']} contacts; "
+              f"ratio yade/refdem {ms_y / ms_r:.2f}")
     if profile:
         print(profile)
 

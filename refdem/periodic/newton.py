@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from refdem.integrator import advance_orientations, cundall_damping
+from refdem.integrator import NewtonIntegrator, advance_orientations, cundall_damping
 from refdem.periodic.cell import axial_vector
 
 
@@ -36,12 +36,15 @@ def mean_field_jump(d_vel_grad: np.ndarray, pos: np.ndarray) -> np.ndarray:
 
 
 class PeriodicNewton:
-    """Advance velocities, positions and orientations of every body by one step in the cell."""
+    """Advance velocities, positions and orientations of every body by one step in the cell;
+    ``compiled``: the orientations by the compiled loops of refdem.compiled.newton (the same bits,
+    ``NewtonIntegrator``'s compiled orientation update)."""
 
-    def __init__(self, scene):
+    def __init__(self, scene, compiled: bool = False):
         if np.any(np.asarray(scene.gravity) != 0.0):
             raise ValueError("periodic scene: gravity must be (0, 0, 0) (not supported in the periodic cell)")
         self.cell = scene.cell
+        self.compiled = bool(compiled)
         self.damping = float(scene.damping)
         self.free_t = ~scene.bodies.blocked[:, :3]
         self.free_r = ~scene.bodies.blocked[:, 3:]
@@ -69,5 +72,8 @@ class PeriodicNewton:
         b.angvel += dt * alpha
         if homo > 0:
             b.angvel += axial_vector(d_vel_grad)  # (N4)
-        advance_orientations(b.ori, b.angvel, dt)
+        if self.compiled:
+            NewtonIntegrator._compiled_orientations(b.ori, b.angvel, float(dt))
+        else:
+            advance_orientations(b.ori, b.angvel, dt)
         cell.prev_vel_grad = cell.vel_grad.copy()

@@ -80,7 +80,7 @@ class PeriodicRun:
                                    passes=contact_passes(cell, kernels))]
         if controller is not None:
             engines.append(controller)
-        engines.append(PeriodicNewton(scene))
+        engines.append(PeriodicNewton(scene, compiled=compiled.use_compiled(kernels)))
         self.simulation = Simulation(scene, engines)
 
     def run(self, steps: int, record_every: int = 0, stop_when_done: bool = False) -> list[dict]:
