@@ -69,6 +69,14 @@ SOURCE_BUGS = {
                                          [("table[CELL_DIST][ended] = 0.0", "pass", 1)],
                                          "an ended contact keeps its cell distance (the reference's erase zeroes "
                                          "it), in the compiled periodic pass only"),
+    "compiled_periodic_no_convective": ("refdem/compiled/newton.py",
+                                        [("a = a + convective[b, k]", "a = a + 0.0 * convective[b, k]", 1)],
+                                        "Newton in the cell without the convective term L_prev v (homoDeform = 2), "
+                                        "in the compiled loop only"),
+    "compiled_periodic_damping_total_velocity": ("refdem/compiled/newton.py",
+                                                 [("u = vel[b, k] - mean_vel[b, k]", "u = vel[b, k]", 1)],
+                                                 "the damping's sign from the total velocity instead of the "
+                                                 "fluctuation v - L_prev x, in the compiled loop only"),
     "yade_friction_plus_1deg": (("yadebridge/runner/scene.py", "yadebridge/runner/tsc.py",
                                  "yadebridge/runner/shear.py"),
                                 [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 1),

@@ -107,7 +107,44 @@ def _turn_orientations(ori, angvel, dt, angle, sin_half, cos_half):
         ori[b, 0], ori[b, 1], ori[b, 2], ori[b, 3] = o0 / norm, o1 / norm, o2 / norm, o3 / norm
 
 
-_ONE_THREAD = {"velocities": _jit(_advance_velocities), "orientations": _jit(_turn_orientations)}
+def _advance_in_cell(force, mass, free_t, damping, dt, mean_vel, convective, jump, vel, pos, torque, inertia, free_r,
+                     spin_jump, angvel):
+    """The step of :class:`refdem.periodic.newton.PeriodicNewton` (N1-N4), per body in its order:
+    vel, pos and angvel (N,3) advanced in place. The matrix products are the reference's, made by
+    NumPy before the loop: ``mean_vel`` L_prev x (N1, no rows without damping), ``convective``
+    L_prev v (N2, no rows unless homoDeform = 2), ``jump`` ΔL x (N3) and ``spin_jump`` (3,)
+    axial(ΔL) (N4) (no rows for homoDeform = 0)."""
+    half_dt = 0.5 * dt
+    damped = damping > 0.0
+    has_convective = convective.shape[0] > 0
+    has_jump = jump.shape[0] > 0
+    for b in numba.prange(vel.shape[0]):
+        m = mass[b]
+        for k in range(3):
+            a = force[b, k] / m if free_t[b, k] else 0.0
+            if damped:  # the sign of the fluctuation u = v - L_prev x (N1)
+                u = vel[b, k] - mean_vel[b, k]
+                a = a * (1.0 - damping * _sign(a * (u + half_dt * a)))
+            if has_convective:
+                a = a + convective[b, k]
+            v = vel[b, k] + dt * a
+            if has_jump:
+                v = v + jump[b, k]
+            vel[b, k] = v
+        for k in range(3):
+            pos[b, k] = pos[b, k] + dt * vel[b, k]
+        for k in range(3):
+            alpha = torque[b, k] / inertia[b, k] if free_r[b, k] else 0.0
+            if damped:
+                alpha = alpha * (1.0 - damping * _sign(alpha * (angvel[b, k] + half_dt * alpha)))
+            w = angvel[b, k] + dt * alpha
+            if has_jump:
+                w = w + spin_jump[k]
+            angvel[b, k] = w
+
+
+_SOURCES = {"velocities": _advance_velocities, "orientations": _turn_orientations, "cell": _advance_in_cell}
+_ONE_THREAD = {name: _jit(source) for name, source in _SOURCES.items()}
 _PARALLEL = {}
 
 
@@ -118,7 +155,7 @@ def _loop(name: str):
     if threads() == 1:
         return _ONE_THREAD[name]
     if name not in _PARALLEL:
-        _PARALLEL[name] = _pjit(_advance_velocities if name == "velocities" else _turn_orientations)
+        _PARALLEL[name] = _pjit(_SOURCES[name])
     return _PARALLEL[name]
 
 
@@ -130,3 +167,8 @@ def advance_velocities(*args):
 def turn_orientations(*args):
     """:func:`_turn_orientations` (one thread, or in parallel)."""
     return _loop("orientations")(*args)
+
+
+def advance_in_cell(*args):
+    """:func:`_advance_in_cell` (one thread, or in parallel)."""
+    return _loop("cell")(*args)

@@ -37,8 +37,9 @@ def mean_field_jump(d_vel_grad: np.ndarray, pos: np.ndarray) -> np.ndarray:
 
 class PeriodicNewton:
     """Advance velocities, positions and orientations of every body by one step in the cell;
-    ``compiled``: the orientations by the compiled loops of refdem.compiled.newton (the same bits,
-    ``NewtonIntegrator``'s compiled orientation update)."""
+    ``compiled``: the same step in the compiled loops of refdem.compiled.newton (the same bits):
+    :func:`~refdem.compiled.newton.advance_in_cell`, then ``NewtonIntegrator``'s compiled
+    orientation update."""
 
     def __init__(self, scene, compiled: bool = False):
         if np.any(np.asarray(scene.gravity) != 0.0):
@@ -55,6 +56,10 @@ class PeriodicNewton:
             cell.vel_grad, cell.next_vel_grad = cell.next_vel_grad, None
         homo = cell.homo_deform
         d_vel_grad = cell.vel_grad - cell.prev_vel_grad
+        if self.compiled:
+            self._compiled_step(b, homo, d_vel_grad, float(dt))
+            cell.prev_vel_grad = cell.vel_grad.copy()
+            return
         acc = np.where(self.free_t, b.force / b.mass[:, None], 0.0)
         if self.damping > 0.0:
             fluctuation = b.vel - gradient_times(cell.prev_vel_grad, b.pos)  # (N1)
@@ -72,8 +77,22 @@ class PeriodicNewton:
         b.angvel += dt * alpha
         if homo > 0:
             b.angvel += axial_vector(d_vel_grad)  # (N4)
-        if self.compiled:
-            NewtonIntegrator._compiled_orientations(b.ori, b.angvel, float(dt))
-        else:
-            advance_orientations(b.ori, b.angvel, dt)
+        advance_orientations(b.ori, b.angvel, dt)
         cell.prev_vel_grad = cell.vel_grad.copy()
+
+    def _compiled_step(self, b, homo: int, d_vel_grad: np.ndarray, dt: float) -> None:
+        """The same step in the compiled loop (refdem.compiled.newton.advance_in_cell), given the
+        matrix products above, made here by the same NumPy calls on the same arrays (same bits)."""
+        from refdem.compiled.newton import advance_in_cell
+
+        prev = self.cell.prev_vel_grad
+        mean_vel = gradient_times(prev, b.pos) if self.damping > 0.0 else _NO_ROWS
+        convective = gradient_times(prev, b.vel) if homo > 1 else _NO_ROWS
+        jump = mean_field_jump(d_vel_grad, b.pos) if homo > 0 else _NO_ROWS
+        spin_jump = axial_vector(d_vel_grad) if homo > 0 else np.zeros(3)
+        advance_in_cell(b.force, b.mass, self.free_t, self.damping, dt, mean_vel, convective, jump, b.vel, b.pos,
+                        b.torque, b.inertia, self.free_r, spin_jump, b.angvel)
+        NewtonIntegrator._compiled_orientations(b.ori, b.angvel, dt)
+
+
+_NO_ROWS = np.empty((0, 3))

@@ -7,7 +7,8 @@ the periodic pass adds to the walled one: contacts across the boundary (non-zero
 the shift H c and the shift velocity L H_prev c enter), a diagonal then an off-diagonal velocity
 gradient (simple shear: H gets off-diagonal terms, the nearest image searches its 27 neighbours),
 the three homoDeform modes of Newton, PeriTriaxController's in-place rates, contacts that start,
-slide and end (the ended ones lose their cell distance), and two threads.
+slide and end (the ended ones lose their cell distance), with and without damping, and two threads.
+Newton's compiled periodic loop (refdem.compiled.newton.advance_in_cell) runs in the same runs.
 """
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ DIAGONAL_STEPS, SHEAR_STEPS = 30, 30
 STRAIN = 3e-4
 
 
-def packing_run(kernels: str, homo_deform: int = 2, controller: bool = False) -> PeriodicRun:
+def packing_run(kernels: str, homo_deform: int = 2, controller: bool = False, damping: float = 0.2) -> PeriodicRun:
     """The 64-sphere packing with random velocities and spins added (contacts slide), on ``kernels``."""
     state = json.loads(PACKING.read_text())
     m, spheres = state["material"], state["spheres"]
@@ -40,7 +41,7 @@ def packing_run(kernels: str, homo_deform: int = 2, controller: bool = False) ->
     rng = np.random.default_rng(7)
     n = len(spheres["radius"])
     cell = PeriodicCell(np.array(state["cell"]["hsize"]), homo_deform=homo_deform)
-    scene = periodic_scene(spheres["pos"], spheres["radius"], materials, cell, state["dt"], damping=0.2,
+    scene = periodic_scene(spheres["pos"], spheres["radius"], materials, cell, state["dt"], damping=damping,
                            vel=np.asarray(spheres["vel"]) + 0.05 * rng.standard_normal((n, 3)),
                            angvel=np.asarray(spheres["angvel"]) + 20.0 * rng.standard_normal((n, 3)))
     ctrl = None
@@ -61,9 +62,9 @@ def state_of(run: PeriodicRun) -> dict:
     return {k: np.array(v, copy=True) for k, v in arrays.items()}
 
 
-def run_scene(kernels: str, homo_deform: int = 2, controller: bool = False) -> tuple[dict, dict]:
+def run_scene(kernels: str, homo_deform: int = 2, controller: bool = False, damping: float = 0.2) -> tuple[dict, dict]:
     """-> (state after the run, what the run saw: contacts across the boundary, ended, started)."""
-    run = packing_run(kernels, homo_deform, controller)
+    run = packing_run(kernels, homo_deform, controller, damping)
     scene, cell = run.scene, run.scene.cell
     table = scene.contacts["sphere_sphere"]
     rate = STRAIN / (DIAGONAL_STEPS * scene.dt)
@@ -90,10 +91,11 @@ def differing(a: dict, b: dict) -> list[str]:
     return [k for k in a if not np.array_equal(a[k], b[k])]
 
 
-@pytest.mark.parametrize("homo_deform, controller", [(2, False), (1, False), (0, False), (2, True)])
-def test_the_compiled_periodic_pass_gives_the_bits_of_numpy(homo_deform, controller):
-    reference, seen_ref = run_scene("numpy", homo_deform, controller)
-    fast, seen = run_scene("compiled", homo_deform, controller)
+@pytest.mark.parametrize("homo_deform, controller, damping", [
+    (2, False, 0.2), (1, False, 0.2), (0, False, 0.2), (2, True, 0.2), (2, False, 0.0)])
+def test_the_compiled_periodic_pass_gives_the_bits_of_numpy(homo_deform, controller, damping):
+    reference, seen_ref = run_scene("numpy", homo_deform, controller, damping)
+    fast, seen = run_scene("compiled", homo_deform, controller, damping)
     assert seen_ref["passes"] == [] and seen["passes"] == ["PeriodicContactPass"]
     assert not differing(reference, fast), differing(reference, fast)
     # the run went through the shift terms, the sheared cell, contacts that start, slide and end
@@ -137,6 +139,8 @@ print(seen["passes"], sorted(t.differing(reference, fast)))
     ("compiled_periodic_no_shift_velocity", 2, ("'pos'", "'history.shear_force'")),
     ("compiled_periodic_shift_sign", 2, ("'pos'", "'history.normal_force'")),
     ("compiled_periodic_cell_dist_kept", 2, ("'history.cell_dist'",)),
+    ("compiled_periodic_no_convective", 2, ("'pos'", "'vel'")),
+    ("compiled_periodic_damping_total_velocity", 2, ("'pos'", "'vel'")),
 ])
 def test_a_bug_planted_in_the_compiled_periodic_pass_is_caught(tmp_path, bug, homo, expected):
     """A bug planted in the compiled copy only (tests/planted_source.py) breaks the bits against NumPy."""
