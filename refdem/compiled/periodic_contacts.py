@@ -11,8 +11,8 @@ refdem.periodic.cell P4-P5)::
 so this pass is :class:`refdem.compiled.sphere_contacts.SphereContactPass` (the same loops, the same
 physics and law, one or more threads) with each pair's image terms as its per-pair geometry input
 (the ``closest`` argument of ``sphere_contacts._pair_geometry``: H c in columns 0-2, L H_prev c in
-3-5). Those terms are computed by the cell's own NumPy functions on the whole table, the arrays the
-reference geometry reads, after the same nearest-image update of the pairs that are not contacts
+3-5). Those terms are the cell's own product :meth:`refdem.periodic.cell.PeriodicCell.image_terms`
+on the whole table, of which the reference geometry reads the columns, after the same nearest-image update of the pairs that are not contacts
 (:func:`refdem.periodic.geometry.update_images`): the results are the reference's bits
 (tests/periodic/test_compiled_periodic.py).
 """
@@ -31,19 +31,13 @@ class PeriodicContactPass(SphereContactPass):
     def __init__(self, cell, threads: int = 1):
         super().__init__(stiffness_sums=False, threads=threads)
         self.cell = cell
-        self._image_terms = np.empty((0, 6))
         self._was_contact = None
 
     def closest_points(self, scene, table) -> np.ndarray:
         """(P,6) the image terms of every pair: H c, L H_prev c (P4, P5)."""
-        cell = self.cell
-        cell_dist = update_images(cell, scene.bodies.pos, table)
-        if self._image_terms.shape[0] != len(table):
-            self._image_terms = np.empty((len(table), 6))
-        self._image_terms[:, :3] = cell.shift(cell_dist)
-        self._image_terms[:, 3:] = cell.shift_velocity(cell_dist)
+        cell_dist = update_images(self.cell, scene.bodies.pos, table)
         self._was_contact = table.real.copy()
-        return self._image_terms
+        return self.cell.image_terms(cell_dist)
 
     def run(self, scene, table, tan_phi_table, sums, record) -> None:
         super().run(scene, table, tan_phi_table, sums, record)

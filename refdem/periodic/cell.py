@@ -70,6 +70,7 @@ class PeriodicCell:
         self.next_vel_grad = None
         self.homo_deform = int(homo_deform)
         self._shift_vel_matrix = np.zeros((3, 3))
+        self._image_matrix = _image_matrix(self.hsize, self._shift_vel_matrix)
         self._inverse = np.linalg.inv(hsize)
         if vel_grad is not None:
             self.set_vel_grad(vel_grad)
@@ -93,6 +94,7 @@ class PeriodicCell:
         self.hsize = self.hsize + increment @ self.hsize
         if not np.linalg.det(self.hsize) > 0.0:
             raise ValueError("the periodic cell degenerated (volume <= 0): the velocity gradient is too large")
+        self._image_matrix = _image_matrix(self.hsize, self._shift_vel_matrix)
         self._inverse = np.linalg.inv(self.hsize)
 
     @property
@@ -123,13 +125,19 @@ class PeriodicCell:
     # ------------------------------------------------------------------------------------------
     # images
 
+    def image_terms(self, cell_dist: np.ndarray) -> np.ndarray:
+        """(A,3) cell distances -> (A,6) the shift H c of body 2 (P4, columns 0-2) and the velocity
+        L H_prev c of the shifted image (P5, columns 3-5), in one matrix product (contiguous
+        operands: NumPy's BLAS product, not its slower loop over a transposed view)."""
+        return cell_dist @ self._image_matrix
+
     def shift(self, cell_dist: np.ndarray) -> np.ndarray:
         """(A,3) cell distances -> (A,3) shifts H c of body 2 (P4)."""
-        return cell_dist @ self.hsize.T
+        return self.image_terms(cell_dist)[:, :3]
 
     def shift_velocity(self, cell_dist: np.ndarray) -> np.ndarray:
         """(A,3) cell distances -> (A,3) velocities L H_prev c of the shifted image (P5)."""
-        return cell_dist @ self._shift_vel_matrix.T
+        return self.image_terms(cell_dist)[:, 3:]
 
     def reduced(self, pos: np.ndarray) -> np.ndarray:
         """(N,3) positions -> (N,3) coordinates in the base vectors, s = H^-1 x."""
@@ -154,6 +162,11 @@ class PeriodicCell:
             better = d_sq < best_sq
             best[better], best_sq[better] = c[better], d_sq[better]
         return best
+
+
+def _image_matrix(hsize: np.ndarray, shift_vel_matrix: np.ndarray) -> np.ndarray:
+    """(3,6) [H^T | (L H_prev)^T], contiguous: c @ it is [H c | L H_prev c] per row (P4, P5)."""
+    return np.ascontiguousarray(np.hstack((hsize.T, shift_vel_matrix.T)))
 
 
 def axial_vector(matrix: np.ndarray) -> np.ndarray:
