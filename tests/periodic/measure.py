@@ -11,6 +11,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import refdem  # noqa: F401,E402 - before tests/ is on the path, whose tests/refdem folder would shadow it
+
 HERE = Path(__file__).resolve().parent
 sys.path[:0] = [str(HERE), str(HERE.parent)]
 
