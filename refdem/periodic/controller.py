@@ -28,6 +28,7 @@ import math
 
 import numpy as np
 
+from refdem.kernels import take_rows
 from refdem.periodic.stress import cell_stress, unbalanced_force
 
 
@@ -84,8 +85,8 @@ class PeriTriaxController:
         table = scene.contacts.get("sphere_sphere")
         idx = table.real_ids() if table is not None else np.zeros(0, np.int64)
         if len(idx):
-            n = np.abs(table.history["normal"][idx])
-            kn, ks = table.history["kn"][idx, None], table.history["ks"][idx, None]
+            n = np.abs(take_rows(table.history["normal"], idx))
+            kn, ks = table.history["kn"].take(idx)[:, None], table.history["ks"].take(idx)[:, None]
             self.stiff = np.sum(n * kn + (1.0 - n) * ks, axis=0) / len(idx)
         else:
             self.stiff = np.zeros(3)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from refdem.kernels import take_rows
 from refdem.lab.measures import unbalanced_force
 from refdem.periodic.geometry import CELL_DIST
 
@@ -45,7 +46,9 @@ def cell_stress(scene) -> np.ndarray:
         idx = table.real_ids()
         h = table.history
         pos = scene.bodies.pos
-        force = h["normal_force"][idx] + h["shear_force"][idx]
-        branch = pos[table.id1[idx]] - pos[table.id2[idx]] - scene.cell.shift(h[CELL_DIST][idx])
+        # gathers by ``take`` (the values of fancy indexing, several times faster)
+        force = take_rows(h["normal_force"], idx) + take_rows(h["shear_force"], idx)
+        branch = (take_rows(pos, table.id1.take(idx)) - take_rows(pos, table.id2.take(idx))
+                  - scene.cell.shift(take_rows(h[CELL_DIST], idx)))
         total = np.einsum("ci,cj->ij", force, branch)
     return total / stress_volume(scene)
