@@ -9,7 +9,8 @@ the periodic triaxial of refdem.periodic.protocol (strain rate 1/s, 50 kPa). ``w
 then ``steps`` timed steps on each engine: refdem.periodic in this process, once per ``kernels``
 choice (``numpy``: the reference functors; ``compiled``: refdem.compiled.periodic_contacts, on
 ``REFDEM_THREADS`` threads), YADE with bench/yade_periodic_steps.py (the runner's own scene). Prints
-wall ms/step of each and the ratio yade / refdem (> 1: refdem faster); ``--profile`` adds refdem's
+wall and CPU ms/step of each and the ratios yade / refdem (> 1: refdem faster; the CPU time of
+refdem sums its threads); ``--profile`` adds refdem's
 cProfile top entries (of the last kernel choice).
 """
 from __future__ import annotations
@@ -66,19 +67,19 @@ def time_refdem(packing, steps, warmup, profile=False, kernels="numpy"):
     run.run(warmup)
     contacts = len(scene.contacts["sphere_sphere"].real_ids())
     profiler = cProfile.Profile() if profile else None
-    t = time.perf_counter()
+    t, t_cpu = time.perf_counter(), time.process_time()
     if profiler:
         profiler.enable()
     run.run(steps)
     if profiler:
         profiler.disable()
-    wall = time.perf_counter() - t
+    wall, cpu = time.perf_counter() - t, time.process_time() - t_cpu
     text = ""
     if profiler:
         s = io.StringIO()
         pstats.Stats(profiler, stream=s).sort_stats("cumulative").print_stats(25)
         text = s.getvalue()
-    return dict(wall_s=wall, contacts_start=contacts), text
+    return dict(wall_s=wall, cpu_s=cpu, contacts_start=contacts), text
 
 
 def time_yade(packing, steps, warmup, work: Path):
@@ -100,16 +101,16 @@ def main(argv=None):
     packing = tiled(lab.load_packing(PACKING), args.copies)
     with tempfile.TemporaryDirectory() as tmp:
         yade = time_yade(packing, args.steps, args.warmup, Path(tmp))
-    ms_y = 1e3 * yade["wall_s"] / args.steps
+    ms_y, cpu_y = (1e3 * yade[key] / args.steps for key in ("wall_s", "cpu_s"))
     print(f"{len(packing['radius'])} spheres, {yade['contacts_start']} contacts (yade) after {args.warmup} steps; "
           f"{args.steps} timed steps; REFDEM_THREADS={compiled.threads()}")
-    print(f"yade -j1: {ms_y:.2f} ms/step")
+    print(f"yade -j1: {ms_y:.2f} ms/step wall, {cpu_y:.2f} CPU")
     profile = ""
     for kernels in args.kernels:
         ref, profile = time_refdem(packing, args.steps, args.warmup, args.profile, kernels)
-        ms_r = 1e3 * ref["wall_s"] / args.steps
-        print(f"refdem.periodic ({kernels}): {ms_r:.2f} ms/step, {ref['contacts_start']} contacts; "
-              f"ratio yade/refdem {ms_y / ms_r:.2f}")
+        ms_r, cpu_r = (1e3 * ref[key] / args.steps for key in ("wall_s", "cpu_s"))
+        print(f"refdem.periodic ({kernels}): {ms_r:.2f} ms/step wall, {cpu_r:.2f} CPU, {ref['contacts_start']} contacts; "
+              f"ratio yade/refdem {ms_y / ms_r:.2f} wall, {cpu_y / cpu_r:.2f} CPU (CPU sums the threads)")
     if profile:
         print(profile)
 
