@@ -141,7 +141,7 @@ class PeriodicCell:
 
     def reduced(self, pos: np.ndarray) -> np.ndarray:
         """(N,3) positions -> (N,3) coordinates in the base vectors, s = H^-1 x."""
-        return pos @ self._inverse.T
+        return rows_times(self._inverse, pos)
 
     def nearest_image(self, separation: np.ndarray) -> np.ndarray:
         """(A,3) separations x2 - x1 -> (A,3) cell distances c minimising |x2 + H c - x1|.
@@ -150,18 +150,24 @@ class PeriodicCell:
         27 neighbours: exact for any cell whose base vectors are not sheared by more than one
         period between neighbours.
         """
-        base = -np.round(separation @ self._inverse.T)
+        base = -np.round(rows_times(self._inverse, separation))
         if not self.sheared:  # a box: rounding each axis is the nearest image
             return base
         best = base.copy()
         best_sq = np.full(len(separation), np.inf)
         for offset in _NEIGHBOUR_OFFSETS:
             c = base + offset
-            d = separation + c @ self.hsize.T
+            d = separation + rows_times(self.hsize, c)
             d_sq = np.einsum("ij,ij->i", d, d)
             better = d_sq < best_sq
             best[better], best_sq[better] = c[better], d_sq[better]
         return best
+
+
+def rows_times(matrix: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """(3,3), (N,3) -> (N,3) the rows M v, as ``vectors @ M^T`` with M^T made contiguous: NumPy then
+    calls BLAS instead of its slower loop over a transposed view."""
+    return vectors @ np.ascontiguousarray(matrix.T)
 
 
 def _image_matrix(hsize: np.ndarray, shift_vel_matrix: np.ndarray) -> np.ndarray:

@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from refdem.periodic.cell import rows_times
 from refdem.periodic.geometry import CELL_DIST
 
 
@@ -87,7 +88,7 @@ class PeriodicCollider:
         if self._pos_ref is None or self._pos_ref.shape != pos.shape:
             return True
         deformation = self.cell.hsize @ self._inverse_ref  # A
-        departure = pos - self._pos_ref @ deformation.T  # u_i
+        departure = pos - rows_times(deformation, self._pos_ref)  # u_i
         u_max = float(np.sqrt(np.einsum("ij,ij->i", departure, departure).max()))
         s_min = float(np.linalg.svd(deformation, compute_uv=False).min())
         reach = 2.0 * float(radius.max()) + self.skin

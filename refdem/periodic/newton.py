@@ -22,13 +22,12 @@ from __future__ import annotations
 import numpy as np
 
 from refdem.integrator import NewtonIntegrator, advance_orientations, cundall_damping
-from refdem.periodic.cell import axial_vector
+from refdem.periodic.cell import axial_vector, rows_times
 
 
 def gradient_times(matrix: np.ndarray, vectors: np.ndarray) -> np.ndarray:
-    """(3,3), (N,3) -> (N,3) rows M v: L_prev x of (N1), L_prev v of (N2) (a contiguous M^T:
-    NumPy's BLAS product, not its slower loop over a transposed view)."""
-    return vectors @ np.ascontiguousarray(matrix.T)
+    """(3,3), (N,3) -> (N,3) rows M v: L_prev x of (N1), L_prev v of (N2)."""
+    return rows_times(matrix, vectors)
 
 
 def mean_field_jump(d_vel_grad: np.ndarray, pos: np.ndarray) -> np.ndarray:
