@@ -70,6 +70,7 @@ class PeriodicCell:
         self.next_vel_grad = None
         self.homo_deform = int(homo_deform)
         self._shift_vel_matrix = np.zeros((3, 3))
+        self._image_matrix = _image_matrix(self.hsize, self._shift_vel_matrix)
         self._inverse = np.linalg.inv(hsize)
         if vel_grad is not None:
             self.set_vel_grad(vel_grad)
@@ -93,6 +94,7 @@ class PeriodicCell:
         self.hsize = self.hsize + increment @ self.hsize
         if not np.linalg.det(self.hsize) > 0.0:
             raise ValueError("the periodic cell degenerated (volume <= 0): the velocity gradient is too large")
+        self._image_matrix = _image_matrix(self.hsize, self._shift_vel_matrix)
         self._inverse = np.linalg.inv(self.hsize)
 
     @property
@@ -123,17 +125,23 @@ class PeriodicCell:
     # ------------------------------------------------------------------------------------------
     # images
 
+    def image_terms(self, cell_dist: np.ndarray) -> np.ndarray:
+        """(A,3) cell distances -> (A,6) the shift H c of body 2 (P4, columns 0-2) and the velocity
+        L H_prev c of the shifted image (P5, columns 3-5), in one matrix product (contiguous
+        operands: NumPy's BLAS product, not its slower loop over a transposed view)."""
+        return cell_dist @ self._image_matrix
+
     def shift(self, cell_dist: np.ndarray) -> np.ndarray:
         """(A,3) cell distances -> (A,3) shifts H c of body 2 (P4)."""
-        return cell_dist @ self.hsize.T
+        return self.image_terms(cell_dist)[:, :3]
 
     def shift_velocity(self, cell_dist: np.ndarray) -> np.ndarray:
         """(A,3) cell distances -> (A,3) velocities L H_prev c of the shifted image (P5)."""
-        return cell_dist @ self._shift_vel_matrix.T
+        return self.image_terms(cell_dist)[:, 3:]
 
     def reduced(self, pos: np.ndarray) -> np.ndarray:
         """(N,3) positions -> (N,3) coordinates in the base vectors, s = H^-1 x."""
-        return pos @ self._inverse.T
+        return rows_times(self._inverse, pos)
 
     def nearest_image(self, separation: np.ndarray) -> np.ndarray:
         """(A,3) separations x2 - x1 -> (A,3) cell distances c minimising |x2 + H c - x1|.
@@ -142,18 +150,29 @@ class PeriodicCell:
         27 neighbours: exact for any cell whose base vectors are not sheared by more than one
         period between neighbours.
         """
-        base = -np.round(separation @ self._inverse.T)
+        base = -np.round(rows_times(self._inverse, separation))
         if not self.sheared:  # a box: rounding each axis is the nearest image
             return base
         best = base.copy()
         best_sq = np.full(len(separation), np.inf)
         for offset in _NEIGHBOUR_OFFSETS:
             c = base + offset
-            d = separation + c @ self.hsize.T
+            d = separation + rows_times(self.hsize, c)
             d_sq = np.einsum("ij,ij->i", d, d)
             better = d_sq < best_sq
             best[better], best_sq[better] = c[better], d_sq[better]
         return best
+
+
+def rows_times(matrix: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """(3,3), (N,3) -> (N,3) the rows M v, as ``vectors @ M^T`` with M^T made contiguous: NumPy then
+    calls BLAS instead of its slower loop over a transposed view."""
+    return vectors @ np.ascontiguousarray(matrix.T)
+
+
+def _image_matrix(hsize: np.ndarray, shift_vel_matrix: np.ndarray) -> np.ndarray:
+    """(3,6) [H^T | (L H_prev)^T], contiguous: c @ it is [H c | L H_prev c] per row (P4, P5)."""
+    return np.ascontiguousarray(np.hstack((hsize.T, shift_vel_matrix.T)))
 
 
 def axial_vector(matrix: np.ndarray) -> np.ndarray:
