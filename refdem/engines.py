@@ -35,21 +35,40 @@ class ForceResetter:
 class Collider:
     """Keeps each contact table's potential pairs up to date with a Verlet skin."""
 
-    def __init__(self, scene, skin: float):
+    def __init__(self, scene, skin: float, compiled: bool = False):
         self.verlet = VerletCollider(skin=skin)
         self.has_boxes = not scene.bodies.is_sphere.all()
         self.box_rotations = BoxRotations()
+        #: first ask :func:`refdem.compiled.checks.verlet_still_complete` (the same decisions)
+        self.compiled = bool(compiled)
+        self._searched = None  # (is_sphere array, box orientations) of the last search
 
     def __call__(self, scene) -> None:
         b = scene.bodies
+        if self.compiled and self._still_complete(b):
+            return
         box_ids = b.box_ids
         rebuilt = self.verlet.update(
             b.pos, b.radius, b.is_sphere, box_ids, self.box_rotations(b), b.half_size[box_ids]
         )
         if rebuilt:
+            self._searched = (b.is_sphere, b.ori.take(box_ids, axis=0))
             scene.contacts["sphere_sphere"].set_pairs(self.verlet.sphere_pairs)
             if self.has_boxes:
                 scene.contacts["box_sphere"].set_pairs(self.verlet.box_pairs)
+
+
+    def _still_complete(self, b) -> bool:
+        """True when the lists of the last search are provably complete: the same bodies (``is_sphere``
+        is fixed when the bodies are made, :class:`refdem.scene.Bodies`) and nothing moved, grew or
+        turned enough; the collider's own check decides every other step."""
+        ref = self.verlet._ref
+        if ref is None or self._searched is None or self._searched[0] is not b.is_sphere or len(b.pos) != len(ref["pos"]):
+            return False
+        from refdem.compiled.checks import verlet_still_complete
+
+        return verlet_still_complete(b.pos, b.radius, ref["pos"], ref["radius"], self.verlet._threshold, b.box_ids,
+                                     b.ori, self._searched[1], b.half_size, ref["box_half"], ref["box_centre"])
 
 
 class InteractionLoop:
@@ -92,15 +111,15 @@ def build_pipeline(scene, *, skin: float, timestepper: str = "fixed", safety: fl
     if has_boxes:
         scene.contacts.setdefault("box_sphere", ContactTable("box_sphere"))
         geometries.append(BoxSphereGeometry())
-    engines = [ForceResetter(), Collider(scene, skin), contact_loop(scene, geometries, kernels=kernels,
-                                                                  stiffness_sums=timestepper == "global_stiffness")]
+    from refdem.compiled import use_compiled
+
+    engines = [ForceResetter(), Collider(scene, skin, compiled=use_compiled(kernels)),
+               contact_loop(scene, geometries, kernels=kernels, stiffness_sums=timestepper == "global_stiffness")]
     if timestepper == "global_stiffness":
-        engines.append(GlobalStiffnessTimeStepper(safety=safety, default_dt=scene.dt))
+        engines.append(GlobalStiffnessTimeStepper(safety=safety, default_dt=scene.dt, compiled=use_compiled(kernels)))
     elif timestepper != "fixed":
         raise ValueError(f"unknown time stepper {timestepper!r} (allowed: fixed, global_stiffness)")
     engines.extend(boundary_engines)
-    from refdem.compiled import use_compiled
-
     engines.append(NewtonIntegrator(scene, compiled=use_compiled(kernels)))
     return engines
 

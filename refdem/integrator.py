@@ -86,6 +86,11 @@ class NewtonIntegrator:
         self.blocked_r = ~self.free_r[self.constrained]
         for key in ("damping_dissipation", "gravity_work", "boundary_work"):
             scene.energy.setdefault(key, 0.0)
+        self._buffers = None  # the compiled step's work arrays, kept while the number of bodies is the same
+        if self.compiled:  # the loops of the thread count the pipeline is built with, as the contact passes
+            from refdem.compiled import newton
+
+            self._velocities, self._orientations = newton._loop("velocities"), newton._loop("orientations")
 
     def __call__(self, scene) -> None:
         if self.compiled:
@@ -122,35 +127,49 @@ class NewtonIntegrator:
         advance_orientations(b.ori, b.angvel, dt)
 
     def _compiled_step(self, scene) -> None:
-        """The same step with the per-DOF loop compiled; the sums and the orientations as above."""
-        from refdem.compiled.newton import advance_velocities
-
-        b, dt = scene.bodies, scene.dt
-        self._boundary_work(scene)  # reads the velocities before the update, as above
-        works = np.empty((3, *b.vel.shape))
-        advance_velocities(b.force, b.torque, b.mass, b.inertia, self.free_t, self.free_r, self.gravity,
-                           self.has_gravity, self.damp_gravity, self.damping, float(dt), b.vel, b.angvel,
-                           b.pos, *works)
+        """The same step with the per-DOF loop compiled; the sums and the orientations as above
+        (each ``np.add.reduce`` is the ``np.sum`` of the reference, without its Python wrapper)."""
+        b, dt = scene.bodies, float(scene.dt)
+        n = len(b)
+        if self._buffers is None or self._buffers[0].shape[1] != n:
+            self._buffers = (np.empty((3, n, 3)), np.empty(n), np.empty(n), np.empty((2, len(self.constrained), 3)))
+        works, angle, half, boundary = self._buffers
+        if len(self.constrained):  # reads the velocities before the update, as above
+            self._compiled_boundary_work(scene, boundary)
+        self._velocities(b.force, b.torque, b.mass, b.inertia, self.free_t, self.free_r, self.gravity, self.has_gravity,
+                         self.damp_gravity, self.damping, dt, b.vel, b.angvel, b.pos, works[0], works[1], works[2])
+        energy, add = scene.energy, np.add.reduce
         if self.damping > 0.0:
-            scene.energy["damping_dissipation"] += float(np.sum(works[0])) * dt
+            energy["damping_dissipation"] += float(add(works[0], None)) * dt
         if self.has_gravity:
-            scene.energy["gravity_work"] += float(np.sum(works[1])) * dt
+            energy["gravity_work"] += float(add(works[1], None)) * dt
         if self.damping > 0.0:
-            scene.energy["damping_dissipation"] += float(np.sum(works[2]) * dt)
-        self._compiled_orientations(b.ori, b.angvel, float(dt))
+            energy["damping_dissipation"] += float(add(works[2], None) * dt)
+        self._compiled_orientations(b.ori, b.angvel, dt, angle, half)
 
-    @staticmethod
-    def _compiled_orientations(ori, angvel, dt: float) -> None:
+    def _compiled_orientations(self, ori, angvel, dt: float, angle, half) -> None:
         """:func:`advance_orientations` with its products compiled and NumPy's sin and cos (same bits)."""
-        from refdem.compiled.newton import rotation_halves, turn_orientations
+        from refdem.compiled.newton import rotation_halves
 
-        angle, half = np.empty(len(ori)), np.empty(len(ori))
-        some, _ = rotation_halves(angvel, dt, angle, half)
+        some, _, finite = rotation_halves(angvel, dt, angle, half)
         if not some:
             return
-        with np.errstate(invalid="ignore", divide="ignore"):
+        if finite:
             sin_half = np.sin(half)
-        turn_orientations(ori, angvel, dt, angle, sin_half, np.cos(half))
+        else:
+            with np.errstate(invalid="ignore", divide="ignore"):
+                sin_half = np.sin(half)
+        self._orientations(ori, angvel, dt, angle, sin_half, np.cos(half))
+
+    def _compiled_boundary_work(self, scene, products) -> None:
+        """:meth:`_boundary_work` with the products of its two ``np.where`` compiled; the same sums."""
+        from refdem.compiled.newton import boundary_products
+
+        b = scene.bodies
+        boundary_products(self.constrained, self.blocked_t, self.blocked_r, b.force, b.vel, b.torque, b.angvel,
+                          products[0], products[1])
+        w = -np.add.reduce(products[0], None) - np.add.reduce(products[1], None)
+        scene.energy["boundary_work"] += float(w) * scene.dt
 
     def _boundary_work(self, scene) -> None:
         """Work of whatever imposes the velocity of blocked DOFs: -(contact force) . v dt.

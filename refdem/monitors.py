@@ -104,14 +104,43 @@ class StabilityMonitor:
         self.initial_energy = None
         self.domain = None
         self._r_min = None  # smallest sphere radius: a quick bound before the per-contact test
+        self._compiled = None  # whether the sentinel's compiled pre-check runs (decided at its first call)
 
     def sentinel(self, scene) -> None:
-        """The cheap check after every step: non-finite state anywhere, excessive overlap, escape."""
+        """The cheap check after every step: non-finite state anywhere, excessive overlap, escape.
+
+        With Numba (:func:`refdem.compiled.use_compiled`) :meth:`_all_clear` first answers whether
+        all three would find nothing, in compiled loops; when it cannot say so, the checks below run."""
+        if self._compiled is None:
+            from refdem.compiled import use_compiled
+
+            self._compiled = use_compiled()
+        if self._compiled and self._all_clear(scene):
+            return
         b = scene.bodies
         if not (np.isfinite(b.pos.sum()) and np.isfinite(b.vel.sum()) and np.isfinite(b.angvel.sum())):
             self._check_finite(scene)
         self._check_overlaps(scene)
         self._check_escape(scene)
+
+    def _all_clear(self, scene) -> bool:
+        """True when the sentinel's three checks provably find nothing (:mod:`refdem.compiled.checks`):
+        a finite state, no real ``un`` above the overlap limit, every centre within the escape bounds."""
+        from refdem.compiled.checks import finite_state, inside_bounds, overlaps_within
+
+        b = scene.bodies
+        if not finite_state(b.pos, b.vel, b.angvel):
+            return False
+        limit = self._overlap_limit(b)
+        for table in scene.contacts.values():
+            if not overlaps_within(table["un"], table.real, limit):
+                return False
+        if self.domain is None:
+            self.domain = EscapeDomain(b.pos, b.radius, b.half_size, b.ori, b.is_sphere)
+        d = self.domain
+        if not d.contained:
+            return True
+        return d._ori is not None and inside_bounds(b.pos, b.ori, d.box_ids, d._ori, d._ext, d.margin)
 
     def reference_energy(self, scene, kinetic: float, elastic: float) -> float:
         # initial overlaps become contacts during step 1 (their forces are those of the initial
@@ -167,13 +196,18 @@ class StabilityMonitor:
                 f"energy {ref:.4g} J (initial + |gravity work| + |boundary work|)"
             )
 
-    def _check_overlaps(self, scene) -> None:
-        b, step = scene.bodies, scene.step
+    def _overlap_limit(self, b) -> float:
+        """The largest ``un`` no contact can exceed the limit with: the fraction of the smallest radius."""
         if self._r_min is None:
             self._r_min = float(b.radius[b.is_sphere].min()) if b.is_sphere.any() else np.inf
+        return self.max_overlap_fraction * self._r_min
+
+    def _check_overlaps(self, scene) -> None:
+        b, step = scene.bodies, scene.step
+        limit = self._overlap_limit(b)
         for table in scene.contacts.values():
             un = table["un"][table.real]
-            if len(un) == 0 or un.max() <= self.max_overlap_fraction * self._r_min:  # no contact can exceed
+            if len(un) == 0 or un.max() <= limit:  # no contact can exceed
                 continue
             idx = table.real_ids()
             r = np.where(b.is_sphere[table.id1[idx]], np.minimum(b.radius[table.id1[idx]], b.radius[table.id2[idx]]), b.radius[table.id2[idx]])

@@ -57,12 +57,14 @@ class GlobalStiffnessTimeStepper:
     """YADE's GlobalStiffnessTimeStepper with ``timeStepUpdateInterval = 1`` (its default, and
     what the YADE runner uses): dt is recomputed at every step, as YADE does."""
 
-    def __init__(self, safety: float, default_dt: float):
+    def __init__(self, safety: float, default_dt: float, compiled: bool = False):
         self.safety = float(safety)
         self.default_dt = float(default_dt)
         self.previous_dt = np.inf
         self.computed_once = False
         self._dynamic = None  # (N,) bool, Body.isDynamic: blocked DOFs are fixed once the run starts (as in Newton)
+        #: when every table's pass left its stiffness sums, reduce them in refdem.compiled.timestep (same bits)
+        self.compiled = bool(compiled)
 
     @staticmethod
     def _gathered(scene, table):
@@ -93,6 +95,8 @@ class GlobalStiffnessTimeStepper:
         return rec, None
 
     def __call__(self, scene) -> None:
+        if self.compiled and self._compiled_step(scene):
+            return
         b = scene.bodies
         kt = np.zeros((len(b), 3))
         kr = np.zeros((len(b), 3))
@@ -140,6 +144,35 @@ class GlobalStiffnessTimeStepper:
             self.computed_once = True
         elif not self.computed_once:
             scene.dt = self.default_dt
+
+    def _compiled_step(self, scene) -> bool:
+        """:meth:`__call__` with the sums and the per-body reductions compiled, when every table
+        with real contacts has the stiffness sums of this step from its pass; False (nothing done)
+        otherwise."""
+        from refdem.compiled.timestep import add_stiffness_sums, smallest_body_step
+
+        sums = []
+        for table in scene.contacts.values():
+            rec = getattr(table, "stiffness_input", None)
+            if rec is not None and rec.sums is not None and rec.valid_for(scene, table):
+                sums.append(rec.sums)
+            elif table.real.any():  # contacts without sums: the reference gathers them
+                return False
+        b = scene.bodies
+        kt = np.zeros((len(b), 3))
+        kr = np.zeros((len(b), 3))
+        for side_sums in sums:
+            add_stiffness_sums(kt, kr, side_sums)
+        if self._dynamic is None or len(self._dynamic) != len(b):
+            self._dynamic = b.dynamic
+        some, smallest = smallest_body_step(kt, kr, self._dynamic, b.mass, b.inertia, GSTS_FACTOR * self.safety)
+        if some:
+            self.previous_dt = min(float(smallest), 1.05 * self.previous_dt)
+            scene.dt = self.previous_dt
+            self.computed_once = True
+        elif not self.computed_once:
+            scene.dt = self.default_dt
+        return True
 
     @staticmethod
     def _arms(scene, table, idx):

@@ -63,5 +63,19 @@ def threads() -> int:
         if count > numba.config.NUMBA_NUM_THREADS:
             raise ValueError(f"REFDEM_THREADS={raw!r}: allowed 1 to {numba.config.NUMBA_NUM_THREADS} "
                              "(the threads Numba starts, NUMBA_NUM_THREADS)")
-        numba.set_num_threads(count)
+        use_threads(count)
     return count
+
+
+_threads_set = None  # the count last given to numba.set_num_threads by use_threads
+
+
+def use_threads(count: int) -> None:
+    """``numba.set_num_threads(count)``, called only when the count differs from the last one set
+    here (a call costs a few µs, and the contact passes ask for their count at every step)."""
+    global _threads_set
+    if count != _threads_set:
+        import numba
+
+        numba.set_num_threads(count)
+        _threads_set = count

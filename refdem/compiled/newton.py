@@ -71,12 +71,26 @@ def _advance_velocities(force, torque, mass, inertia, free_t, free_r, gravity, h
 
 
 @_jit
+def boundary_products(constrained, blocked_t, blocked_r, force, vel, torque, angvel, out_t, out_r):
+    """The two arrays :meth:`refdem.integrator.NewtonIntegrator._boundary_work` sums: per constrained
+    body c (row k of ``constrained``) and DOF, ``f v`` where that DOF is blocked, else 0 (its
+    ``np.where``); NumPy then sums them as the reference does."""
+    for k in range(constrained.shape[0]):
+        c = constrained[k]
+        for d in range(3):
+            out_t[k, d] = force[c, d] * vel[c, d] if blocked_t[k, d] else 0.0
+            out_r[k, d] = torque[c, d] * angvel[c, d] if blocked_r[k, d] else 0.0
+
+
+@_jit
 def rotation_halves(angvel, dt, angle, half):
     """First half of :func:`refdem.integrator.advance_orientations`: ``angle`` = |w dt| and
     ``half`` = angle/2 per body, in its order (products and sqrt, exact in IEEE arithmetic);
-    returns (some body spins, every body spins). The sines and cosines of ``half`` are NumPy's."""
+    returns (some body spins, every body spins, every half finite). The sines and cosines of
+    ``half`` are NumPy's."""
     some = False
     every = True
+    finite = True
     for b in range(angvel.shape[0]):
         w0, w1, w2 = angvel[b, 0], angvel[b, 1], angvel[b, 2]
         spinning = ((w0 * w0 + w2 * w2) + w1 * w1) != 0.0
@@ -85,7 +99,8 @@ def rotation_halves(angvel, dt, angle, half):
         p0, p1, p2 = w0 * dt, w1 * dt, w2 * dt
         angle[b] = math.sqrt((p0 * p0 + p1 * p1) + p2 * p2)
         half[b] = 0.5 * angle[b]
-    return some, every
+        finite = finite and math.isfinite(half[b])
+    return some, every, finite
 
 
 def _turn_orientations(ori, angvel, dt, angle, sin_half, cos_half):

@@ -269,7 +269,9 @@ _gather_sides_loop = _pjit(_gather_sides)
 
 def _loops(threads: int):
     """(pairs, gather), run on ``threads`` threads (the same bits for any number)."""
-    numba.set_num_threads(threads)
+    from refdem.compiled import use_threads
+
+    use_threads(threads)
     return _contact_pairs_loop, _gather_sides_loop
 
 
@@ -317,6 +319,16 @@ class BodyGroups:
 
 
 @_jit
+def _identity_orientations(ori, ids):
+    """True when every body of ``ids`` has the orientation (1, 0, 0, 0) exactly (a NaN is not)."""
+    for k in range(ids.shape[0]):
+        b = ids[k]
+        if not (ori[b, 0] == 1.0 and ori[b, 1] == 0.0 and ori[b, 2] == 0.0 and ori[b, 3] == 0.0):
+            return False
+    return True
+
+
+@_jit
 def _box_sphere_inside(pos, half_size, radius, id1, id2):
     """True when some sphere centre of the pairs is inside its box (the reference path handles that)."""
     for p in range(id1.shape[0]):
@@ -343,6 +355,13 @@ def _add_sums(out, side1, side2):
             out[b, k] = out[b, k] + side2[b, k]
 
 
+@_jit
+def _publish_sums(force, torque, sums):
+    """:func:`_add_sums` of the force (sums 0, 1) and of the torque (sums 2, 3), in one call."""
+    _add_sums(force, sums[0], sums[1])
+    _add_sums(torque, sums[2], sums[3])
+
+
 _NO_ROWS = np.empty((0, 3))
 
 
@@ -356,12 +375,12 @@ def publish(scene, table, sums, record, kept: int, stiffness=None) -> None:
     """After a compiled pass: its per-side sums into the bodies' force and torque, and its ``kept``
     contacts (with the per-body stiffness sums, where it made them) for the time stepper."""
     b = scene.bodies
-    _add_sums(b.force, sums[0], sums[1])
-    _add_sums(b.torque, sums[2], sums[3])
-    idx, normal, kn, ks, loaded, r1, r2 = (a[:kept] for a in record)
+    _publish_sums(b.force, b.torque, sums)
+    idx, normal, kn, ks, loaded, r1, r2 = record
+    idx = idx[:kept]
     table.stiffness_input = StiffnessInput(
-        step=scene.step, pairs=table.id1, id1=table.id1.take(idx), id2=table.id2.take(idx),
-        normal=normal, kn=kn, ks=ks, loaded=loaded, radius1=r1, radius2=r2, sums=stiffness)
+        scene.step, table.id1, table.id1.take(idx), table.id2.take(idx), normal[:kept], kn[:kept], ks[:kept],
+        loaded[:kept], r1[:kept], r2[:kept], None, None, stiffness)
 
 
 class FrictionTable:
@@ -373,8 +392,9 @@ class FrictionTable:
 
     def __call__(self, materials) -> np.ndarray:
         phi = np.asarray(materials.friction_angle, float)
-        if self._table is None or not np.array_equal(phi, self._phi):
-            self._phi, self._table = phi.copy(), np.tan(np.minimum(phi[:, None], phi[None, :]))
+        key = phi.tobytes()  # the angles' bits: any change (a sign of zero too) computes the table again
+        if self._table is None or key != self._phi:
+            self._phi, self._table = key, np.tan(np.minimum(phi[:, None], phi[None, :]))
         return self._table
 
 HISTORY = ("normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force", "contact_point")
@@ -390,6 +410,7 @@ class ContactPass:
 
     def __init__(self):
         self.friction_table = FrictionTable()
+        self._record = None  # kept_record(n_pairs), kept while the number of pairs is the same
 
     def declines(self, scene, table) -> bool:
         """True when this step needs the reference functors (the geometry is not one the loop has)."""
@@ -407,7 +428,9 @@ class ContactPass:
         if self.declines(scene, table):
             return False
         sums = np.zeros((4, len(scene.bodies), 3))  # force and torque, body sides 1 and 2 (one allocation)
-        self.run(scene, table, self.friction_table(scene.materials), sums, kept_record(n_pairs))
+        if self._record is None or len(self._record[0]) != n_pairs:
+            self._record = kept_record(n_pairs)  # read by the time stepper in this step only (StiffnessInput.step)
+        self.run(scene, table, self.friction_table(scene.materials), sums, self._record)
         return True
 
     def run(self, scene, table, tan_phi_table, sums, record) -> None:  # pragma: no cover - abstract
@@ -429,23 +452,24 @@ class _CompiledPass(ContactPass):
         self._buffers = None
 
     def _pair_buffers(self, n_pairs: int) -> tuple:
-        """Per-pair outputs of :func:`_contact_pairs`, kept while the number of pairs is the same."""
+        """Per-pair outputs of :func:`_contact_pairs` and the slip works, kept while the number of
+        pairs is the same."""
         if self._buffers is None or len(self._buffers[0]) != n_pairs:
             self._buffers = (np.empty(n_pairs, np.int64), np.empty((n_pairs, 3)), np.empty((n_pairs, 3)),
-                             np.empty((n_pairs, 4)), np.empty(n_pairs, bool), np.empty(n_pairs, bool), np.empty(n_pairs))
+                             np.empty((n_pairs, 4)), np.empty(n_pairs, bool), np.empty(n_pairs, bool), np.empty(n_pairs),
+                             np.empty(n_pairs))
         return self._buffers
 
     def run(self, scene, table, tan_phi_table, sums, record) -> None:
         b, m, h = scene.bodies, scene.materials, table.history
         side = (len(b), 3) if self.stiffness_sums else (0, 3)
         stiffness = np.zeros((4, *side))  # K_t and K_r, body sides 1 and 2
-        slip = np.empty(len(table))
-        arguments = (self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table),
-                     b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table,
-                     table.id1, table.id2, table.real, *(h[name] for name in HISTORY), float(scene.dt))
         pairs, gather = _loops(self.threads)
-        status, force, nxf, arms, loaded, slid, work = per_pair = self._pair_buffers(len(table))
-        pairs(*arguments, *per_pair)
+        status, force, nxf, arms, loaded, slid, work, slip = self._pair_buffers(len(table))
+        pairs(self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table),
+              b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table,
+              table.id1, table.id2, table.real, h["normal"], h["shear_force"], h["kn"], h["ks"], h["tan_phi"], h["un"],
+              h["normal_force"], h["contact_point"], float(scene.dt), status, force, nxf, arms, loaded, slid, work)
         gather(*self._groups(table, len(b)), status, force, nxf, arms, loaded, h["normal"], h["kn"], h["ks"], *sums,
                *stiffness)
         kept, sliding = _compact(status, slid, work, loaded, arms, h["normal"], h["kn"], h["ks"], *record, slip)
@@ -482,9 +506,8 @@ class BoxPairs:
 
     def declines(self, scene, table) -> bool:
         b = scene.bodies
-        q = b.ori[b.box_ids]
         self._closest = None
-        if np.all(q[:, 0] == 1.0) and not q[:, 1:].any():
+        if _identity_orientations(b.ori, b.box_ids):
             return bool(_box_sphere_inside(b.pos, b.half_size, b.radius, table.id1, table.id2))
         if self._box_rotations is None:
             self._box_rotations = BoxRotations()

@@ -1,0 +1,108 @@
+"""Per-step checks whose answer is usually "nothing to do", in compiled loops (Numba).
+
+Each function answers True only when the NumPy check it stands for would, provably, also find
+nothing to do; otherwise the caller runs that check (so the decision is always the reference's):
+
+* :func:`verlet_still_complete` — :meth:`refdem.collider.VerletCollider._search_reason` gives None:
+  every body's bound ``|x - x_ref| + max(r - r_ref, 0)`` is at most the threshold (the reference's
+  own expression, in its order), and every box is where it was searched but for a translation
+  clear of the threshold by more than rounding can move a norm (a turned or grown box: the caller
+  checks);
+* :func:`finite_state` — every component finite (the sentinel's sums then hold no NaN or inf
+  from the state);
+* :func:`overlaps_within` — no real contact's ``un`` above the limit (a NaN is not within);
+* :func:`inside_bounds` — every body centre within the escape bounds ``(lo, hi)`` that
+  :meth:`refdem.monitors.EscapeDomain.bounds` computes, with its cached box extents.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+
+_jit = numba.njit(cache=True, fastmath=False, boundscheck=False, error_model="numpy")
+
+#: a box translation at most (1 - this) x the threshold is below it whatever order a norm sums in
+NORM_ROUNDING_MARGIN = 1e-9
+
+
+@_jit
+def verlet_still_complete(pos, radius, ref_pos, ref_radius, threshold, box_ids, ori, ref_box_ori, half_size,
+                          ref_box_half, ref_box_centre):
+    """True when the Verlet lists of the last search are provably still complete (module docstring)."""
+    for i in range(pos.shape[0]):
+        d0 = pos[i, 0] - ref_pos[i, 0]
+        d1 = pos[i, 1] - ref_pos[i, 1]
+        d2 = pos[i, 2] - ref_pos[i, 2]
+        moved = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        grown = radius[i] - ref_radius[i]
+        if grown > 0.0 or grown != grown:
+            moved = moved + grown
+        if not moved <= threshold:
+            return False
+    clear = threshold * (1.0 - NORM_ROUNDING_MARGIN)
+    for k in range(box_ids.shape[0]):
+        c = box_ids[k]
+        for j in range(4):
+            if not ori[c, j] == ref_box_ori[k, j]:
+                return False
+        for j in range(3):
+            if not half_size[c, j] == ref_box_half[k, j]:
+                return False
+        x0 = pos[c, 0] - ref_box_centre[k, 0]
+        x1 = pos[c, 1] - ref_box_centre[k, 1]
+        x2 = pos[c, 2] - ref_box_centre[k, 2]
+        if not math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) <= clear:
+            return False
+    return True
+
+
+@_jit
+def finite_state(pos, vel, angvel):
+    """True when every component of the three (N,3) arrays is finite."""
+    for i in range(pos.shape[0]):
+        for k in range(3):
+            if not (math.isfinite(pos[i, k]) and math.isfinite(vel[i, k]) and math.isfinite(angvel[i, k])):
+                return False
+    return True
+
+
+@_jit
+def overlaps_within(un, real, limit):
+    """True when no real contact has ``un > limit`` (or a NaN ``un``)."""
+    for p in range(un.shape[0]):
+        if real[p] and not un[p] <= limit:
+            return False
+    return True
+
+
+@_jit
+def inside_bounds(pos, ori, box_ids, ext_ori, ext, margin):
+    """True when every row of ``pos`` lies within ``lo = min_b(x_b - ext_b) - margin`` and
+    ``hi = max_b(x_b + ext_b) + margin`` per axis (the boxes ``box_ids`` with half extents ``ext``,
+    computed for the orientations ``ext_ori``: False when a box turned since), each bound computed
+    as :meth:`refdem.monitors.EscapeDomain.bounds` computes it."""
+    for j in range(box_ids.shape[0]):
+        for k in range(4):
+            if not ori[box_ids[j], k] == ext_ori[j, k]:
+                return False
+    for k in range(3):
+        lo = math.inf
+        hi = -math.inf
+        nan = False
+        for j in range(box_ids.shape[0]):
+            c = box_ids[j]
+            a = pos[c, k] - ext[j, k]
+            b = pos[c, k] + ext[j, k]
+            if a != a or b != b:
+                nan = True
+            lo = min(lo, a)
+            hi = max(hi, b)
+        if nan:
+            return False
+        lo = lo - margin
+        hi = hi + margin
+        for i in range(pos.shape[0]):
+            if not (pos[i, k] >= lo and pos[i, k] <= hi):
+                return False
+    return True
