@@ -50,6 +50,10 @@ SOURCE_BUGS = {
                                           [("h_ori1[p, 0], -h_ori1[p, 1]", "h_ori1[p, 0], h_ori1[p, 1]", 1)],
                                           "body 1's reference orientation not conjugated in the total form's relative "
                                           "rotation, in the compiled moment pass only"),
+    # the compiled servo walls (caught by tests/refdem/test_compiled_servo.py)
+    "compiled_servo_cap_unscaled": ("refdem/compiled/servo.py",
+                                    [("max_step = 3.0 * size[a] / total * max_vel * dt", "max_step = max_vel * dt", 1)],
+                                    "the servo's speed cap not scaled per axis (3 L_a / (w + h + d)), compiled servo only"),
     # the compiled linear pass's gather (caught by tests/refdem/test_compiled_threads.py)
     "compiled_gather_reversed": ("refdem/compiled/sphere_contacts.py",
                                  [("for q in range(start[b], start[b + 1]):",

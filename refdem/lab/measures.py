@@ -131,8 +131,17 @@ class LabMeasures:
         self.thickness = float(thickness)
         self.kind = kind
         self.size0 = np.asarray(size0, float).copy()
+        from refdem.compiled import use_compiled
+
+        self._compiled = use_compiled()  # refdem.compiled.servo.box_size: the same bits, without the NumPy calls
 
     def size(self, scene) -> np.ndarray:
+        if self._compiled:
+            from refdem.compiled import servo
+
+            size = np.empty(3)
+            servo.box_size(scene.bodies.pos, self.walls, self.thickness, size)
+            return size
         return box_size(scene.bodies.pos[self.walls], self.thickness)
 
     def strains(self, scene) -> np.ndarray:

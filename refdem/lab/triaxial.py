@@ -163,7 +163,11 @@ class TriaxialStressController:
     max_multiplier, final_max_multiplier.
     """
 
-    def __init__(self, walls, thickness: float, interval: int = 10):
+    def __init__(self, walls, thickness: float, interval: int = 10, compiled: bool | None = None):
+        from refdem.compiled import use_compiled
+
+        #: the box size and the wall velocities by refdem.compiled.servo (same bits); None: when Numba is there
+        self.compiled = use_compiled() if compiled is None else bool(compiled)
         self.walls = np.asarray(walls, dtype=np.int64).reshape(6)
         self.thickness = float(thickness)
         self.interval = int(interval)
@@ -211,14 +215,27 @@ class TriaxialStressController:
     def __call__(self, scene) -> None:
         b = scene.bodies
         it = scene.step
-        size = box_size(b.pos[self.walls], self.thickness)
+        if self.compiled:
+            from refdem.compiled import servo
+
+            size = np.empty(3)
+            servo.box_size(b.pos, self.walls, self.thickness, size)
+        else:
+            size = box_size(b.pos[self.walls], self.thickness)
         if it % self.interval == 0 or it < STIFFNESS_EVERY_STEP_BEFORE:
             self.update_stiffness(scene)
         refresh = it % self.interval == 0  # also TSC's radius-control steps (same interval)
         if refresh:
             self.compute_stress_strain(b.force[self.walls], size)
         if not self.internal_compaction:
-            self.control_walls(scene, size)
+            if self.compiled:
+                from refdem.compiled import servo
+
+                servo.control_walls(b.force, b.vel, self.walls, self._servo, self._rate, self._still, WALL_AXIS, WALL_SIGN,
+                                    WALL_NORMALS, self.goal, size, self.stiffness, self.previous_translation,
+                                    SERVO_MEMORY, self.max_vel, self.stress_damping, self.strain_damping, float(scene.dt))
+            else:
+                self.control_walls(scene, size)
         else:
             b.vel[self.walls] = 0.0
             if refresh:

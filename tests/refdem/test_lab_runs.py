@@ -101,6 +101,7 @@ def test_isotropic_compaction_reaches_the_goal_and_the_walls_hold_it(compacted):
 
 
 def test_compaction_catches_wrong_face_area_of_the_x_walls(monkeypatch):
+    monkeypatch.setenv("REFDEM_KERNELS", "numpy")  # the bug is planted in the reference servo (refdem.compiled.servo has its own test)
     original = tsc_mod.TriaxialStressController.target_forces
 
     def wrong(self, size):  # the x walls aim at goal x (w d) instead of goal x (h d)
@@ -167,6 +168,7 @@ def test_strain_rate_stage_moves_the_walls_at_the_rate(compacted):
 
 
 def test_strain_rate_check_catches_a_missing_half(compacted, monkeypatch):
+    monkeypatch.setenv("REFDEM_KERNELS", "numpy")  # the bug is planted in the reference servo (refdem.compiled.servo has its own test)
     monkeypatch.setattr(tsc_mod, "strain_rate_velocity", lambda v, s, g, L, d: v + (-s * g * L - v) * (1 - d))
     rate_err, _, _ = strain_rate_errors(compacted)
     assert rate_err > 100 * RATE_TOL

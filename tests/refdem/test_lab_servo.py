@@ -59,6 +59,7 @@ def test_servo_steady_speed_is_3_75_max_vel_per_axis():
 
 @pytest.mark.parametrize("bug", ["memory_0.79", "cap_not_per_axis"])
 def test_servo_steady_speed_catches_planted_bugs(monkeypatch, bug):
+    monkeypatch.setenv("REFDEM_KERNELS", "numpy")  # the bug is planted in the reference servo (refdem.compiled.servo has its own test)
     if bug == "memory_0.79":
         monkeypatch.setattr(tsc_mod, "SERVO_MEMORY", 0.79)
     else:
@@ -96,6 +97,7 @@ def test_strain_rate_wall_ramps_like_0_99_power_n():
 
 @pytest.mark.parametrize("bug", ["no_ramp", "no_half"])
 def test_strain_rate_ramp_catches_planted_bugs(monkeypatch, bug):
+    monkeypatch.setenv("REFDEM_KERNELS", "numpy")  # the bug is planted in the reference servo (refdem.compiled.servo has its own test)
     if bug == "no_ramp":
         monkeypatch.setattr(tsc_mod, "strain_rate_velocity", lambda v, s, g, L, d: -s * 0.5 * g * L)
     else:
@@ -144,6 +146,7 @@ def test_first_servo_step_matches_hand_computation():
 
 
 def test_first_servo_step_catches_wrong_face_area(monkeypatch):
+    monkeypatch.setenv("REFDEM_KERNELS", "numpy")  # the bug is planted in the reference servo (refdem.compiled.servo has its own test)
     original = tsc_mod.TriaxialStressController.target_forces
 
     def wrong(self, size):  # x walls with the y-face area w d instead of h d
