@@ -54,6 +54,19 @@ SOURCE_BUGS = {
     "compiled_servo_cap_unscaled": ("refdem/compiled/servo.py",
                                     [("max_step = 3.0 * size[a] / total * max_vel * dt", "max_step = max_vel * dt", 1)],
                                     "the servo's speed cap not scaled per axis (3 L_a / (w + h + d)), compiled servo only"),
+    # the compiled step engines (caught by tests/refdem/test_compiled_servo.py)
+    "compiled_boundary_work_of_angular_velocity": ("refdem/compiled/newton.py",
+                                                   [("out_t[k, d] = force[c, d] * vel[c, d] if blocked_t[k, d] else 0.0",
+                                                     "out_t[k, d] = force[c, d] * angvel[c, d] if blocked_t[k, d] else 0.0", 1)],
+                                                   "the boundary work of a wall's translation with its angular velocity, compiled Newton only"),
+    "compiled_verlet_check_twice_the_threshold": ("refdem/compiled/checks.py",
+                                                  [("        if not moved <= threshold:", "        if not moved <= 2.0 * threshold:", 1)],
+                                                  "the compiled Verlet check lets bodies move a whole skin before a search"),
+    "compiled_stiffness_step_without_z_rotation": ("refdem/compiled/timestep.py",
+                                                  [("math.sqrt(_minimum(t2, _minimum(_minimum(r0, r1), r2)))",
+                                                    "math.sqrt(_minimum(t2, _minimum(r0, r1)))", 1)],
+                                                  "the global-stiffness step without the rotational bound about z, "
+                                                  "compiled reduction only"),
     # the compiled linear pass's gather (caught by tests/refdem/test_compiled_threads.py)
     "compiled_gather_reversed": ("refdem/compiled/sphere_contacts.py",
                                  [("for q in range(start[b], start[b + 1]):",
