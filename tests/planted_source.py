@@ -67,6 +67,11 @@ SOURCE_BUGS = {
                                                     "math.sqrt(_minimum(t2, _minimum(r0, r1)))", 1)],
                                                   "the global-stiffness step without the rotational bound about z, "
                                                   "compiled reduction only"),
+    "compiled_sentinel_escape_unchecked": ("refdem/compiled/checks.py",
+                                           [("            if not (pos[i, k] >= lo and pos[i, k] <= hi):",
+                                             "            if False:", 1)],
+                                           "the sentinel's compiled pre-check calls every centre inside the walls "
+                                           "(caught by tests/refdem/test_stability.py)"),
     # the compiled linear pass's gather (caught by tests/refdem/test_compiled_threads.py)
     "compiled_gather_reversed": ("refdem/compiled/sphere_contacts.py",
                                  [("for q in range(start[b], start[b + 1]):",

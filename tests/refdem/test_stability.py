@@ -174,6 +174,26 @@ def test_sphere_leaving_the_walls(tmp_path):
     assert res.series["n_contacts"].max() == 0  # it never touched the wall
 
 
+_ESCAPE = ("import sys; from pathlib import Path; sys.path.insert(0, {tests!r}); import test_stability as t;"
+           "_, res = t.run_case(Path({work!r}), t.walled_tunnel()); print(res.attrs['message'])")
+
+
+def test_escape_check_catches_a_bug_planted_in_the_compiled_sentinel(tmp_path):
+    """The sentinel's compiled pre-check (refdem.compiled.checks) planted to call every centre inside:
+    the escape is then found only at the next full check (a record, step 10), not at step 4."""
+    from pathlib import Path
+
+    from planted_source import planted_copy, run_python
+
+    copy = planted_copy("compiled_sentinel_escape_unchecked", tmp_path / "copy")
+    (tmp_path / "work").mkdir()
+    out = run_python(copy, _ESCAPE.format(tests=str(Path(__file__).resolve().parent), work=str(tmp_path / "work")),
+                     env={"REFDEM_KERNELS": "compiled"})
+    assert out.returncode == 0, out.stderr[-3000:]
+    message = out.stdout.strip().splitlines()[-1]
+    assert "sphere 0 left the walls" in message and not message.startswith("step 4:"), message
+
+
 def test_open_scene_allows_free_flight(tmp_path):
     """Open scene (one box, the sphere starts outside it): free flight is physics, however far."""
     d = case_dict([sphere((0.0, 0.0, 0.05), 0.005, velocity=(100.0, 0.0, 0.0)), box((0, 0, 0), (0.02, 0.02, 0.01))],
