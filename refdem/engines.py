@@ -32,6 +32,9 @@ class ForceResetter:
         scene.bodies.torque.fill(0.0)
 
 
+_NO_ROTATIONS = np.empty((0, 3, 3))
+
+
 class Collider:
     """Keeps each contact table's potential pairs up to date with a Verlet skin."""
 
@@ -42,6 +45,10 @@ class Collider:
         #: first ask :func:`refdem.compiled.checks.verlet_still_complete` (the same decisions)
         self.compiled = bool(compiled)
         self._searched = None  # (is_sphere array, box orientations) of the last search
+        if self.compiled:
+            from refdem.compiled import checks
+
+            self._checks = checks
 
     def __call__(self, scene) -> None:
         b = scene.bodies
@@ -65,10 +72,13 @@ class Collider:
         ref = self.verlet._ref
         if ref is None or self._searched is None or self._searched[0] is not b.is_sphere or len(b.pos) != len(ref["pos"]):
             return False
-        from refdem.compiled.checks import verlet_still_complete
-
-        return verlet_still_complete(b.pos, b.radius, ref["pos"], ref["radius"], self.verlet._threshold, b.box_ids,
-                                     b.ori, self._searched[1], b.half_size, ref["box_half"], ref["box_centre"])
+        checks = self._checks
+        arguments = (b.pos, b.radius, ref["pos"], ref["radius"], self.verlet._threshold, b.box_ids, b.ori,
+                     self._searched[1], b.half_size, ref["box_half"], ref["box_centre"])
+        found = checks.verlet_still_complete(*arguments, _NO_ROTATIONS, ref["box_rot"])
+        if found == checks.NEEDS_ROTATIONS:  # a box turned: its bound needs the rotation matrices
+            found = checks.verlet_still_complete(*arguments, self.box_rotations(b), ref["box_rot"])
+        return found == checks.STILL_COMPLETE
 
 
 class InteractionLoop:

@@ -91,6 +91,7 @@ class NewtonIntegrator:
             from refdem.compiled import newton
 
             self._velocities, self._orientations = newton._loop("velocities"), newton._loop("orientations")
+            self._newton = newton
 
     def __call__(self, scene) -> None:
         if self.compiled:
@@ -149,9 +150,7 @@ class NewtonIntegrator:
 
     def _compiled_orientations(self, ori, angvel, dt: float, angle, half) -> None:
         """:func:`advance_orientations` with its products compiled and NumPy's sin and cos (same bits)."""
-        from refdem.compiled.newton import rotation_halves
-
-        some, _, finite = rotation_halves(angvel, dt, angle, half)
+        some, _, finite = self._newton.rotation_halves(angvel, dt, angle, half)
         if not some:
             return
         if finite:
@@ -163,10 +162,8 @@ class NewtonIntegrator:
 
     def _compiled_boundary_work(self, scene, products) -> None:
         """:meth:`_boundary_work` with the products of its two ``np.where`` compiled; the same sums."""
-        from refdem.compiled.newton import boundary_products
-
         b = scene.bodies
-        boundary_products(self.constrained, self.blocked_t, self.blocked_r, b.force, b.vel, b.torque, b.angvel,
+        self._newton.boundary_products(self.constrained, self.blocked_t, self.blocked_r, b.force, b.vel, b.torque, b.angvel,
                           products[0], products[1])
         w = -np.add.reduce(products[0], None) - np.add.reduce(products[1], None)
         scene.energy["boundary_work"] += float(w) * scene.dt

@@ -115,6 +115,10 @@ class StabilityMonitor:
             from refdem.compiled import use_compiled
 
             self._compiled = use_compiled()
+            if self._compiled:
+                from refdem.compiled import checks
+
+                self._checks = checks
         if self._compiled and self._all_clear(scene):
             return
         b = scene.bodies
@@ -126,21 +130,20 @@ class StabilityMonitor:
     def _all_clear(self, scene) -> bool:
         """True when the sentinel's three checks provably find nothing (:mod:`refdem.compiled.checks`):
         a finite state, no real ``un`` above the overlap limit, every centre within the escape bounds."""
-        from refdem.compiled.checks import finite_state, inside_bounds, overlaps_within
-
+        checks = self._checks
         b = scene.bodies
-        if not finite_state(b.pos, b.vel, b.angvel):
+        if not checks.finite_state(b.pos, b.vel, b.angvel):
             return False
         limit = self._overlap_limit(b)
         for table in scene.contacts.values():
-            if not overlaps_within(table["un"], table.real, limit):
+            if not checks.overlaps_within(table["un"], table.real, limit):
                 return False
         if self.domain is None:
             self.domain = EscapeDomain(b.pos, b.radius, b.half_size, b.ori, b.is_sphere)
         d = self.domain
         if not d.contained:
             return True
-        return d._ori is not None and inside_bounds(b.pos, b.ori, d.box_ids, d._ori, d._ext, d.margin)
+        return d._ori is not None and checks.inside_bounds(b.pos, b.ori, d.box_ids, d._ori, d._ext, d.margin)
 
     def reference_energy(self, scene, kinetic: float, elastic: float) -> float:
         # initial overlaps become contacts during step 1 (their forces are those of the initial

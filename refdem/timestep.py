@@ -65,6 +65,10 @@ class GlobalStiffnessTimeStepper:
         self._dynamic = None  # (N,) bool, Body.isDynamic: blocked DOFs are fixed once the run starts (as in Newton)
         #: when every table's pass left its stiffness sums, reduce them in refdem.compiled.timestep (same bits)
         self.compiled = bool(compiled)
+        if self.compiled:
+            from refdem.compiled import timestep
+
+            self._reductions = timestep
 
     @staticmethod
     def _gathered(scene, table):
@@ -149,8 +153,7 @@ class GlobalStiffnessTimeStepper:
         """:meth:`__call__` with the sums and the per-body reductions compiled, when every table
         with real contacts has the stiffness sums of this step from its pass; False (nothing done)
         otherwise."""
-        from refdem.compiled.timestep import add_stiffness_sums, smallest_body_step
-
+        compiled = self._reductions
         sums = []
         for table in scene.contacts.values():
             rec = getattr(table, "stiffness_input", None)
@@ -162,10 +165,10 @@ class GlobalStiffnessTimeStepper:
         kt = np.zeros((len(b), 3))
         kr = np.zeros((len(b), 3))
         for side_sums in sums:
-            add_stiffness_sums(kt, kr, side_sums)
+            compiled.add_stiffness_sums(kt, kr, side_sums)
         if self._dynamic is None or len(self._dynamic) != len(b):
             self._dynamic = b.dynamic
-        some, smallest = smallest_body_step(kt, kr, self._dynamic, b.mass, b.inertia, GSTS_FACTOR * self.safety)
+        some, smallest = compiled.smallest_body_step(kt, kr, self._dynamic, b.mass, b.inertia, GSTS_FACTOR * self.safety)
         if some:
             self.previous_dt = min(float(smallest), 1.05 * self.previous_dt)
             scene.dt = self.previous_dt

@@ -67,6 +67,10 @@ SOURCE_BUGS = {
                                                     "math.sqrt(_minimum(t2, _minimum(r0, r1)))", 1)],
                                                   "the global-stiffness step without the rotational bound about z, "
                                                   "compiled reduction only"),
+    "compiled_verlet_half_turn": ("refdem/compiled/checks.py",
+                                  [("moved = moved + 2.0 * math.asin(x) * math.sqrt(", "moved = moved + math.asin(x) * math.sqrt(", 1)],
+                                  "the compiled Verlet check counts half a turned box's angle "
+                                  "(caught by tests/refdem/test_fixed_costs.py)"),
     "compiled_sentinel_escape_unchecked": ("refdem/compiled/checks.py",
                                            [("            if not (pos[i, k] >= lo and pos[i, k] <= hi):",
                                              "            if False:", 1)],

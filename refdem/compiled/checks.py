@@ -5,9 +5,10 @@ nothing to do; otherwise the caller runs that check (so the decision is always t
 
 * :func:`verlet_still_complete` — :meth:`refdem.collider.VerletCollider._search_reason` gives None:
   every body's bound ``|x - x_ref| + max(r - r_ref, 0)`` is at most the threshold (the reference's
-  own expression, in its order), and every box is where it was searched but for a translation
-  clear of the threshold by more than rounding can move a norm (a turned or grown box: the caller
-  checks);
+  own expression, in its order), and every box's bound (translation, plus the turn for a turned
+  box; a grown box is left to the reference) is clear of the threshold by more than rounding can
+  move it: those bounds are sums of non-negative terms, square roots and an asin of a small
+  argument, each within a few ulps of the reference's whatever order it sums in;
 * :func:`finite_state` — every component finite (the sentinel's sums then hold no NaN or inf
   from the state);
 * :func:`overlaps_within` — no real contact's ``un`` above the limit (a NaN is not within);
@@ -26,10 +27,21 @@ _jit = numba.njit(cache=True, fastmath=False, boundscheck=False, error_model="nu
 NORM_ROUNDING_MARGIN = 1e-9
 
 
+#: codes of :func:`verlet_still_complete`
+STILL_COMPLETE, UNDECIDED, NEEDS_ROTATIONS = 0, 1, 2
+
+
 @_jit
 def verlet_still_complete(pos, radius, ref_pos, ref_radius, threshold, box_ids, ori, ref_box_ori, half_size,
-                          ref_box_half, ref_box_centre):
-    """True when the Verlet lists of the last search are provably still complete (module docstring)."""
+                          ref_box_half, ref_box_centre, box_rot, ref_box_rot):
+    """STILL_COMPLETE when the Verlet lists of the last search are provably still complete (module
+    docstring), UNDECIDED when the reference check must decide, NEEDS_ROTATIONS when a box turned
+    and ``box_rot`` (the boxes' current rotation matrices, :class:`refdem.scene.BoxRotations`) has no
+    rows: call again with them.
+
+    A turned box adds the reference's bound angle(R R_ref^T) |h_ref|, the angle from the Frobenius
+    norm (:func:`refdem.collider.rotation_angle`: 2 asin(||R - R_ref||_F / (2 sqrt 2))); it decides
+    only while that asin's argument is at most 0.5, where asin amplifies a rounding by at most 1.2."""
     for i in range(pos.shape[0]):
         d0 = pos[i, 0] - ref_pos[i, 0]
         d1 = pos[i, 1] - ref_pos[i, 1]
@@ -39,22 +51,37 @@ def verlet_still_complete(pos, radius, ref_pos, ref_radius, threshold, box_ids, 
         if grown > 0.0 or grown != grown:
             moved = moved + grown
         if not moved <= threshold:
-            return False
+            return UNDECIDED
     clear = threshold * (1.0 - NORM_ROUNDING_MARGIN)
     for k in range(box_ids.shape[0]):
         c = box_ids[k]
-        for j in range(4):
-            if not ori[c, j] == ref_box_ori[k, j]:
-                return False
         for j in range(3):
             if not half_size[c, j] == ref_box_half[k, j]:
-                return False
+                return UNDECIDED
         x0 = pos[c, 0] - ref_box_centre[k, 0]
         x1 = pos[c, 1] - ref_box_centre[k, 1]
         x2 = pos[c, 2] - ref_box_centre[k, 2]
-        if not math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) <= clear:
-            return False
-    return True
+        moved = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        turned = False
+        for j in range(4):
+            if not ori[c, j] == ref_box_ori[k, j]:
+                turned = True
+        if turned:
+            if box_rot.shape[0] == 0:
+                return NEEDS_ROTATIONS
+            frob = 0.0
+            for a in range(3):
+                for b in range(3):
+                    e = box_rot[k, a, b] - ref_box_rot[k, a, b]
+                    frob += e * e
+            x = math.sqrt(frob) / (2.0 * math.sqrt(2.0))
+            if not x <= 0.5:
+                return UNDECIDED
+            h0, h1, h2 = ref_box_half[k, 0], ref_box_half[k, 1], ref_box_half[k, 2]
+            moved = moved + 2.0 * math.asin(x) * math.sqrt(h0 * h0 + h1 * h1 + h2 * h2)
+        if not moved <= clear:
+            return UNDECIDED
+    return STILL_COMPLETE
 
 
 @_jit

@@ -23,6 +23,7 @@ import math
 import numba
 import numpy as np
 
+from refdem.compiled import use_threads
 from refdem.geometry.box_sphere import closest_box_points
 from refdem.scene import BoxRotations
 from refdem.timestep import StiffnessInput
@@ -269,8 +270,6 @@ _gather_sides_loop = _pjit(_gather_sides)
 
 def _loops(threads: int):
     """(pairs, gather), run on ``threads`` threads (the same bits for any number)."""
-    from refdem.compiled import use_threads
-
     use_threads(threads)
     return _contact_pairs_loop, _gather_sides_loop
 

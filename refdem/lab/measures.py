@@ -133,14 +133,16 @@ class LabMeasures:
         self.size0 = np.asarray(size0, float).copy()
         from refdem.compiled import use_compiled
 
-        self._compiled = use_compiled()  # refdem.compiled.servo.box_size: the same bits, without the NumPy calls
-
-    def size(self, scene) -> np.ndarray:
-        if self._compiled:
+        self._servo = None  # refdem.compiled.servo, for its box_size: the same bits, without the NumPy calls
+        if use_compiled():
             from refdem.compiled import servo
 
+            self._servo = servo
+
+    def size(self, scene) -> np.ndarray:
+        if self._servo is not None:
             size = np.empty(3)
-            servo.box_size(scene.bodies.pos, self.walls, self.thickness, size)
+            self._servo.box_size(scene.bodies.pos, self.walls, self.thickness, size)
             return size
         return box_size(scene.bodies.pos[self.walls], self.thickness)
 

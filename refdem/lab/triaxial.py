@@ -216,7 +216,7 @@ class TriaxialStressController:
         b = scene.bodies
         it = scene.step
         if self.compiled:
-            from refdem.compiled import servo
+            from refdem.compiled import servo  # (imported once: later calls find it in sys.modules)
 
             size = np.empty(3)
             servo.box_size(b.pos, self.walls, self.thickness, size)
@@ -229,8 +229,6 @@ class TriaxialStressController:
             self.compute_stress_strain(b.force[self.walls], size)
         if not self.internal_compaction:
             if self.compiled:
-                from refdem.compiled import servo
-
                 servo.control_walls(b.force, b.vel, self.walls, self._servo, self._rate, self._still, WALL_AXIS, WALL_SIGN,
                                     WALL_NORMALS, self.goal, size, self.stiffness, self.previous_translation,
                                     SERVO_MEMORY, self.max_vel, self.stress_damping, self.strain_damping, float(scene.dt))

@@ -86,3 +86,49 @@ def test_friction_table_follows_a_changed_angle():
     assert table(mats) is first
     changed = dataclasses.replace(mats, friction_angle=np.radians([0.0, 30.0]))  # a stage without friction
     assert np.array_equal(table(changed), np.tan(np.radians([[0.0, 0.0], [0.0, 30.0]])))
+
+
+def test_the_compiled_verlet_check_decides_only_where_the_reference_finds_the_lists_complete():
+    """refdem.compiled.checks.verlet_still_complete against VerletCollider._search_reason on the
+    turning-box scene, its bodies and its box moved and turned by random amounts around the search
+    threshold: whenever the compiled check says "still complete" the reference says so too, and it
+    does say so for small turns and moves (so the check is not simply always undecided)."""
+    pytest.importorskip("numba")
+    from refdem.engines import Collider
+
+    scene = turning_box_scene()
+    collider = Simulation(scene, build_pipeline(scene, skin=2e-4, kernels="compiled")).engine(Collider)
+    assert collider.compiled
+    collider(scene)  # the first search
+    b, verlet = scene.bodies, collider.verlet
+    ref = {k: v.copy() for k, v in verlet._ref.items()}
+    rng = np.random.default_rng(7)
+    decided = undecided = 0
+    for trial in range(400):
+        b.pos[:] = ref["pos"] + rng.normal(0.0, 1.0, b.pos.shape) * verlet._threshold * rng.uniform(0.0, 0.5)
+        angle = rng.uniform(0.0, 2.0) * verlet._threshold / np.linalg.norm(ref["box_half"][0])
+        b.ori[-1] = quaternion.from_rotation_vector(np.array([angle, 0.0, 0.0])) if trial % 4 else b.ori[-1]
+        fast = collider._still_complete(b)
+        reference = verlet._search_reason(b.pos, b.radius, b.is_sphere, b.box_ids, collider.box_rotations(b),
+                                          b.half_size[b.box_ids]) is None
+        assert reference or not fast, trial
+        decided += fast
+        undecided += not fast
+    assert decided > 50 and undecided > 50
+
+
+def test_the_verlet_decision_test_catches_a_bug_planted_in_the_compiled_check(tmp_path):
+    """The test above, run against a copy whose compiled check counts half a turned box's angle: it
+    then calls lists complete that the reference would search again."""
+    pytest.importorskip("numba")
+    from pathlib import Path
+
+    from planted_source import planted_copy, run_python
+
+    copy = planted_copy("compiled_verlet_half_turn", tmp_path / "copy")
+    code = ("import sys; sys.path.insert(0, {tests!r}); import test_fixed_costs as t\n"
+            "try:\n    t.test_the_compiled_verlet_check_decides_only_where_the_reference_finds_the_lists_complete()\n"
+            "except AssertionError:\n    print('caught')\nelse:\n    print('missed')")
+    out = run_python(copy, code.format(tests=str(Path(__file__).resolve().parent)))
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.strip().splitlines()[-1] == "caught", out.stdout
