@@ -15,6 +15,7 @@ import numpy as np
 
 from demval.contract.materials import ContactChoice
 from refdem.collider import VerletCollider
+from refdem.compiled import module as compiled_module  # refdem.compiled.<name>, imported once
 from refdem.geometry import BoxSphereGeometry, SphereSphereGeometry
 from refdem.integrator import NewtonIntegrator
 from refdem.interactions import BASE_FIELDS, ContactTable
@@ -45,10 +46,6 @@ class Collider:
         #: first ask :func:`refdem.compiled.checks.verlet_still_complete` (the same decisions)
         self.compiled = bool(compiled)
         self._searched = None  # (is_sphere array, box orientations) of the last search
-        if self.compiled:
-            from refdem.compiled import checks
-
-            self._checks = checks
 
     def __call__(self, scene) -> None:
         b = scene.bodies
@@ -72,7 +69,7 @@ class Collider:
         ref = self.verlet._ref
         if ref is None or self._searched is None or self._searched[0] is not b.is_sphere or len(b.pos) != len(ref["pos"]):
             return False
-        checks = self._checks
+        checks = compiled_module("checks")
         arguments = (b.pos, b.radius, ref["pos"], ref["radius"], self.verlet._threshold, b.box_ids, b.ori,
                      self._searched[1], b.half_size, ref["box_half"], ref["box_centre"])
         found = checks.verlet_still_complete(*arguments, _NO_ROTATIONS, ref["box_rot"])

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from refdem.compiled import module as compiled_module  # refdem.compiled.<name>, imported once
 from refdem.kernels import repeat3, take_rows
 
 
@@ -88,10 +89,9 @@ class NewtonIntegrator:
             scene.energy.setdefault(key, 0.0)
         self._buffers = None  # the compiled step's work arrays, kept while the number of bodies is the same
         if self.compiled:  # the loops of the thread count the pipeline is built with, as the contact passes
-            from refdem.compiled import newton
+            from refdem.compiled import threads
 
-            self._velocities, self._orientations = newton._loop("velocities"), newton._loop("orientations")
-            self._newton = newton
+            self._parallel = threads() > 1
 
     def __call__(self, scene) -> None:
         if self.compiled:
@@ -135,9 +135,10 @@ class NewtonIntegrator:
         if self._buffers is None or self._buffers[0].shape[1] != n:
             self._buffers = (np.empty((3, n, 3)), np.empty(n), np.empty(n), np.empty((2, len(self.constrained), 3)))
         works, angle, half, boundary = self._buffers
+        newton = compiled_module("newton")
         if len(self.constrained):  # reads the velocities before the update, as above
-            self._compiled_boundary_work(scene, boundary)
-        self._velocities(b.force, b.torque, b.mass, b.inertia, self.free_t, self.free_r, self.gravity, self.has_gravity,
+            self._compiled_boundary_work(newton, scene, boundary)
+        newton.loops(self._parallel)[0](b.force, b.torque, b.mass, b.inertia, self.free_t, self.free_r, self.gravity, self.has_gravity,
                          self.damp_gravity, self.damping, dt, b.vel, b.angvel, b.pos, works[0], works[1], works[2])
         energy, add = scene.energy, np.add.reduce
         if self.damping > 0.0:
@@ -146,11 +147,11 @@ class NewtonIntegrator:
             energy["gravity_work"] += float(add(works[1], None)) * dt
         if self.damping > 0.0:
             energy["damping_dissipation"] += float(add(works[2], None) * dt)
-        self._compiled_orientations(b.ori, b.angvel, dt, angle, half)
+        self._compiled_orientations(newton, b.ori, b.angvel, dt, angle, half)
 
-    def _compiled_orientations(self, ori, angvel, dt: float, angle, half) -> None:
+    def _compiled_orientations(self, newton, ori, angvel, dt: float, angle, half) -> None:
         """:func:`advance_orientations` with its products compiled and NumPy's sin and cos (same bits)."""
-        some, _, finite = self._newton.rotation_halves(angvel, dt, angle, half)
+        some, _, finite = newton.rotation_halves(angvel, dt, angle, half)
         if not some:
             return
         if finite:
@@ -158,12 +159,12 @@ class NewtonIntegrator:
         else:
             with np.errstate(invalid="ignore", divide="ignore"):
                 sin_half = np.sin(half)
-        self._orientations(ori, angvel, dt, angle, sin_half, np.cos(half))
+        newton.loops(self._parallel)[1](ori, angvel, dt, angle, sin_half, np.cos(half))
 
-    def _compiled_boundary_work(self, scene, products) -> None:
+    def _compiled_boundary_work(self, newton, scene, products) -> None:
         """:meth:`_boundary_work` with the products of its two ``np.where`` compiled; the same sums."""
         b = scene.bodies
-        self._newton.boundary_products(self.constrained, self.blocked_t, self.blocked_r, b.force, b.vel, b.torque, b.angvel,
+        newton.boundary_products(self.constrained, self.blocked_t, self.blocked_r, b.force, b.vel, b.torque, b.angvel,
                           products[0], products[1])
         w = -np.add.reduce(products[0], None) - np.add.reduce(products[1], None)
         scene.energy["boundary_work"] += float(w) * scene.dt

@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from demval.contract import quaternion
+from refdem.compiled import module as compiled_module  # refdem.compiled.<name>, imported once
 
 
 class Instability(RuntimeError):
@@ -115,10 +116,6 @@ class StabilityMonitor:
             from refdem.compiled import use_compiled
 
             self._compiled = use_compiled()
-            if self._compiled:
-                from refdem.compiled import checks
-
-                self._checks = checks
         if self._compiled and self._all_clear(scene):
             return
         b = scene.bodies
@@ -130,7 +127,7 @@ class StabilityMonitor:
     def _all_clear(self, scene) -> bool:
         """True when the sentinel's three checks provably find nothing (:mod:`refdem.compiled.checks`):
         a finite state, no real ``un`` above the overlap limit, every centre within the escape bounds."""
-        checks = self._checks
+        checks = compiled_module("checks")
         b = scene.bodies
         if not checks.finite_state(b.pos, b.vel, b.angvel):
             return False

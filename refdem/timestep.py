@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from refdem.compiled import module as compiled_module  # refdem.compiled.<name>, imported once
 from refdem.kernels import accumulate, dot3, repeat3, scale_rows, take_rows
 
 #: YADE's factor in front of safety * sqrt(m/K) (close to, but not, sqrt(2))
@@ -65,10 +66,6 @@ class GlobalStiffnessTimeStepper:
         self._dynamic = None  # (N,) bool, Body.isDynamic: blocked DOFs are fixed once the run starts (as in Newton)
         #: when every table's pass left its stiffness sums, reduce them in refdem.compiled.timestep (same bits)
         self.compiled = bool(compiled)
-        if self.compiled:
-            from refdem.compiled import timestep
-
-            self._reductions = timestep
 
     @staticmethod
     def _gathered(scene, table):
@@ -153,7 +150,7 @@ class GlobalStiffnessTimeStepper:
         """:meth:`__call__` with the sums and the per-body reductions compiled, when every table
         with real contacts has the stiffness sums of this step from its pass; False (nothing done)
         otherwise."""
-        compiled = self._reductions
+        compiled = compiled_module("timestep")
         sums = []
         for table in scene.contacts.values():
             rec = getattr(table, "stiffness_input", None)

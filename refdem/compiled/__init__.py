@@ -11,6 +11,7 @@ path, with the same results. ``REFDEM_KERNELS=numpy`` in the environment forces 
 """
 from __future__ import annotations
 
+import importlib
 import os
 
 #: the kernel choices of :func:`refdem.engines.build_pipeline`
@@ -68,6 +69,17 @@ def threads() -> int:
 
 
 _threads_set = None  # the count last given to numba.set_num_threads by use_threads
+_modules: dict = {}  # name -> refdem.compiled.<name>, once imported by module()
+
+
+def module(name: str):
+    """``refdem.compiled.<name>``, imported at the first call (it needs Numba), then looked up: what
+    the engines call every step, without an import statement's cost (and without keeping a module
+    on an engine, which would make the engines impossible to deep-copy)."""
+    found = _modules.get(name)
+    if found is None:
+        found = _modules[name] = importlib.import_module(f"refdem.compiled.{name}")
+    return found
 
 
 def use_threads(count: int) -> None:

@@ -137,6 +137,16 @@ def _loop(name: str):
     return _PARALLEL[name]
 
 
+def loops(parallel: bool) -> tuple:
+    """(velocities, orientations): the one-thread loops, or their parallel forms."""
+    if not parallel:
+        return _ONE_THREAD["velocities"], _ONE_THREAD["orientations"]
+    for name, source in (("velocities", _advance_velocities), ("orientations", _turn_orientations)):
+        if name not in _PARALLEL:
+            _PARALLEL[name] = _pjit(source)
+    return _PARALLEL["velocities"], _PARALLEL["orientations"]
+
+
 def advance_velocities(*args):
     """:func:`_advance_velocities` (one thread, or in parallel)."""
     return _loop("velocities")(*args)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from demval.contract.fields import LAB_SERIES  # noqa: F401
+from refdem.compiled import module as compiled_module  # refdem.compiled.<name>, imported once
 from refdem.lab.triaxial import box_size, face_areas
 
 
@@ -133,16 +134,12 @@ class LabMeasures:
         self.size0 = np.asarray(size0, float).copy()
         from refdem.compiled import use_compiled
 
-        self._servo = None  # refdem.compiled.servo, for its box_size: the same bits, without the NumPy calls
-        if use_compiled():
-            from refdem.compiled import servo
-
-            self._servo = servo
+        self._compiled = use_compiled()  # refdem.compiled.servo's box_size: the same bits, without the NumPy calls
 
     def size(self, scene) -> np.ndarray:
-        if self._servo is not None:
+        if self._compiled:
             size = np.empty(3)
-            self._servo.box_size(scene.bodies.pos, self.walls, self.thickness, size)
+            compiled_module("servo").box_size(scene.bodies.pos, self.walls, self.thickness, size)
             return size
         return box_size(scene.bodies.pos[self.walls], self.thickness)
 

@@ -40,6 +40,7 @@ from __future__ import annotations
 import numpy as np
 
 from demval.contract.fields import WALL_NAMES  # noqa: F401  (TriaxialStressController's wall order)
+from refdem.compiled import module as compiled_module  # refdem.compiled.<name>, imported once
 
 #: axis of each wall
 WALL_AXIS = np.array([0, 0, 1, 1, 2, 2])
@@ -216,8 +217,7 @@ class TriaxialStressController:
         b = scene.bodies
         it = scene.step
         if self.compiled:
-            from refdem.compiled import servo  # (imported once: later calls find it in sys.modules)
-
+            servo = compiled_module("servo")
             size = np.empty(3)
             servo.box_size(b.pos, self.walls, self.thickness, size)
         else:

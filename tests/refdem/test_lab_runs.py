@@ -150,9 +150,12 @@ RATE = 0.2
 RATE_TOL = 1e-3  # the wall lags the shrinking target by ~ rate dt / 0.01 = 4e-4
 
 
-def strain_rate_errors(compacted):
+def strain_rate_errors(compacted, reference_servo: bool = False):
+    """``reference_servo``: the servo's NumPy functions (where a bug is planted), not refdem.compiled.servo."""
     run = continue_run(compacted, [{"name": "loading", "control": [["stress", GOAL], ["strain_rate", RATE], ["stress", GOAL]],
                                     "max_vel": 0.3, "friction_deg": 30.0, "record_every": 10, "stop": {"steps": 1500}}])
+    if reference_servo:
+        run.tsc.compiled = False
     outcome, s = run_in_memory(run)
     after_ramp = s["step"] >= run.log[0].start_step + 1000  # 0.99^1000 = 4e-5
     rate = np.diff(s["strain_y"]) / np.diff(s["time"])
@@ -168,9 +171,8 @@ def test_strain_rate_stage_moves_the_walls_at_the_rate(compacted):
 
 
 def test_strain_rate_check_catches_a_missing_half(compacted, monkeypatch):
-    monkeypatch.setenv("REFDEM_KERNELS", "numpy")  # the bug is planted in the reference servo (refdem.compiled.servo has its own test)
     monkeypatch.setattr(tsc_mod, "strain_rate_velocity", lambda v, s, g, L, d: v + (-s * g * L - v) * (1 - d))
-    rate_err, _, _ = strain_rate_errors(compacted)
+    rate_err, _, _ = strain_rate_errors(compacted, reference_servo=True)  # (refdem.compiled.servo has its own test)
     assert rate_err > 100 * RATE_TOL
 
 
