@@ -150,6 +150,9 @@ class TriaxialStressController:
     thickness : wall thickness [m] (TSC ``thickness``)
     interval : TSC ``computeStressStrainInterval = stiffnessUpdateInterval = radiusControlInterval``
         [steps] (the refresh interval of the stresses, of the wall stiffness and of growth)
+    compiled : box size and wall velocities by :mod:`refdem.compiled.servo` (the same bits as
+        :func:`box_size` and :meth:`control_walls`); None: when Numba is there
+        (:func:`refdem.compiled.use_compiled`)
 
     Attributes (TSC's memory, carried over from stage to stage)
     ----------
@@ -167,7 +170,6 @@ class TriaxialStressController:
     def __init__(self, walls, thickness: float, interval: int = 10, compiled: bool | None = None):
         from refdem.compiled import use_compiled
 
-        #: the box size and the wall velocities by refdem.compiled.servo (same bits); None: when Numba is there
         self.compiled = use_compiled() if compiled is None else bool(compiled)
         self.walls = np.asarray(walls, dtype=np.int64).reshape(6)
         self.thickness = float(thickness)
