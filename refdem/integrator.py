@@ -147,19 +147,7 @@ class NewtonIntegrator:
             energy["gravity_work"] += float(add(works[1], None)) * dt
         if self.damping > 0.0:
             energy["damping_dissipation"] += float(add(works[2], None) * dt)
-        self._compiled_orientations(newton, b.ori, b.angvel, dt, angle, half)
-
-    def _compiled_orientations(self, newton, ori, angvel, dt: float, angle, half) -> None:
-        """:func:`advance_orientations` with its products compiled and NumPy's sin and cos (same bits)."""
-        some, _, finite = newton.rotation_halves(angvel, dt, angle, half)
-        if not some:
-            return
-        if finite:
-            sin_half = np.sin(half)
-        else:
-            with np.errstate(invalid="ignore", divide="ignore"):
-                sin_half = np.sin(half)
-        newton.loops(self._parallel)[1](ori, angvel, dt, angle, sin_half, np.cos(half))
+        compiled_orientations(newton, b.ori, b.angvel, dt, angle, half, self._parallel)
 
     def _compiled_boundary_work(self, newton, scene, products) -> None:
         """:meth:`_boundary_work` with the products of its two ``np.where`` compiled; the same sums."""
@@ -183,3 +171,17 @@ class NewtonIntegrator:
         w = -np.sum(np.where(self.blocked_t, take_rows(b.force, c) * vel, 0.0)) - np.sum(
             np.where(self.blocked_r, take_rows(b.torque, c) * angvel, 0.0))
         scene.energy["boundary_work"] += float(w) * scene.dt
+
+
+def compiled_orientations(newton, ori, angvel, dt: float, angle, half, parallel: bool) -> None:
+    """:func:`advance_orientations` with its products compiled and NumPy's sin and cos (same bits);
+    ``newton``: refdem.compiled.newton, ``angle``/``half``: (N,) work arrays, ``parallel``: the loops' form."""
+    some, _, finite = newton.rotation_halves(angvel, dt, angle, half)
+    if not some:
+        return
+    if finite:
+        sin_half = np.sin(half)
+    else:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            sin_half = np.sin(half)
+    newton.loops(parallel)[1](ori, angvel, dt, angle, sin_half, np.cos(half))

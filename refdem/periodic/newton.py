@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from refdem.integrator import NewtonIntegrator, advance_orientations, cundall_damping
+from refdem.compiled import module as compiled_module  # refdem.compiled.<name>, imported once
+from refdem.compiled import threads
+from refdem.integrator import advance_orientations, compiled_orientations, cundall_damping
 from refdem.periodic.cell import axial_vector, rows_times
 
 
@@ -92,7 +94,8 @@ class PeriodicNewton:
         spin_jump = axial_vector(d_vel_grad) if homo > 0 else np.zeros(3)
         advance_in_cell(b.force, b.mass, self.free_t, self.damping, dt, mean_vel, convective, jump, b.vel, b.pos,
                         b.torque, b.inertia, self.free_r, spin_jump, b.angvel)
-        NewtonIntegrator._compiled_orientations(b.ori, b.angvel, dt)
+        n = len(b.ori)
+        compiled_orientations(compiled_module("newton"), b.ori, b.angvel, dt, np.empty(n), np.empty(n), threads() > 1)
 
 
 _NO_ROWS = np.empty((0, 3))
