@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from refdem.periodic import lab
-from refdem.periodic.protocol import PeriodicTriaxial
+from demval.contract.periodic import PeriodicTriaxial
 from refdem.periodic.run import PeriodicRun
 from yadebridge.periodic import periodic_job
 from yadebridge.process import find_yade

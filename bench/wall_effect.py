@@ -9,7 +9,7 @@ strain rate 0.1 1/s to 5 % axial strain, damping 0.2:
 * walls: the bundled case ``triaxial-small`` through the normal API (``demval run --engine ref``
   with ``--set`` overrides: count, box scaled to keep the cloud's solid fraction, material, stresses,
   seed);
-* periodic: refdem.periodic.protocol ``CellPreparation`` then ``PeriodicTriaxial`` (refdem.periodic.lab).
+* periodic: demval.contract.periodic ``CellPreparation`` then ``PeriodicTriaxial`` (refdem.periodic.lab).
 
 Both curves go through validation.metrics.lab_curve_metrics (E = E_initial, nu = poisson,
 phi_peak, phi_residual); porosity is the sample's at the start of loading. Prints a Markdown
@@ -28,7 +28,7 @@ import numpy as np
 from demval.results import read_results
 from demval.sample import cell_cloud
 from refdem.periodic import lab
-from refdem.periodic.protocol import CellPreparation, PeriodicTriaxial
+from demval.contract.periodic import CellPreparation, PeriodicTriaxial
 from validation.metrics import lab_curve_metrics, loading_records
 
 MATERIAL = dict(young=1e8, ks_ratio=0.5, density=2600.0)

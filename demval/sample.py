@@ -96,7 +96,7 @@ def random_cloud(radii: np.ndarray, box, rng: np.random.Generator, planar: bool 
 
 
 def cell_cloud(prep) -> dict:
-    """The random cloud of a periodic-cell preparation (refdem.periodic.protocol.CellPreparation:
+    """The random cloud of a periodic-cell preparation (demval.contract.periodic.CellPreparation:
     count, radius, radius_spread, cloud_fraction, seed): radii, then centres in a cube of side
     (V_s / cloud_fraction)^(1/3), which is the cell. -> dict(radius, pos, side)."""
     rng = np.random.default_rng(prep.seed)

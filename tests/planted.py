@@ -356,7 +356,7 @@ def plant_fault(monkeypatch, fault: str) -> None:
 import refdem.periodic.geometry  # noqa: E402
 import refdem.periodic.newton  # noqa: E402
 import refdem.periodic.stress  # noqa: E402
-import refdem.periodic.protocol  # noqa: E402
+import demval.contract.periodic  # noqa: E402
 
 PERIODIC_BUGS = {
     "periodic_no_shift_velocity": "the image of body 2 moves with body 2 only: no shift velocity L H_prev c",
@@ -380,7 +380,7 @@ def plant(monkeypatch, bug: str) -> None:  # noqa: F811 - the periodic bugs, the
     elif bug == "periodic_solid_volume":
         monkeypatch.setattr(refdem.periodic.stress, "stress_volume", refdem.periodic.stress.solid_volume)
     elif bug == "periodic_shear_rate_yx":
-        protocol = refdem.periodic.protocol
+        protocol = demval.contract.periodic
         right = protocol.PeriodicSimpleShear.controls
 
         def shear_on_yx(self, start_strain=(0.0, 0.0, 0.0)):
@@ -389,7 +389,7 @@ def plant(monkeypatch, bug: str) -> None:  # noqa: F811 - the periodic bugs, the
             return c
         monkeypatch.setattr(protocol.PeriodicSimpleShear, "controls", shear_on_yx)
     elif bug == "periodic_stress_goal_sign":
-        protocol = refdem.periodic.protocol
+        protocol = demval.contract.periodic
         for cls in (protocol.CellPreparation, protocol.PeriodicTriaxial, protocol.PeriodicSimpleShear):
             def flipped(self, start_strain=(0.0, 0.0, 0.0), _right=cls.controls):
                 c = _right(self, start_strain)

@@ -18,7 +18,7 @@ YADE_TIMEOUT_S = 1800
 
 
 def periodic_job(packing: dict, stage, output, damping: float) -> dict:
-    """The job of yadebridge/runner/periodic.py for ``stage`` (a refdem.periodic.protocol stage)."""
+    """The job of yadebridge/runner/periodic.py for ``stage`` (a demval.contract.periodic stage)."""
     lists = {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in packing.items()}
     return dict(format=PERIODIC_JOB_FORMAT, output=str(output), packing=lists, damping=float(damping),
                 stage=stage.to_json(), controls=stage.controls())

@@ -1,4 +1,4 @@
-"""The periodic laboratory protocols on refdem (refdem.periodic.protocol): prepare a packing in the
+"""The periodic laboratory protocols on refdem (demval.contract.periodic): prepare a packing in the
 cell, run a triaxial or a simple shear from it.
 
 A *packing* is a dict (stored by :func:`save_packing` as the project stores packings, an HDF5 file
@@ -7,7 +7,7 @@ with a ``final`` group): ``pos, vel, angvel, radius`` (N,...), ``hsize`` (3,3), 
 ``damping``, ``made_by``. A stage runs from it with a fresh cell (F = I) and no contact history,
 on refdem here and on YADE from the same values (yadebridge/runner/periodic.py).
 
-Raw records (what :func:`refdem.periodic.protocol.stage_record` turns into the laboratory
+Raw records (what :func:`demval.contract.periodic.stage_record` turns into the laboratory
 records): step, trsf, hsize, the cell stress (S1), the unbalanced force, the loaded contacts.
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 
 from refdem.periodic.cell import PeriodicCell
 from refdem.periodic.controller import PeriTriaxController
-from refdem.periodic.protocol import CellPreparation, settle_now, stage_record
+from demval.contract.periodic import CellPreparation, settle_now, stage_record
 from refdem.periodic.run import PeriodicRun, periodic_scene
 from refdem.periodic.stress import cell_stress, solid_volume, unbalanced_force
 from refdem.scene import MaterialTable

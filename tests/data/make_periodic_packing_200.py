@@ -2,7 +2,7 @@
 
     .venv/bin/python tests/data/make_periodic_packing_200.py
 
-The preparation of refdem.periodic.protocol (``PREPARATION`` below: a random cloud, frictionless
+The preparation of demval.contract.periodic (``PREPARATION`` below: a random cloud, frictionless
 isotropic compaction with the PeriTriaxController to 50 kPa, then friction 30 deg) on refdem; the
 packing is the start of the cross-engine windows of tests/periodic/test_protocol_yade.py.
 Deterministic (same seed, same file); shipped, since the compaction is chaotic (a last-bit
@@ -14,7 +14,7 @@ from pathlib import Path
 
 from demval.sample import cell_cloud
 from refdem.periodic.lab import prepare, save_packing
-from refdem.periodic.protocol import CellPreparation
+from demval.contract.periodic import CellPreparation
 
 HERE = Path(__file__).resolve().parent
 PACKING = HERE / "periodic_packing_200.h5"

@@ -13,7 +13,7 @@ sys.path[:0] = [str(HERE), str(HERE.parent)]
 
 import test_protocol as lattice  # noqa: E402
 import test_protocol_yade as windows  # noqa: E402
-from refdem.periodic.protocol import PeriodicSimpleShear, PeriodicTriaxial  # noqa: E402
+from demval.contract.periodic import PeriodicSimpleShear, PeriodicTriaxial  # noqa: E402
 
 
 def main():

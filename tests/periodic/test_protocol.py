@@ -1,4 +1,4 @@
-"""The periodic laboratory protocols (refdem.periodic.protocol) on refdem, against closed forms on a
+"""The periodic laboratory protocols (demval.contract.periodic) on refdem, against closed forms on a
 pre-compressed simple cubic lattice, and their agreement with the YADE runner's key lists.
 
 The lattice: 4^3 spheres of radius R = 1/2 on a simple cubic lattice of pitch 2R (1 - e0) in a
@@ -32,7 +32,7 @@ import pytest
 
 from planted import plant
 from refdem.periodic import lab
-from refdem.periodic.protocol import (STAGES, CellPreparation, PeriodicSimpleShear, PeriodicTriaxial, ProtocolError,
+from demval.contract.periodic import (STAGES, CellPreparation, PeriodicSimpleShear, PeriodicTriaxial, ProtocolError,
                                       stage_from_json)
 from validation import lattice as lattice_sites
 from yadebridge.runner import periodic as runner_periodic

@@ -1,7 +1,7 @@
 """The periodic protocols on both engines from the shipped 200-sphere periodic packing
 (tests/data/periodic_packing_200.h5, tests/data/make_periodic_packing_200.py): short windows of the
 triaxial and of the simple shear, record by record (refdem.periodic.lab against
-yadebridge/runner/periodic.py, both turned into records by refdem.periodic.protocol.stage_record).
+yadebridge/runner/periodic.py, both turned into records by demval.contract.periodic.stage_record).
 
 Same start (positions, velocities, spins, the cell; no contact history: every contact is new at
 step 1 on both). Needs ``yade`` (fails, not skips, when missing: tests/engines.py).
@@ -15,7 +15,7 @@ import pytest
 
 from demval.sample import cell_cloud
 from refdem.periodic import lab
-from refdem.periodic.protocol import PeriodicSimpleShear, PeriodicTriaxial
+from demval.contract.periodic import PeriodicSimpleShear, PeriodicTriaxial
 from yadebridge.periodic import run_periodic_stage
 
 pytestmark = pytest.mark.yade

@@ -8,7 +8,7 @@ The job holds numbers only (nothing of it is executed)::
     packing  pos, vel, angvel (N,3), radius (N,), hsize (3,3), material {young, ks_ratio,
              density}, friction_deg, dt, damping (refdem.periodic.lab's packing, as lists)
     damping  Cundall damping of the stage
-    stage    one protocol stage (refdem.periodic.protocol ``to_json``): kind preparation,
+    stage    one protocol stage (demval.contract.periodic ``to_json``): kind preparation,
              triaxial or simple_shear with exactly the keys of :data:`STAGE_KEYS`
     controls PeriTriaxController settings of the stage (``controls()`` of the same dataclass, P1
              there): goal, stress_mask, max_strain_rate, max_unbalanced, abs_stress_tol,
@@ -19,12 +19,12 @@ FrictMat (poisson = ks_ratio), the spheres, ForceResetter, InsertionSortCollider
 sphere-sphere interaction loop with FrictPhys and Cundall-Strack, PeriTriaxController, Newton.
 The off-diagonal velocity gradient (simple shear) is assigned with ``O.cell.velGrad = L`` before
 the first step; the controller writes the diagonal. One step at a time; the stage ends as
-refdem.periodic.protocol says (preparation: the controller's done after its settle switch;
+demval.contract.periodic says (preparation: the controller's done after its settle switch;
 triaxial: axial log strain at its goal; simple shear: F_xy at its goal) or at max_steps.
 
 Raw record (every record_every steps and at the end): step, trsf, hsize, utils.getStress(),
 utils.unbalancedForce(), n_loaded (real contacts with Fn != 0); the laboratory records are made
-from them by refdem.periodic.protocol.stage_record on the host, for both engines alike.
+from them by demval.contract.periodic.stage_record on the host, for both engines alike.
 """
 
 import json
@@ -35,7 +35,7 @@ from .formats import JobError
 PERIODIC_JOB_FORMAT = "demval-yade-periodic/1"
 
 #: the keys of each stage kind (tests/periodic/test_protocol.py derives them from the dataclasses
-#: of refdem.periodic.protocol and asserts equality, so they cannot drift)
+#: of demval.contract.periodic and asserts equality, so they cannot drift)
 STAGE_KEYS = {
     "preparation": ("kind", "count", "radius", "stress", "radius_spread", "seed", "cloud_fraction",
                     "compaction_friction_deg", "friction_deg", "max_strain_rate", "settle_strain_rate",
@@ -130,7 +130,7 @@ def build_scene(yw, utils, Vector3, Matrix3, job):
 
 
 def finished(O, Vector3, controller, stage, state):
-    """The stage's end rule (refdem.periodic.protocol: ``settle_now`` and ``finished``)."""
+    """The stage's end rule (demval.contract.periodic: ``settle_now`` and ``finished``)."""
     kind = stage["kind"]
     if kind == "preparation":
         if not state["settled"]:
