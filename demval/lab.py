@@ -14,6 +14,7 @@ at z = +-depth/2 with depth = 1 m, so that stresses are forces per unit length.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -22,11 +23,14 @@ import numpy as np
 
 from demval.contract.bodies import BodyState, blocked_mask, disc_mass_inertia, shape_mass_inertia
 from demval.contract.contact_physics import rotational_physics
+from demval.case.laboratory import PERIODIC_CLOUD_FRACTION
 from demval.contract.fields import DOF_LETTERS, WALL_NAMES
+from demval.contract.periodic import CellPreparation, PeriodicSimpleShear, PeriodicTriaxial
 from demval.contract.protocol import LAB_STOP_KEYS, ServoSettings
 from demval.resolve import (ResolvedRun, RestartError, check_restart_state, material_table, restart_state,
                             time_step)
 from demval.results import read_results
+from demval.sample import cell_cloud
 from demval.sample import (BIAXIAL_DEPTH, FILE_OVERLAP_TOL, MAX_CLOUD_FRACTION, SampleError, field_of,  # noqa: F401
                            draw_radii, random_cloud, read_sample_file, read_sphere_text, sample_file_path,
                            sample_file_sha256, sample_of, stages_of, walled_sample_state, wall_boxes,
@@ -221,3 +225,101 @@ def refit_moment_contacts(resolved: ResolvedRun) -> None:
 
 def is_lab(case) -> bool:
     return case.kind in ("triaxial", "biaxial", "shear")
+
+
+# --- the periodic cell (sample.boundary = "periodic", docs/periodic.md) --------------------------------
+def is_periodic(case) -> bool:
+    """A laboratory case whose sample fills a periodic cell."""
+    return is_lab(case) and bool(getattr(sample_of(case), "periodic", False))
+
+
+def _cell_material(case) -> dict:
+    """The spheres' FrictMat for the cell protocols: young, ks_ratio (YADE's poisson), density."""
+    m = case.materials[sample_of(case).material]
+    return dict(young=float(m.young), ks_ratio=float(m.stiffness_ratio), density=float(m.density))
+
+
+def _frictions(case) -> tuple[float, float]:
+    """(compaction, loading) friction [deg]: a stage's friction_deg, else unchanged from before it
+    (the material's at the start), as in the walled stages."""
+    prep, loading = stages_of(case)
+    first = prep.friction_deg if prep.friction_deg is not None else case.materials[sample_of(case).material].friction_deg
+    return float(first), float(loading.friction_deg if loading.friction_deg is not None else first)
+
+
+def periodic_preparation(case) -> CellPreparation:
+    """The preparation stage of a periodic case as :class:`demval.contract.periodic.CellPreparation`:
+    the sample's count and radii, the case seed, the stage's stress (``normal_stress`` of the shear
+    kind's compression), its stop rule as PeriTriaxController's maxUnbalanced / relStressTol, its
+    max_steps; the shear kind's ``speed`` caps each face's speed at the start (max_strain_rate =
+    speed / the cell's side)."""
+    sample, (prep, _) = sample_of(case), stages_of(case)
+    compaction, loading = _frictions(case)
+    stress = prep.normal_stress if case.kind == "shear" else prep.x.value
+    out = CellPreparation(count=int(sample.count), radius=float(sample.radius), stress=float(stress),
+                          radius_spread=float(sample.radius_spread), seed=int(case.seed),
+                          cloud_fraction=PERIODIC_CLOUD_FRACTION, compaction_friction_deg=compaction,
+                          friction_deg=loading, max_unbalanced=float(prep.stop.unbalanced),
+                          rel_stress_tol=float(prep.stop.stress_tolerance), max_steps=int(prep.stop.max_steps))
+    if case.kind == "shear":
+        out = dataclasses.replace(out, max_strain_rate=float(prep.speed) / cell_cloud(out)["side"])
+    return out
+
+
+def periodic_loading(case, hsize):
+    """The loading stage of a periodic case from the cell ``hsize`` it starts in:
+    :class:`~demval.contract.periodic.PeriodicTriaxial` (y at its strain rate to stop.axial_strain,
+    x and z at the confining stress) or :class:`~demval.contract.periodic.PeriodicSimpleShear`
+    (L_xy = shear_speed / h0, h0 the cell's height, under the compression's normal stress, to
+    stop.shear_strain = F_xy)."""
+    prep, stage = stages_of(case)
+    if case.kind == "shear":
+        h0 = float(np.linalg.det(hsize)) / float(np.linalg.norm(hsize[:, 0]) * np.linalg.norm(hsize[:, 2]))
+        return PeriodicSimpleShear(normal_stress=float(prep.normal_stress), shear_rate=float(stage.shear_speed) / h0,
+                                   shear_strain=float(stage.stop.shear_strain), record_every=int(stage.record_every),
+                                   max_steps=int(stage.stop.max_steps))
+    return PeriodicTriaxial(confining_stress=float(stage.x.value), axial_strain=float(stage.stop.axial_strain),
+                            strain_rate=float(stage.y.value), record_every=int(stage.record_every), axial_axis=1,
+                            max_steps=int(stage.stop.max_steps))
+
+
+def resolved_cell(case, state: BodyState, hsize, stage, friction_deg: float) -> ResolvedRun:
+    """A resolved run of one periodic ``stage`` from ``state`` (spheres only) in the cell ``hsize``
+    (3,3): ``extra["periodic"]`` holds the stage (``to_json``), its controls, the cell, the FrictMat,
+    the friction and the damping; dt is the case's (fixed) step."""
+    materials = material_table(case)
+    dt, safety, skin = time_step(state, materials, case.numerics)
+    periodic = dict(stage=stage.to_json(), controls=stage.controls(), hsize=np.asarray(hsize, float).tolist(),
+                    material=_cell_material(case), friction_deg=float(friction_deg),
+                    damping=float(case.numerics.damping))
+    return ResolvedRun(case=case, materials=materials, state=state, dt=dt, steps=None, duration=None,
+                       timestepper="fixed", safety=safety, skin=skin, contacts=None, extra={"periodic": periodic})
+
+
+def resolve_cell_preparation(case) -> ResolvedRun:
+    """The periodic preparation of ``case`` from its random cloud (:func:`demval.sample.cell_cloud`)."""
+    prep = periodic_preparation(case)
+    cloud = cell_cloud(prep)
+    index = list(case.materials).index(sample_of(case).material)
+    state = BodyState.boxes_then_spheres(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64), cloud["pos"],
+                                         cloud["radius"], index)
+    return resolved_cell(case, state, np.diag([cloud["side"]] * 3), prep, prep.compaction_friction_deg)
+
+
+def resolve_cell_loading(case, packing_path) -> ResolvedRun:
+    """The loading stage of a periodic ``case`` from a periodic packing (the results file of its
+    preparation, with ``final/cell/hsize``), in a fresh cell (F = I) of that shape."""
+    res = read_results(packing_path)
+    state, _ = restart_state(res)
+    check_restart_state(res, state, len(case.materials))
+    hsize = (res.final.get("cell") or {}).get("hsize")
+    if hsize is None or np.shape(hsize) != (3, 3):
+        raise RestartError(f"{res.path}: no final/cell/hsize (3x3): not a periodic packing, and {case.name} has "
+                           'sample.boundary = "periodic"')
+    if res.attrs.get("case_name") != case.name:
+        raise RestartError(f"{res.path}: results of case {res.attrs.get('case_name')!r}, not of {case.name!r}")
+    count = int(sample_of(case).count)
+    if len(state) != count or not np.all(state.radius > 0):
+        raise RestartError(f"{res.path}: {len(state)} bodies; the periodic case has {count} spheres and no walls")
+    hsize = np.asarray(hsize, float)
+    return resolved_cell(case, state, hsize, periodic_loading(case, hsize), _frictions(case)[1])

@@ -15,6 +15,7 @@ from demval.contract.run import ResolvedRun
 from demval.engines import run_to
 from demval.lab import (SampleError, has_preparation, is_lab, packing_key, packing_path, resolve_loading,
                         resolve_preparation, resolve_sample)
+from demval.lab import is_periodic, resolve_cell_loading, resolve_cell_preparation
 from demval.resolve import resolve, resolve_restart
 from demval.results import read_results
 
@@ -43,7 +44,8 @@ def prepare_packing(case, out_dir, *, progress: bool = True) -> Path:
     path = packing_path(case, out_dir)
     if cache.reusable(path, packing_cache_key(case), ("ok",)):
         return path
-    path = run_to("ref", resolve_preparation(case), path, progress=progress)
+    preparation = resolve_cell_preparation if is_periodic(case) else resolve_preparation
+    path = run_to("ref", preparation(case), path, progress=progress)
     res = read_results(path)
     if res.status != "ok":
         raise SampleError(f"{case.name}: preparing the packing ended {res.status}: {res.attrs['message']}")
@@ -55,11 +57,12 @@ def resolve_case(case, out_dir, *, restart=None, packing=None, progress=True) ->
     """The resolved run of a case: from a restart file (a laboratory test continues with its
     loading stages), from its packing (laboratory tests: the packing is prepared once on refdem
     and shared by both engines, or given as ``packing``, a packing file), or from its body list."""
+    loading = resolve_cell_loading if is_periodic(case) else resolve_loading
     if restart:
-        return resolve_loading(case, restart) if is_lab(case) else resolve_restart(case, restart)
+        return loading(case, restart) if is_lab(case) else resolve_restart(case, restart)
     if is_lab(case):
         if packing is None and not has_preparation(case):
             return resolve_sample(case)
         packing = packing or prepare_packing(case, out_dir, progress=progress)
-        return resolve_loading(case, packing)
+        return loading(case, packing)
     return resolve(case)

@@ -7,6 +7,7 @@ from pathlib import Path
 from demval.contract.run import ResolvedRun
 from refdem.lab.protocol import LabProtocol
 from refdem.lab.shear import ShearProtocol
+from refdem.periodic import lab as periodic_lab
 from refdem.runner import Protocol, Runner, final_state, make_simulation, results_attrs, seed_contacts  # noqa: F401
 
 
@@ -24,4 +25,6 @@ def run_resolved(resolved: ResolvedRun, out_path, *, progress: bool = True) -> P
     A laboratory run records each stage's ``record_every`` plus the first and last step of every
     stage, with the lab series after the dynamics series (:class:`refdem.lab.protocol.LabProtocol`).
     """
+    if "periodic" in resolved.extra:  # a periodic-cell stage (demval.lab.resolved_cell)
+        return periodic_lab.run_resolved(resolved, out_path, progress=progress)
     return Runner(resolved, protocol_of(resolved), progress=progress).run(out_path)

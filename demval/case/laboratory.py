@@ -105,7 +105,12 @@ class Sample(SizeDistribution):
         Discrete size classes; the fractions are > 0 and sum to 1.
     box : (3,) floats (triaxial), (2,) floats (biaxial), or None
         Initial inner size of the wall box [m]: (w, h, d) or (w, h); the biaxial depth is
-        :data:`BIAXIAL_DEPTH`. None for an ``.h5`` sample file, whose walls come with it.
+        :data:`BIAXIAL_DEPTH`. None for an ``.h5`` sample file, whose walls come with it, and in
+        a periodic cell.
+    boundary : {None, "periodic"}
+        None: the six walls (``boundary = "walls"``, the default, is stored as None so that a
+        walled case keeps its dict and hash); ``"periodic"``: a periodic cell, no walls
+        (:data:`PERIODIC_REFUSED`, :func:`check_periodic_stages`).
     material, wall_material : str
         Keys of ``Case.materials`` for the spheres and the six walls.
     wall_thickness : float
@@ -125,6 +130,12 @@ class Sample(SizeDistribution):
     wall_thickness: float
     disc_mass: bool
     file: str | None = None
+    boundary: str | None = None
+
+    @property
+    def periodic(self) -> bool:
+        """``boundary = "periodic"``: the sample fills a periodic cell (no walls; None is walls)."""
+        return self.boundary == "periodic"
 
 
 @dataclass(frozen=True)
@@ -252,6 +263,9 @@ def _build_sample_file(v: dict, path: str) -> Sample:
 
 def build_sample(v: dict, path: str) -> Sample:
     """Size-distribution rules and the default wall material."""
+    if v.get("boundary") == "periodic":
+        return _build_periodic_sample(v, path)
+    v = {**v, "boundary": None}
     if v["file"] is not None:
         return _build_sample_file(v, path)
     if v["box"] is None:
@@ -286,6 +300,43 @@ def build_sample(v: dict, path: str) -> Sample:
                       f"the largest sphere diameter {diameter:g} m", where,
                       join(path, "radius"), join(path, "sieve"))
     return sample
+
+
+#: the boundary of a laboratory sample: six walls, or a periodic cell (docs/periodic.md)
+BOUNDARIES = ("walls", "periodic")
+#: solid fraction of the random cloud in the periodic cell (the cell is the cube that holds it)
+PERIODIC_CLOUD_FRACTION = 0.3
+#: [sample] keys a periodic cell has no use for: {key: why}
+PERIODIC_REFUSED = {
+    "box": f"the cell is the cube that holds the random cloud at solid fraction {PERIODIC_CLOUD_FRACTION:g}",
+    "file": "the periodic sample is a random cloud compacted in the cell",
+    "sieve": "the periodic cloud draws radii from radius and radius_spread",
+    "wall_material": "the cell has no walls (a sphere near a face touches the images of the spheres across it)",
+    "wall_thickness": "the cell has no walls",
+    "disc_mass": "the periodic cell is 3D (kind triaxial)",
+}
+#: the defaults that stand for "not given" among :data:`PERIODIC_REFUSED`
+_WALL_DEFAULTS = {"wall_thickness": 0.01, "disc_mass": False}
+
+
+def refuse_wall_keys(v: dict, path: str, refused: dict, defaults: dict) -> None:
+    """Invalid for the first key of ``refused`` given in a periodic ``[sample]`` (file, field, why)."""
+    for key, why in refused.items():
+        if key in v and v[key] is not None and v[key] != defaults.get(key):
+            where = join(path, key)
+            raise Invalid(f'{where} is not used with {join(path, "boundary")} = "periodic" ({why}; remove it, or set '
+                          f'boundary = "walls")', where, join(path, "boundary"))
+
+
+def _build_periodic_sample(v: dict, path: str) -> Sample:
+    refuse_wall_keys(v, path, PERIODIC_REFUSED, _WALL_DEFAULTS)
+    if v["radius"] is None:
+        where = join(path, "radius")
+        raise Invalid(f'missing required key {where} (boundary = "periodic" draws radii uniform in radius '
+                      "(1 -+ radius_spread))", where)
+    spread = 0.0 if v["radius_spread"] is None else v["radius_spread"]
+    return Sample(**{**v, "radius_spread": spread, "wall_material": None, "wall_thickness": None, "disc_mass": False,
+                     "boundary": "periodic"})
 
 
 SAMPLE = Table(
@@ -327,6 +378,11 @@ SAMPLE = Table(
         Key("disc_mass", BOOL, default=False,
             doc="Biaxial only: masses of discs of unit thickness (m = rho pi r^2, "
                 "I_z = m r^2 / 2) instead of spheres."),
+        Key("boundary", STRING, default=None, check=Choice(BOUNDARIES),
+            doc='"walls" (default): six servo-controlled walls; "periodic": a periodic cell '
+                "(kind triaxial; YADE's O.periodic with PeriTriaxController, docs/periodic.md): no "
+                "box, file, sieve or wall keys, one preparation stage (isotropic stresses) and one "
+                "loading stage."),
     ),
     build=build_sample,
 )
@@ -491,6 +547,8 @@ STAGES = TableList("stages", STAGE, title="[[stages]]")
 
 def check_sample_materials(case: "Case", keys=("material", "wall_material")) -> None:
     """The sample's material keys (``sample.material``, ``sample.wall_material``) name materials."""
+    if getattr(case.sample, "periodic", False):
+        keys = ("material",)
     for key in keys:
         name = getattr(case.sample, key)
         if name not in case.materials:
@@ -548,6 +606,85 @@ def check_stage_order(case: "Case") -> None:
                       "the last)", "stages")
 
 
+#: the wall servo's stage keys (TSC), which a periodic cell has no use for, and their defaults
+_SERVO_KEYS = {"max_vel": SERVO_DEFAULTS.max_vel, "stress_damping": SERVO_DEFAULTS.stress_damping,
+               "strain_damping": SERVO_DEFAULTS.strain_damping, "max_multiplier": SERVO_DEFAULTS.max_multiplier,
+               "final_max_multiplier": SERVO_DEFAULTS.final_max_multiplier}
+
+
+def refuse_in_cell(where: str, why: str, *also: str) -> Invalid:
+    return Invalid(f'{where} is not used with sample.boundary = "periodic" ({why}; remove it, or set '
+                   'sample.boundary = "walls")', where, "sample.boundary", *also)
+
+
+def check_periodic_stage_count(case: "Case") -> None:
+    """One preparation stage, then one loading stage (a periodic run starts each from a fresh cell)."""
+    flags = [s.prepare for s in case.stages]
+    if flags != [True, False]:
+        raise Invalid(f'sample.boundary = "periodic" takes two stages, a preparation (prepare = true) and one '
+                      f"loading stage; the case has {len(flags)} ({sum(flags)} preparation)", "stages",
+                      "sample.boundary")
+
+
+def check_periodic_stages(case: "Case") -> None:
+    """A periodic triaxial (docs/periodic.md): the preparation compacts isotropically (the three
+    axes at one stress) to the unbalanced rule; the loading drives y at a strain rate to
+    ``stop.axial_strain`` with x and z at one confining stress. Wall-servo keys, radius
+    growth (internal compaction), the global-stiffness stepper and the other stop rules are
+    refused, naming the key."""
+    if not getattr(case.sample, "periodic", False):
+        return
+    if case.kind != "triaxial":
+        raise Invalid(f'sample.boundary = "periodic" is for kind "triaxial" (and "shear"); kind "{case.kind}" '
+                      "has walls only", "sample.boundary")
+    if case.numerics.timestepper != "fixed":
+        raise refuse_in_cell("numerics.timestepper", 'the cell runs a fixed step: timestepper = "fixed"')
+    if case.numerics.stress_update_every != 10:
+        raise refuse_in_cell("numerics.stress_update_every", "the wall servo's refresh interval; the cell's "
+                             "controller refreshes every step in the preparation and every 5 in the loading "
+                             "(PeriTriaxController globUpdate, demval.contract.periodic)")
+    check_periodic_stage_count(case)
+    for i, stage in enumerate(case.stages):
+        path = index("stages", i)
+        for key, default in _SERVO_KEYS.items():
+            if getattr(stage, key) != default:
+                raise refuse_in_cell(join(path, key), "a wall-servo setting of TriaxialStressController; the cell "
+                                     "is driven by PeriTriaxController")
+        if stage.method != "walls":
+            raise refuse_in_cell(join(path, "method"), "internal compaction grows radii between walls; the cell "
+                                 "compacts by its own deformation")
+        kinds = [a.kind for a in stage.axes]
+        if stage.prepare:
+            if kinds != ["stress"] * 3 or len({a.value for a in stage.axes}) != 1:
+                raise Invalid(f"{path}: the periodic preparation is isotropic: x, y and z at one stress (allowed "
+                              "{ stress = Pa } on every axis, the same value)", join(path, "x"), join(path, "y"),
+                              join(path, "z"))
+            for rule in ("steps", "axial_strain"):
+                if getattr(stage.stop, rule) is not None:
+                    raise refuse_in_cell(join(path, "stop", rule), "the periodic preparation ends on its unbalanced "
+                                         "rule (PeriTriaxController maxUnbalanced) or at max_steps")
+            if stage.stop.unbalanced is None:
+                where = join(path, "stop", "unbalanced")
+                raise Invalid(f"missing required key {where} (the periodic preparation ends when the unbalanced "
+                              "force is at most this and the stresses are within stress_tolerance)", where)
+            continue
+        rated = [k for k, kind in enumerate(kinds) if kind == "strain_rate"]
+        stresses = {stage.axes[k].value for k in range(3) if kinds[k] == "stress"}
+        if rated != [1] or not stage.y.value > 0 or len(stresses) != 1:
+            raise Invalid(f"{path}: the periodic loading drives y (the loading axis) at a strain rate > 0 "
+                          "(compression) and x and z at one confining stress (allowed x = { stress = Pa }, "
+                          "y = { strain_rate = 1/s }, z = { stress = Pa }, the two stresses equal)",
+                          join(path, "x"), join(path, "y"), join(path, "z"))
+        for rule in ("steps", "unbalanced"):
+            if getattr(stage.stop, rule) is not None:
+                raise refuse_in_cell(join(path, "stop", rule), "the periodic loading ends at stop.axial_strain "
+                                     "(the cell's log strain on the loaded axis) or at max_steps")
+        if stage.stop.axial_strain is None:
+            where = join(path, "stop", "axial_strain")
+            raise Invalid(f"missing required key {where} (the periodic loading ends at this shortening of the "
+                          "loaded axis)", where)
+
+
 # ----------------------------------------------------------------------------------------------
 # The kinds
 
@@ -572,7 +709,8 @@ def _refusals(kind: str) -> tuple:
     return (bodies, numerics, run)
 
 
-_LAB_CHECKS = (check_sample_materials, check_sample_kind, check_stage_axes, check_stage_order)
+_LAB_CHECKS = (check_sample_materials, check_sample_kind, check_stage_axes, check_stage_order,
+               check_periodic_stages)
 
 TRIAXIAL = register_kind(Kind(
     name="triaxial",

@@ -32,8 +32,9 @@ from demval.contract.protocol import (DEFAULT_MAX_STEPS, SHEAR_CONTROL_NEEDS, SH
 from .errors import Invalid
 from .kinds import Kind, register_kind
 from .laboratory import SAMPLE as _LAB_SAMPLE
-from .laboratory import (FRICTION_CHANGE, RECORD_EVERY, SizeDistribution, build_sample,
-                         check_sample_materials, check_stage_order, check_stop_rules)
+from .laboratory import (BOUNDARIES, FRICTION_CHANGE, RECORD_EVERY, SizeDistribution, build_sample,
+                         check_periodic_stage_count, check_sample_materials, check_stage_order, check_stop_rules,
+                         refuse_in_cell, refuse_wall_keys)
 from .model import RUN
 from .schema import (BOOL, FLOAT, INT, STRING, Choice, Interval, Key, Pattern, Refused, Table,
                      TableList, Vector, index, join, show)
@@ -78,6 +79,12 @@ class ShearSample(SizeDistribution):
     plate_material: str
     wall_material: str
     wall_thickness: float
+    boundary: str | None = None
+
+    @property
+    def periodic(self) -> bool:
+        """``boundary = "periodic"``: simple shear of a periodic cell (no plates; None is the box)."""
+        return self.boundary == "periodic"
 
 
 @dataclass(frozen=True)
@@ -113,8 +120,29 @@ class ShearStage:
     stop: ShearStop
 
 
+#: [sample] keys of the shear box a periodic cell has no use for: {key: why}
+PERIODIC_SHEAR_REFUSED = {
+    "box": "the cell is the cube that holds the random cloud (demval.lab.periodic_preparation)",
+    "sieve": "the periodic cloud draws radii from radius and radius_spread",
+    "plate_material": "the cell has no plates: the shear is the cell's velocity gradient L_xy",
+    "wall_material": "the cell has no plates",
+    "wall_thickness": "the cell has no plates",
+}
+
+
 def _build_shear_sample(v: dict, path: str) -> ShearSample:
     """The size-distribution rules of the laboratory sample, plus the plate materials."""
+    if v["boundary"] == "periodic":
+        refuse_wall_keys(v, path, PERIODIC_SHEAR_REFUSED, {"wall_thickness": 0.001})
+        checked = build_sample({**{k: v[k] for k in ("count", "radius", "radius_spread", "sieve", "material")},
+                                "box": None, "file": None, "wall_material": None, "wall_thickness": 0.01,
+                                "disc_mass": False, "boundary": "periodic"}, path)
+        return ShearSample(count=checked.count, radius=checked.radius, radius_spread=checked.radius_spread,
+                           sieve=None, box=None, material=checked.material, plate_material=None, wall_material=None,
+                           wall_thickness=None, boundary="periodic")
+    if v["box"] is None:
+        where = join(path, "box")
+        raise Invalid(f"missing required key {where} (the inner box of the cloud: [length, height, width])", where)
     lab = {k: v[k] for k in ("count", "radius", "radius_spread", "sieve", "box", "material",
                              "wall_thickness")}
     checked = build_sample({**lab, "wall_material": None, "disc_mass": False, "file": None}, path)
@@ -138,10 +166,10 @@ SHEAR_SAMPLE = Table(
     exactly_one=(("radius", "sieve"),),
     entries=(
         _lab_key("count"), _lab_key("radius"), _lab_key("radius_spread"), _lab_key("sieve"),
-        Key("box", Vector(3), unit="m",
+        Key("box", Vector(3), default=None, unit="m",
             doc="Initial inner box [length (x), height (y), width (z)] of the cloud; the "
                 "compression stage shortens the height. Every side must exceed the largest "
-                "diameter."),
+                "diameter. Required, except with boundary = \"periodic\"."),
         Key("material", STRING, doc="Name of a `[materials.NAME]` table: the spheres."),
         Key("plate_material", STRING, default=None,
             doc="Name of a `[materials.NAME]` table: the bottom and top plates (SimpleShear "
@@ -151,6 +179,10 @@ SHEAR_SAMPLE = Table(
                 "(SimpleShear makes them frictionless; default: `material`)."),
         Key("wall_thickness", FLOAT, default=0.001, check=_POSITIVE, unit="m",
             doc="Thickness of every plate (SimpleShear `thickness`)."),
+        Key("boundary", STRING, default=None, check=Choice(BOUNDARIES),
+            doc='"walls" (default): the box of six plates; "periodic": simple shear of a periodic cell '
+                "(YADE's O.periodic, L_xy = shear_speed / h0, PeriTriaxController on y; docs/periodic.md): "
+                "no box, sieve or plate keys, one compression stage (prepare = true) and one cnl stage."),
     ),
     build=_build_shear_sample,
 )
@@ -256,7 +288,7 @@ SHEAR_STAGES = TableList("stages", SHEAR_STAGE, title="[[stages]]")
 
 def check_shear_materials(case: "Case") -> None:
     """The sample's three material keys name materials."""
-    check_sample_materials(case, ("material", "plate_material", "wall_material"))
+    check_sample_materials(case, ("material", "plate_material", "wall_material"))  # periodic: material only
 
 
 def check_shear_after_compression(case: "Case") -> None:
@@ -268,6 +300,39 @@ def check_shear_after_compression(case: "Case") -> None:
         raise Invalid(f"{where} = {show(stage.control)} comes before any compression stage "
                       '(the first stage must be control = "compression": the sample must be '
                       "loaded before it is sheared)", where)
+
+
+def check_periodic_shear(case: "Case") -> None:
+    """Simple shear of a periodic cell: a compression stage (prepare = true: the cell compacts
+    isotropically to ``normal_stress``, each face at most at ``speed`` at the start), then a
+    ``cnl`` stage (L_xy = shear_speed / h0 under that normal stress, to ``stop.shear_strain`` =
+    F_xy); constant height (cnd), the normal servo's keys and the other stop rules are refused."""
+    if not case.sample.periodic:
+        return
+    if case.numerics.timestepper != "fixed":
+        raise refuse_in_cell("numerics.timestepper", 'the cell runs a fixed step: timestepper = "fixed"')
+    check_periodic_stage_count(case)
+    prep, shear = case.stages
+    if prep.stop.steps is not None:
+        raise refuse_in_cell("stages[0].stop.steps", "the periodic compaction ends on its unbalanced rule or at "
+                             "max_steps")
+    if prep.stop.unbalanced is None:
+        raise Invalid("missing required key stages[0].stop.unbalanced (the periodic compaction ends when the "
+                      "unbalanced force is at most this and the stresses are within stress_tolerance)",
+                      "stages[0].stop.unbalanced")
+    if shear.control != "cnl":
+        raise refuse_in_cell("stages[1].control", f"{shear.control!r}: the cell shears under the constant normal "
+                             'stress of its compaction, control = "cnl"')
+    for key, default in (("max_vel", SHEAR_SERVO_DEFAULTS.max_vel), ("wall_damping", SHEAR_SERVO_DEFAULTS.wall_damping)):
+        for i, stage in enumerate(case.stages):
+            if getattr(stage, key) != default:
+                raise refuse_in_cell(join(index("stages", i), key), "a setting of the top plate's normal servo; "
+                                     "the cell's normal stress is PeriTriaxController's")
+    if shear.stop.steps is not None:
+        raise refuse_in_cell("stages[1].stop.steps", "the periodic shear ends at stop.shear_strain or max_steps")
+    if shear.stop.shear_strain is None or not shear.stop.shear_strain <= 0.5:
+        raise Invalid(f"stages[1].stop.shear_strain = {show(shear.stop.shear_strain)} is out of range for a periodic "
+                      "cell (allowed 0 < shear_strain <= 0.5: the cell is not flipped)", "stages[1].stop.shear_strain")
 
 
 def _refusals() -> tuple:
@@ -291,5 +356,5 @@ SHEAR = register_kind(Kind(
         "load or constant height; compression positive.",
     sections=(SHEAR_SAMPLE, SHEAR_STAGES),
     replaces=_refusals(),
-    checks=(check_shear_materials, check_stage_order, check_shear_after_compression),
+    checks=(check_shear_materials, check_stage_order, check_shear_after_compression, check_periodic_shear),
 ))

@@ -91,13 +91,17 @@ class CellPreparation(_Stage):
     The compaction runs at ``max_strain_rate`` until the mean stress first reaches
     ``settle_fraction`` of ``stress``, then at ``settle_strain_rate`` (the controller's rate is
     bang-bang at its limit while few contacts carry the load: YADE scripts lower
-    ``maxStrainRate`` the same way), until the controller's maxUnbalanced test passes. Between
-    its refreshes the controller predicts the stress with the mean contact stiffness over the
-    face area, K_i r dt / (l_i A_i) a step, and at a clamped rate r this prediction crosses the
-    goal after one step: the rate then alternates in sign and an axis can stall in a dead band of
-    about that width (at 100 spheres of 5 mm, E = 1e8, 50 kPa: 19 kPa at 0.5 1/s). Measured: 200
-    and 400 spheres finish with these defaults; 100 spheres do not finish in 200 000 steps (seeds
-    1, 2), and a settle rate of 0.01 1/s made 200 spheres fail too (docs/periodic.md §9)."""
+    ``maxStrainRate`` the same way), until the controller's maxUnbalanced test passes.
+
+    ``glob_update`` is 1 (the controller measures the stress every step). With YADE's default 5
+    the controller predicts the stress between its refreshes (pkg/dem/PeriIsoCompressor.cpp,
+    ``action``: stress_i += L_ii dt / l_i * K_i / A_i, 1/l_i times the stiffness estimate its own
+    rate law (goal - stress_i) A_i / (K_i dt) assumes) and tests its tolerance on that prediction: at a clamped
+    rate the predicted stress crosses the goal after one step, the next rates change sign, and over
+    the five steps the cell barely moves while the true stress sits off the goal by up to
+    r dt K / (l A) (19 kPa at 100 spheres of 5 mm, E = 1e8, 50 kPa, 0.5 1/s): 100 spheres stalled
+    for 200 000 steps (seeds 1, 2). Measured with glob_update = 1: 100, 200 and 400 spheres finish
+    (docs/periodic.md §9)."""
 
     count: int
     radius: float
@@ -112,7 +116,7 @@ class CellPreparation(_Stage):
     settle_fraction: float = 0.8
     max_unbalanced: float = 0.01
     rel_stress_tol: float = 0.01
-    glob_update: int = 5
+    glob_update: int = 1
     max_steps: int = 200_000
     kind = "preparation"
 
@@ -242,7 +246,8 @@ TRIAXIAL_RECORD_KEYS = ("step", "strain_x", "strain_y", "strain_z", "strain_axia
                         "stress_xx", "stress_yy", "stress_zz", "q", "p", "porosity", "coordination", "unbalanced",
                         "lw_xx", "lw_yy", "lw_zz", "lw_xy", "lw_xz", "lw_yz")
 #: records of the periodic simple shear
-SHEAR_RECORD_KEYS = TRIAXIAL_RECORD_KEYS + ("shear_strain", "shear_stress", "normal_stress", "stress_ratio")
+SHEAR_RECORD_KEYS = TRIAXIAL_RECORD_KEYS + ("shear_strain", "shear_stress", "normal_stress", "stress_ratio", "height",
+                                           "shear_disp")
 
 
 def stage_record(raw: dict, stage, solid_volume: float, n_spheres: int, start_strain=(0.0, 0.0, 0.0)) -> dict:
@@ -254,7 +259,9 @@ def stage_record(raw: dict, stage, solid_volume: float, n_spheres: int, start_st
     q = stress_axial - mean(lateral), p = tr/3 (the wall tests' definitions, axial axis y for the
     shear); porosity = 1 - V_s / det H; coordination = 2 n_loaded / N; simple shear:
     shear_strain = F_xy, shear_stress = sigma_xy (positive when resisting the +x shear),
-    normal_stress = -sigma_yy.
+    normal_stress = -sigma_yy, height = det H / (|h_x| |h_z|) (the distance between the cell's y
+    faces, what the shear box calls its height), shear_disp = F_xy h0 with h0 = (F^-1 H)_yy the
+    height at the stage start (the top face's x displacement over the bottom's, as the box's u).
     """
     trsf, sigma = np.asarray(raw["trsf"], float), np.asarray(raw["stress"], float)
     strain = -(np.log(np.diag(trsf)) - np.asarray(start_strain, float))
@@ -271,8 +278,12 @@ def stage_record(raw: dict, stage, solid_volume: float, n_spheres: int, start_st
                coordination=2.0 * int(raw["n_loaded"]) / n_spheres, unbalanced=float(raw["unbalanced"]),
                lw_xx=lw[0, 0], lw_yy=lw[1, 1], lw_zz=lw[2, 2], lw_xy=lw[0, 1], lw_xz=lw[0, 2], lw_yz=lw[1, 2])
     if isinstance(stage, PeriodicSimpleShear):
+        hsize = np.asarray(raw["hsize"], float)
+        height = float(np.linalg.det(hsize)) / float(np.linalg.norm(hsize[:, 0]) * np.linalg.norm(hsize[:, 2]))
+        start_height = float(np.linalg.solve(trsf, hsize)[1, 1])
         out.update(shear_strain=float(trsf[0, 1]), shear_stress=float(sigma[0, 1]), normal_stress=compression[1],
-                   stress_ratio=float(sigma[0, 1]) / compression[1] if compression[1] != 0.0 else math.nan)
+                   stress_ratio=float(sigma[0, 1]) / compression[1] if compression[1] != 0.0 else math.nan,
+                   height=height, shear_disp=float(trsf[0, 1]) * start_height)
     return {k: float(v) if k != "step" else v for k, v in out.items()}
 
 
@@ -280,3 +291,27 @@ def settle_now(prep: CellPreparation, controller_stress) -> bool:
     """The compaction's switch to ``settle_strain_rate``: the mean controller stress (tension
     positive) has reached -settle_fraction stress."""
     return -sum(float(s) for s in controller_stress) / 3.0 >= prep.settle_fraction * prep.stress
+
+
+#: the dynamics series of a periodic results file, before the records' keys (demval.contract.fields.REQUIRED_SERIES)
+DYNAMICS_KEYS = ("time", "step", "dt", "kinetic_energy", "n_contacts", "stage")
+
+
+def results_series(raws: list[dict], stage, radius, dt: float) -> dict[str, np.ndarray]:
+    """The ``series/`` of a periodic results file from the raw records of either engine: time =
+    step dt, the raw ``kinetic_energy`` and ``n_contacts`` (real contacts), ``stage`` = 0 (one stage
+    a run), then the :func:`stage_record` keys (:data:`TRIAXIAL_RECORD_KEYS` or
+    :data:`SHEAR_RECORD_KEYS`; the preparation's are the triaxial ones)."""
+    radius = np.asarray(radius, float)
+    volume = float(np.sum(4.0 / 3.0 * np.pi * radius**3))
+    records = [stage_record(r, stage, volume, len(radius)) for r in raws]
+    keys = SHEAR_RECORD_KEYS if isinstance(stage, PeriodicSimpleShear) else TRIAXIAL_RECORD_KEYS
+    out = {"time": np.array([r["step"] * dt for r in raws], float),
+           "step": np.array([r["step"] for r in raws], np.int64),
+           "dt": np.full(len(raws), float(dt)),
+           "kinetic_energy": np.array([r["kinetic_energy"] for r in raws], float),
+           "n_contacts": np.array([r["n_contacts"] for r in raws], np.int64),
+           "stage": np.zeros(len(raws), np.int64)}
+    out.update({k: np.array([rec[k] for rec in records], float) for k in keys if k != "step"})
+    return out
+

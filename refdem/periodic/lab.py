@@ -14,8 +14,14 @@ from __future__ import annotations
 
 import json
 import math
+import time
 
 import numpy as np
+
+from demval.contract.periodic import CellPreparation, results_series, settle_now, stage_from_json, stage_record
+from demval.results import write_results
+from refdem.recorders import kinetic_energy
+from refdem.runner import final_state, results_attrs
 
 from refdem.periodic.cell import PeriodicCell
 from refdem.periodic.controller import PeriTriaxController
@@ -51,7 +57,8 @@ def raw_record(scene) -> dict:
     idx = table.real_ids()
     loaded = int(np.count_nonzero(np.any(table.history["normal_force"][idx] != 0.0, axis=1)))
     return dict(step=scene.step, trsf=scene.cell.trsf.copy(), hsize=scene.cell.hsize.copy(),
-                stress=cell_stress(scene), unbalanced=unbalanced_force(scene), n_loaded=loaded)
+                stress=cell_stress(scene), unbalanced=unbalanced_force(scene), n_loaded=loaded,
+                n_contacts=len(idx), kinetic_energy=kinetic_energy(scene.bodies))
 
 
 def _run(scene, stage, controls, record_every, skin):
@@ -173,3 +180,37 @@ def load_packing(path) -> dict:
 def packing_json(packing: dict) -> dict:
     """The packing as JSON-ready lists (the YADE job's ``packing``)."""
     return {k: (np.asarray(v).tolist() if k in PACKING_ARRAYS else v) for k, v in packing.items()}
+
+
+# --- a resolved periodic run (demval.lab.resolved_cell) into a results file ----------------------------
+def resolved_packing(resolved) -> dict:
+    """The packing dict (module docstring) a resolved periodic run starts from."""
+    p, st = resolved.extra["periodic"], resolved.state
+    return dict(pos=st.pos, vel=st.vel, angvel=st.angvel, radius=st.radius, hsize=np.asarray(p["hsize"], float),
+                material=p["material"], friction_deg=p["friction_deg"], dt=resolved.dt, damping=p["damping"])
+
+
+def run_resolved(resolved, out_path, *, progress: bool = True):
+    """Run the one periodic stage of ``resolved`` (``extra["periodic"]``) and write its results file:
+    the series of :func:`demval.contract.periodic.results_series`, the final bodies and
+    ``final/cell/{hsize,trsf}``. A preparation that does not reach its goal in max_steps ends
+    ``failed`` (no packing to load); a loading at max_steps ends ``ok`` with a note."""
+    p = resolved.extra["periodic"]
+    stage = stage_from_json(p["stage"], f"{resolved.case.name}: periodic stage")
+    packing = resolved_packing(resolved)
+    scene = packing_scene(packing)
+    start = time.perf_counter()
+    run, raws = _run(scene, stage, p["controls"], getattr(stage, "record_every", 0), resolved.skin)
+    if isinstance(stage, CellPreparation):
+        ended = run.controller.done
+        status, message = ("ok", "") if ended else ("failed", f"the periodic compaction did not reach its goal in "
+                                                                  f"max_steps = {stage.max_steps} steps")
+    else:
+        ended = stage.finished(scene.cell.trsf)
+        status, message = "ok", "" if ended else f"ended at max_steps = {stage.max_steps} (note)"
+    series = results_series(raws, stage, packing["radius"], resolved.dt)
+    final = final_state(scene)
+    final["cell"] = dict(hsize=scene.cell.hsize.copy(), trsf=scene.cell.trsf.copy())
+    attrs = results_attrs(resolved.case, scene, time.perf_counter() - start, status, message,
+                          kind=resolved.case.kind, boundary="periodic", periodic_stage=stage.kind)
+    return write_results(out_path, attrs, series, None, final)

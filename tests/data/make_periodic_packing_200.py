@@ -20,7 +20,9 @@ HERE = Path(__file__).resolve().parent
 PACKING = HERE / "periodic_packing_200.h5"
 #: E, Ks/Kn, density of the packing's FrictMat
 MATERIAL = dict(young=1e8, ks_ratio=0.5, density=2600.0)
-PREPARATION = CellPreparation(count=200, radius=0.005, stress=5e4, radius_spread=0.2, seed=1, friction_deg=30.0)
+#: glob_update = 5: the controller setting the shipped file was made with (the default is 1 now, CellPreparation)
+PREPARATION = CellPreparation(count=200, radius=0.005, stress=5e4, radius_spread=0.2, seed=1, friction_deg=30.0,
+                              glob_update=5)
 
 
 def main():
