@@ -80,7 +80,15 @@ _WINDOWS = (
 #: the shear box inside its window (u/h <= 0.2 %, where the engines agree to 1e-12)
 _SHEAR_WINDOW = (Entry("shear-window", "shear-small", ("sample.count=120", "stages[2].stop.shear_strain=0.002",
                                                        "stages[2].record_every=10"), shipped=True),)
-SUBSETS = {"fast": _ELEMENTARY + _WINDOWS, "ci": _ELEMENTARY + _WINDOWS + _SHEAR_WINDOW}
+#: the periodic cell's windows (docs/periodic.md): 100 spheres, the loading's first ~200 steps
+_PERIODIC_WINDOWS = (
+    Entry("triaxial-periodic-window", "triaxial-periodic", ("sample.count=100", "stages[1].y={strain_rate = 1.0}",
+                                                            "stages[1].stop.axial_strain=0.002",
+                                                            "stages[1].record_every=10"), shipped=True),
+    Entry("shear-periodic-window", "shear-periodic", ("sample.count=100", "stages[1].stop.shear_strain=0.002",
+                                                      "stages[1].record_every=10"), shipped=True),
+)
+SUBSETS = {"fast": _ELEMENTARY + _WINDOWS, "ci": _ELEMENTARY + _WINDOWS + _SHEAR_WINDOW + _PERIODIC_WINDOWS}
 
 
 def subset(name: str) -> tuple[Entry, ...]:

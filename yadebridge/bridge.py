@@ -36,6 +36,7 @@ from demval.contract.fields import DOF_LETTERS, HERTZ_FIELDS, MOMENT_FIELDS, MOM
 from demval.contract.results_format import root_attrs
 from demval.results import write_results
 from yadebridge.job import write_job
+from yadebridge.periodic import run_resolved_cell
 from yadebridge.process import run_yade_job, yade_version
 
 
@@ -199,6 +200,8 @@ def final_from_yade(final_state: dict, resolved) -> dict:
 
 def run_resolved(resolved, out_path, *, progress: bool = True, threads: int = 1) -> Path:
     """Run a resolved case in YADE; write ``out_path`` (YADE's log and job beside it, in ``yade/``)."""
+    if "periodic" in resolved.extra:  # a periodic-cell stage (demval.lab.resolved_cell)
+        return run_resolved_cell(resolved, out_path, threads=threads)
     out_path = Path(out_path)
     workdir = out_path.parent / "yade"
     workdir.mkdir(parents=True, exist_ok=True)

@@ -661,10 +661,10 @@ def check_periodic_stages(case: "Case") -> None:
                               join(path, "z"))
             for rule in ("steps", "axial_strain"):
                 if getattr(stage.stop, rule) is not None:
-                    raise refuse_in_cell(join(path, "stop", rule), "the periodic preparation ends on its unbalanced "
+                    raise refuse_in_cell(join(join(path, "stop"), rule), "the periodic preparation ends on its unbalanced "
                                          "rule (PeriTriaxController maxUnbalanced) or at max_steps")
             if stage.stop.unbalanced is None:
-                where = join(path, "stop", "unbalanced")
+                where = join(join(path, "stop"), "unbalanced")
                 raise Invalid(f"missing required key {where} (the periodic preparation ends when the unbalanced "
                               "force is at most this and the stresses are within stress_tolerance)", where)
             continue
@@ -677,10 +677,10 @@ def check_periodic_stages(case: "Case") -> None:
                           join(path, "x"), join(path, "y"), join(path, "z"))
         for rule in ("steps", "unbalanced"):
             if getattr(stage.stop, rule) is not None:
-                raise refuse_in_cell(join(path, "stop", rule), "the periodic loading ends at stop.axial_strain "
+                raise refuse_in_cell(join(join(path, "stop"), rule), "the periodic loading ends at stop.axial_strain "
                                      "(the cell's log strain on the loaded axis) or at max_steps")
         if stage.stop.axial_strain is None:
-            where = join(path, "stop", "axial_strain")
+            where = join(join(path, "stop"), "axial_strain")
             raise Invalid(f"missing required key {where} (the periodic loading ends at this shortening of the "
                           "loaded axis)", where)
 

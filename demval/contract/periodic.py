@@ -315,3 +315,12 @@ def results_series(raws: list[dict], stage, radius, dt: float) -> dict[str, np.n
     out.update({k: np.array([rec[k] for rec in records], float) for k in keys if k != "step"})
     return out
 
+
+
+def cell_packing(resolved) -> dict:
+    """The packing a resolved periodic run starts from (demval.lab.resolved_cell), as both engines
+    take it: pos, vel, angvel, radius (N,...), hsize (3,3), material, friction_deg, dt, damping."""
+    p, st = resolved.extra["periodic"], resolved.state
+    return dict(pos=np.asarray(st.pos, float), vel=np.asarray(st.vel, float), angvel=np.asarray(st.angvel, float),
+                radius=np.asarray(st.radius, float), hsize=np.asarray(p["hsize"], float), material=dict(p["material"]),
+                friction_deg=float(p["friction_deg"]), dt=float(resolved.dt), damping=float(p["damping"]))

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from demval.contract.periodic import CellPreparation, results_series, settle_now, stage_from_json, stage_record
+from demval.contract.periodic import CellPreparation, cell_packing, results_series, settle_now, stage_from_json, stage_record
 from demval.results import write_results
 from refdem.recorders import kinetic_energy
 from refdem.runner import final_state, results_attrs
@@ -183,13 +183,6 @@ def packing_json(packing: dict) -> dict:
 
 
 # --- a resolved periodic run (demval.lab.resolved_cell) into a results file ----------------------------
-def resolved_packing(resolved) -> dict:
-    """The packing dict (module docstring) a resolved periodic run starts from."""
-    p, st = resolved.extra["periodic"], resolved.state
-    return dict(pos=st.pos, vel=st.vel, angvel=st.angvel, radius=st.radius, hsize=np.asarray(p["hsize"], float),
-                material=p["material"], friction_deg=p["friction_deg"], dt=resolved.dt, damping=p["damping"])
-
-
 def run_resolved(resolved, out_path, *, progress: bool = True):
     """Run the one periodic stage of ``resolved`` (``extra["periodic"]``) and write its results file:
     the series of :func:`demval.contract.periodic.results_series`, the final bodies and
@@ -197,7 +190,7 @@ def run_resolved(resolved, out_path, *, progress: bool = True):
     ``failed`` (no packing to load); a loading at max_steps ends ``ok`` with a note."""
     p = resolved.extra["periodic"]
     stage = stage_from_json(p["stage"], f"{resolved.case.name}: periodic stage")
-    packing = resolved_packing(resolved)
+    packing = cell_packing(resolved)
     scene = packing_scene(packing)
     start = time.perf_counter()
     run, raws = _run(scene, stage, p["controls"], getattr(stage, "record_every", 0), resolved.skin)

@@ -4,7 +4,8 @@
 The job holds numbers only (nothing of it is executed)::
 
     format   "demval-yade-periodic/1"
-    output   path of the JSON written at the end: {"records": [raw records], "steps", "done"}
+    output   path of the JSON written at the end: {"records": [raw records], "steps", "done",
+             "bodies": the final pos, vel, angvel, orientation (w x y z), "trsf", "hsize"}
     packing  pos, vel, angvel (N,3), radius (N,), hsize (3,3), material {young, ks_ratio,
              density}, friction_deg, dt, damping (refdem.periodic.lab's packing, as lists)
     damping  Cundall damping of the stage
@@ -23,7 +24,8 @@ demval.contract.periodic says (preparation: the controller's done after its sett
 triaxial: axial log strain at its goal; simple shear: F_xy at its goal) or at max_steps.
 
 Raw record (every record_every steps and at the end): step, trsf, hsize, utils.getStress(),
-utils.unbalancedForce(), n_loaded (real contacts with Fn != 0); the laboratory records are made
+utils.unbalancedForce(), n_loaded (real contacts with Fn != 0), n_contacts (real contacts),
+kinetic_energy (:func:`.measures.kinetic_energy` of the spheres); the laboratory records are made
 from them by demval.contract.periodic.stage_record on the host, for both engines alike.
 """
 
@@ -31,6 +33,9 @@ import json
 import math
 
 from .formats import JobError
+from .measures import kinetic_energy
+from .scene import mass_inertia
+from .state import body_arrays
 
 PERIODIC_JOB_FORMAT = "demval-yade-periodic/1"
 
@@ -88,14 +93,25 @@ def _rows(m):
 
 
 def raw_record(O, utils):
-    loaded = 0
+    loaded = real = 0
     for i in O.interactions:
-        if i.isReal and i.phys.normalForce.norm() != 0.0:
-            loaded += 1
+        if i.isReal:
+            real += 1
+            if i.phys.normalForce.norm() != 0.0:
+                loaded += 1
     unbalanced = utils.unbalancedForce()
+    b = body_arrays(O, with_forces=False)
+    mass, inertia = mass_inertia(O)
     return {"step": int(O.iter), "trsf": _rows(O.cell.trsf), "hsize": _rows(O.cell.hSize),
-            "stress": _rows(utils.getStress()), "n_loaded": loaded,
+            "stress": _rows(utils.getStress()), "n_loaded": loaded, "n_contacts": real,
+            "kinetic_energy": float(sum(kinetic_energy(mass, inertia, b["vel"], b["angvel"], b["orientation"]))),
             "unbalanced": None if math.isnan(unbalanced) else float(unbalanced)}
+
+
+def final_bodies(O):
+    """The spheres' final state (lists): pos, vel, angvel, orientation (w x y z)."""
+    b = body_arrays(O, with_forces=False)
+    return {k: b[k].tolist() for k in ("pos", "vel", "angvel", "orientation")}
 
 
 def build_scene(yw, utils, Vector3, Matrix3, job):
@@ -197,5 +213,6 @@ def run_job(job, source):
     if run.error is not None:
         raise run.error
     with open(job["output"], "w") as fh:
-        json.dump({"records": run.records, "steps": int(O.iter), "done": bool(run.end)}, fh)
+        json.dump({"records": run.records, "steps": int(O.iter), "done": bool(run.end), "bodies": final_bodies(O),
+                   "trsf": _rows(O.cell.trsf), "hsize": _rows(O.cell.hSize)}, fh)
     return 0
