@@ -310,14 +310,14 @@ def resolve_cell_loading(case, packing_path) -> ResolvedRun:
     """The loading stage of a periodic ``case`` from a periodic packing (the results file of its
     preparation, with ``final/cell/hsize``), in a fresh cell (F = I) of that shape."""
     res = read_results(packing_path)
-    state, _ = restart_state(res)
-    check_restart_state(res, state, len(case.materials))
     hsize = (res.final.get("cell") or {}).get("hsize")
     if hsize is None or np.shape(hsize) != (3, 3):
         raise RestartError(f"{res.path}: no final/cell/hsize (3x3): not a periodic packing, and {case.name} has "
                            'sample.boundary = "periodic"')
     if res.attrs.get("case_name") != case.name:
         raise RestartError(f"{res.path}: results of case {res.attrs.get('case_name')!r}, not of {case.name!r}")
+    state, _ = restart_state(res)
+    check_restart_state(res, state, len(case.materials))
     count = int(sample_of(case).count)
     if len(state) != count or not np.all(state.radius > 0):
         raise RestartError(f"{res.path}: {len(state)} bodies; the periodic case has {count} spheres and no walls")

@@ -100,3 +100,33 @@ def test_periodic_shear_missing_box_is_only_a_walled_error(expect_error):
     d = copy.deepcopy(SHEAR)
     d["sample"]["boundary"] = "walls"
     expect_error(d, "missing required key sample.box")
+
+
+def test_periodic_loading_refuses_a_packing_that_is_not_its_own(tmp_path):
+    """resolve_cell_loading: a walled packing has no final/cell/hsize; another case's packing, or
+    one of another count, is refused naming the file and what differs."""
+    from demval.lab import resolve_cell_loading
+    from demval.resolve import RestartError
+    from validation.baseline import BASELINE_DIR
+
+    packings = BASELINE_DIR / "packings"
+    case = load_case("triaxial-periodic", ["sample.count=100"])
+    with pytest.raises(RestartError, match="no final/cell/hsize"):
+        resolve_cell_loading(case, packings / "triaxial-window.h5")
+    with pytest.raises(RestartError, match="results of case 'shear-periodic'"):
+        resolve_cell_loading(case, packings / "shear-periodic-window.h5")
+    with pytest.raises(RestartError, match="the periodic case has 120 spheres"):
+        resolve_cell_loading(load_case("triaxial-periodic", ["sample.count=120"]), packings / "triaxial-periodic-window.h5")
+    resolved = resolve_cell_loading(case, packings / "triaxial-periodic-window.h5")
+    assert resolved.extra["periodic"]["stage"]["kind"] == "triaxial" and len(resolved.state) == 100
+
+
+def test_unfinished_periodic_preparation_is_a_clear_failure(tmp_path):
+    """A compaction that does not reach its goal in max_steps writes a ``failed`` packing, and
+    preparing the packing raises SampleError with the reason (no packing to load)."""
+    from demval.lab import SampleError
+    from demval.runs import prepare_packing
+
+    case = load_case("triaxial-periodic", ["sample.count=50", "stages[0].stop.max_steps=30"])
+    with pytest.raises(SampleError, match="did not reach its goal in max_steps = 30"):
+        prepare_packing(case, tmp_path, progress=False)

@@ -46,3 +46,29 @@ def test_periodic_window_on_both_engines(label, tmp_path):
     # the results read as a laboratory file of its kind: the baseline's window metrics exist
     assert metrics.kind_of(ref) == ("shear" if label.startswith("shear") else "triaxial")
     assert set(baseline.run_metrics(ref)) == set(baseline.run_metrics(yade))
+
+
+def window_errors(label, ref, yade) -> dict[str, float]:
+    return {k: float(np.max(np.abs(ref.series[k] - yade.series[k])) / np.max(np.abs(yade.series[k])))
+            for k in SERIES[label]}
+
+
+@pytest.fixture(scope="module")
+def yade_triaxial_window(tmp_path_factory):
+    out = tmp_path_factory.mktemp("yade-window")
+    entry = ENTRIES["triaxial-periodic-window"]
+    resolved = resolve_case(load_case(entry.case, list(entry.overrides)), out, packing=entry.packing_file())
+    return resolved, read_results(run_engine("yade", resolved, out, progress=False))
+
+
+@pytest.mark.parametrize("bug", ["periodic_no_shift_velocity", "periodic_no_homo_deform"])
+def test_periodic_window_catches_planted_bug(bug, yade_triaxial_window, tmp_path, monkeypatch):
+    """The window's 1e-6 fails when refdem's cell drops the shift velocity or the homogeneous
+    deformation (tests/planted.py), measured through the case path against the unplanted YADE."""
+    from planted import plant
+
+    resolved, yade = yade_triaxial_window
+    plant(monkeypatch, bug)
+    ref = read_results(run_engine("ref", resolved, tmp_path, progress=False))
+    errors = window_errors("triaxial-periodic-window", ref, yade)
+    assert max(errors.values()) > 1e3 * WINDOW_TOL, errors
