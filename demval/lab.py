@@ -228,6 +228,15 @@ def is_lab(case) -> bool:
 
 
 # --- the periodic cell (sample.boundary = "periodic", docs/periodic.md) --------------------------------
+#: PeriTriaxController's globUpdate in every periodic stage of a case: the stress is measured every step.
+#: With YADE's 5 the controller predicts the stress between refreshes with a rate-to-stress factor
+#: 1/l_i times its own rate law's (docs/periodic.md §11): the predicted stress crosses the goal, the
+#: stress-controlled axes' rates switch sign, and these switches amplify round-off: from the same
+#: 100-sphere packing, a triaxial loading at 0.1 1/s parts refdem from YADE by x10 every 10 steps
+#: after step 60 (q: 2e-13 at step 60, 4e-2 at step 240) with 5, and stays within 3e-11 over 300 steps with 1.
+CELL_GLOB_UPDATE = 1
+
+
 def is_periodic(case) -> bool:
     """A laboratory case whose sample fills a periodic cell."""
     return is_lab(case) and bool(getattr(sample_of(case), "periodic", False))
@@ -260,7 +269,8 @@ def periodic_preparation(case) -> CellPreparation:
                           radius_spread=float(sample.radius_spread), seed=int(case.seed),
                           cloud_fraction=PERIODIC_CLOUD_FRACTION, compaction_friction_deg=compaction,
                           friction_deg=loading, max_unbalanced=float(prep.stop.unbalanced),
-                          rel_stress_tol=float(prep.stop.stress_tolerance), max_steps=int(prep.stop.max_steps))
+                          rel_stress_tol=float(prep.stop.stress_tolerance), glob_update=CELL_GLOB_UPDATE,
+                          max_steps=int(prep.stop.max_steps))
     if case.kind == "shear":
         out = dataclasses.replace(out, max_strain_rate=float(prep.speed) / cell_cloud(out)["side"])
     return out
@@ -277,10 +287,10 @@ def periodic_loading(case, hsize):
         h0 = float(np.linalg.det(hsize)) / float(np.linalg.norm(hsize[:, 0]) * np.linalg.norm(hsize[:, 2]))
         return PeriodicSimpleShear(normal_stress=float(prep.normal_stress), shear_rate=float(stage.shear_speed) / h0,
                                    shear_strain=float(stage.stop.shear_strain), record_every=int(stage.record_every),
-                                   max_steps=int(stage.stop.max_steps))
+                                   glob_update=CELL_GLOB_UPDATE, max_steps=int(stage.stop.max_steps))
     return PeriodicTriaxial(confining_stress=float(stage.x.value), axial_strain=float(stage.stop.axial_strain),
                             strain_rate=float(stage.y.value), record_every=int(stage.record_every), axial_axis=1,
-                            max_steps=int(stage.stop.max_steps))
+                            glob_update=CELL_GLOB_UPDATE, max_steps=int(stage.stop.max_steps))
 
 
 def resolved_cell(case, state: BodyState, hsize, stage, friction_deg: float) -> ResolvedRun:

@@ -116,14 +116,22 @@ def yade_jobs() -> dict[str, str]:
     """{label: hash} of the YADE job of every bundled case (module docstring)."""
     from demval.case import list_bundled_cases, load_case
     from demval.runs import resolve_case
-    from demval.lab import is_lab, resolved_lab, sample_state, split_stages
+    from demval.lab import is_lab, is_periodic, resolve_cell_preparation, resolved_lab, sample_state, split_stages
     from validation.baseline import subset
-    from yadebridge.bridge import job_from_resolved
+    from yadebridge.bridge import job_from_resolved as walled_job
+    from yadebridge.periodic import cell_job
+
+    def job_from_resolved(resolved, output):  # a periodic run has its own job (yadebridge/periodic.py)
+        if "periodic" in resolved.extra:
+            return cell_job(resolved, f"{output}/periodic_out.json")
+        return walled_job(resolved, output)
 
     out = {}
     for name in list_bundled_cases():
         case = load_case(name)
-        if is_lab(case):
+        if is_periodic(case):
+            resolved = resolve_cell_preparation(case)
+        elif is_lab(case):
             prep, rest = split_stages(case)
             state, contacts = sample_state(case)
             resolved = resolved_lab(case, state, contacts, prep or rest)

@@ -105,7 +105,9 @@ ENSEMBLE_MIN_MEMBERS = 3
 #: ensemble sizes (number of packings, seeds seed, seed+1, ...) of the bundled cases; the report
 #: also runs a second YADE ensemble (seeds + 1000) as the noise floor (validation/ensemble.py).
 #: Five seeds: issue 4's minimum; the report's budget (<= 20 min on 2 cores) leaves no more.
-ENSEMBLES = {"triaxial-dense": 5, "triaxial-loose": 5, "shear-small": 5, "triaxial-hertz": 5}
+#: triaxial-periodic: three packings (ENSEMBLE_MIN_MEMBERS), the periodic cell's answer beside the
+#: walled ensembles; one seed costs ~2 min of CPU (docs/periodic.md §11).
+ENSEMBLES = {"triaxial-dense": 5, "triaxial-loose": 5, "shear-small": 5, "triaxial-hertz": 5, "triaxial-periodic": 3}
 #: the second YADE ensemble's seeds start here past the first ensemble's
 NOISE_SEED_OFFSET = 1000
 

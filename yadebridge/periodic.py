@@ -32,6 +32,12 @@ def periodic_job(packing: dict, stage, output, damping: float) -> dict:
                 stage=stage.to_json(), controls=stage.controls())
 
 
+def cell_job(resolved, output) -> dict:
+    """The job of a resolved periodic run (demval.lab.resolved_cell), its output at ``output``."""
+    stage = stage_from_json(resolved.extra["periodic"]["stage"], f"{resolved.case.name}: periodic stage")
+    return periodic_job(cell_packing(resolved), stage, output, resolved.extra["periodic"]["damping"])
+
+
 def run_periodic_stage(packing: dict, stage, workdir, damping: float, timeout_s: float = YADE_TIMEOUT_S) -> list[dict]:
     """-> the raw records (step, trsf, hsize, stress, unbalanced, n_loaded) YADE wrote."""
     return run_periodic_job(packing, stage, workdir, damping, timeout_s)["records"]

@@ -641,8 +641,8 @@ def check_periodic_stages(case: "Case") -> None:
         raise refuse_in_cell("numerics.timestepper", 'the cell runs a fixed step: timestepper = "fixed"')
     if case.numerics.stress_update_every != 10:
         raise refuse_in_cell("numerics.stress_update_every", "the wall servo's refresh interval; the cell's "
-                             "controller refreshes every step in the preparation and every 5 in the loading "
-                             "(PeriTriaxController globUpdate, demval.contract.periodic)")
+                             "controller refreshes every step (PeriTriaxController globUpdate = 1, "
+                             "demval.lab.CELL_GLOB_UPDATE)")
     check_periodic_stage_count(case)
     for i, stage in enumerate(case.stages):
         path = index("stages", i)

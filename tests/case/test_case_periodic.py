@@ -26,7 +26,8 @@ def test_bundled_periodic_cases_map_onto_the_protocol_stages():
     assert (prep.max_unbalanced, prep.rel_stress_tol, prep.seed, prep.glob_update) == (0.01, 0.01, 1, 1)
     load = periodic_loading(case, np.diag([0.04] * 3))
     assert isinstance(load, PeriodicTriaxial)
-    assert (load.confining_stress, load.strain_rate, load.axial_strain, load.axial_axis) == (5e4, 0.5, 0.1, 1)
+    assert (load.confining_stress, load.strain_rate, load.axial_strain, load.axial_axis) == (5e4, 0.5, 0.06, 1)
+    assert load.glob_update == 1
     shear = load_case("shear-periodic")
     h = np.array([[0.03, 0.0, 0.0], [0.0, 0.025, 0.0], [0.0, 0.0, 0.031]])
     stage = periodic_loading(shear, h)
