@@ -256,7 +256,7 @@ def test_top_level_keys_of_a_laboratory_case(tri, expect_error):
 def test_sample_unknown_key(tri, expect_error):
     tri["sample"]["radius_std"] = 0.1
     expect_error(tri, "unknown key sample.radius_std (allowed: count, file, radius, radius_spread, "
-                      "sieve, box, material, wall_material, wall_thickness, disc_mass)")
+                      "sieve, box, material, wall_material, wall_thickness, disc_mass, boundary)")
 
 
 SAMPLE_RANGES = [
