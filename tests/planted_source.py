@@ -56,8 +56,8 @@ SOURCE_BUGS = {
                                    "for q in range(start[b + 1] - 1, start[b] - 1, -1):", 1)],
                                  "each body's contacts summed in reverse table order, in the compiled gather only"),
     "yade_friction_plus_1deg": (("yadebridge/runner/scene.py", "yadebridge/runner/tsc.py",
-                                 "yadebridge/runner/shear.py"),
-                                [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 1),
+                                 "yadebridge/runner/shear.py", "yadebridge/runner/periodic.py"),
+                                [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 2),
                                  ('math.radians(stage["friction_deg"])', 'math.radians(stage["friction_deg"] + 1.0)', 2)],
                                 "YADE's friction angles (materials and stage changes) 1 degree too large"),
     # edges that break the layers of docs/architecture.md (caught by tests/test_layering.py)

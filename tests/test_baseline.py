@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from demval.case import load_case
+from demval.lab import is_periodic
 from planted import plant
 from planted_source import planted_copy, run_python
 from validation import baseline as B
@@ -108,7 +109,7 @@ def test_shipped_packings_are_small_and_are_the_baselines_inputs():
         assert {"numpy", "scipy", "numba", "h5py", "yade", "cpu", "cpu_flags", "numpy_simd"} <= set(base["inputs"]["environment"])
         assert base["engine_agreement"] and max(base["engine_agreement"].values()) <= tol.WINDOW.value
         assert len(base["preparation"]["values"]["porosity"]) == tol.PREPARATION_SEEDS
-    assert total < 400_000, f"the shipped packings take {total} bytes"
+    assert total < 600_000, f"the shipped packings take {total} bytes"  # five windows of ~0.1 MB
 
 
 def _flip_last_bits(src: Path, dst: Path) -> None:
@@ -160,13 +161,18 @@ print(json.dumps(sorted({{d.label for d in drifts if d.fatal and d.engine != "pr
 """
 
 
-@pytest.mark.parametrize("bug, engine", [("compiled_ks_x1.1", "ref"),
-                                         pytest.param("yade_friction_plus_1deg", "yade", marks=[needs_yade, pytest.mark.yade])])
-def test_a_bug_planted_in_the_source_drifts_every_window(tmp_path, bug, engine):
+#: the windows that run refdem's compiled passes (the periodic cell runs the NumPy functors only)
+COMPILED_WINDOWS = tuple(e for e in WINDOWS if not is_periodic(load_case(e.case)))
+
+
+@pytest.mark.parametrize("bug, engine, windows", [
+    ("compiled_ks_x1.1", "ref", COMPILED_WINDOWS),
+    pytest.param("yade_friction_plus_1deg", "yade", WINDOWS, marks=[needs_yade, pytest.mark.yade])])
+def test_a_bug_planted_in_the_source_drifts_every_window(tmp_path, bug, engine, windows):
     copy = planted_copy(bug, tmp_path / "copy")
     out = run_python(copy, _CHECK_WINDOWS.format(engine=engine))
     assert out.returncode == 0, out.stderr[-3000:]
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == sorted(e.label for e in WINDOWS)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == sorted(e.label for e in windows)
 
 
 def test_the_drift_table_says_which_inputs_differ(tmp_path):

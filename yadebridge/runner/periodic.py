@@ -121,11 +121,11 @@ def build_scene(yw, utils, Vector3, Matrix3, job):
     O.reset()
     O.periodic = True
     O.cell.hSize = _matrix3(Matrix3, p["hsize"])
-    m = p["material"]
+    stage = job["stage"]
+    m = dict(p["material"], friction_deg=float(stage["compaction_friction_deg"] if stage["kind"] == "preparation"
+                                               else p["friction_deg"]))
     mat = O.materials.append(yw.FrictMat(young=float(m["young"]), poisson=float(m["ks_ratio"]),
-                                         frictionAngle=math.radians(float(p["friction_deg"]) if job["stage"]["kind"] != "preparation"
-                                                                    else float(job["stage"]["compaction_friction_deg"])),
-                                         density=float(m["density"])))
+                                         frictionAngle=math.radians(m["friction_deg"]), density=float(m["density"])))
     for k, r in enumerate(p["radius"]):
         body = utils.sphere(_vector3(Vector3, p["pos"][k]), float(r), material=mat)
         body.state.vel = _vector3(Vector3, p["vel"][k])
