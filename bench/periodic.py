@@ -29,7 +29,7 @@ import numpy as np
 
 from refdem import compiled
 from refdem.periodic import lab
-from refdem.periodic.protocol import PeriodicTriaxial
+from demval.contract.periodic import PeriodicTriaxial
 from refdem.periodic.run import PeriodicRun
 from yadebridge.periodic import periodic_job
 from yadebridge.process import find_yade

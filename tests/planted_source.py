@@ -104,8 +104,8 @@ SOURCE_BUGS = {
                                                  "the damping's sign from the total velocity instead of the "
                                                  "fluctuation v - L_prev x, in the compiled loop only"),
     "yade_friction_plus_1deg": (("yadebridge/runner/scene.py", "yadebridge/runner/tsc.py",
-                                 "yadebridge/runner/shear.py"),
-                                [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 1),
+                                 "yadebridge/runner/shear.py", "yadebridge/runner/periodic.py"),
+                                [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 2),
                                  ('math.radians(stage["friction_deg"])', 'math.radians(stage["friction_deg"] + 1.0)', 2)],
                                 "YADE's friction angles (materials and stage changes) 1 degree too large"),
     # edges that break the layers of docs/architecture.md (caught by tests/test_layering.py)

@@ -4,11 +4,12 @@
 The job holds numbers only (nothing of it is executed)::
 
     format   "demval-yade-periodic/1"
-    output   path of the JSON written at the end: {"records": [raw records], "steps", "done"}
+    output   path of the JSON written at the end: {"records": [raw records], "steps", "done",
+             "bodies": the final pos, vel, angvel, orientation (w x y z), "trsf", "hsize"}
     packing  pos, vel, angvel (N,3), radius (N,), hsize (3,3), material {young, ks_ratio,
              density}, friction_deg, dt, damping (refdem.periodic.lab's packing, as lists)
     damping  Cundall damping of the stage
-    stage    one protocol stage (refdem.periodic.protocol ``to_json``): kind preparation,
+    stage    one protocol stage (demval.contract.periodic ``to_json``): kind preparation,
              triaxial or simple_shear with exactly the keys of :data:`STAGE_KEYS`
     controls PeriTriaxController settings of the stage (``controls()`` of the same dataclass, P1
              there): goal, stress_mask, max_strain_rate, max_unbalanced, abs_stress_tol,
@@ -19,23 +20,27 @@ FrictMat (poisson = ks_ratio), the spheres, ForceResetter, InsertionSortCollider
 sphere-sphere interaction loop with FrictPhys and Cundall-Strack, PeriTriaxController, Newton.
 The off-diagonal velocity gradient (simple shear) is assigned with ``O.cell.velGrad = L`` before
 the first step; the controller writes the diagonal. One step at a time; the stage ends as
-refdem.periodic.protocol says (preparation: the controller's done after its settle switch;
+demval.contract.periodic says (preparation: the controller's done after its settle switch;
 triaxial: axial log strain at its goal; simple shear: F_xy at its goal) or at max_steps.
 
 Raw record (every record_every steps and at the end): step, trsf, hsize, utils.getStress(),
-utils.unbalancedForce(), n_loaded (real contacts with Fn != 0); the laboratory records are made
-from them by refdem.periodic.protocol.stage_record on the host, for both engines alike.
+utils.unbalancedForce(), n_loaded (real contacts with Fn != 0), n_contacts (real contacts),
+kinetic_energy (:func:`.measures.kinetic_energy` of the spheres); the laboratory records are made
+from them by demval.contract.periodic.stage_record on the host, for both engines alike.
 """
 
 import json
 import math
 
 from .formats import JobError
+from .measures import kinetic_energy
+from .scene import mass_inertia
+from .state import body_arrays
 
 PERIODIC_JOB_FORMAT = "demval-yade-periodic/1"
 
 #: the keys of each stage kind (tests/periodic/test_protocol.py derives them from the dataclasses
-#: of refdem.periodic.protocol and asserts equality, so they cannot drift)
+#: of demval.contract.periodic and asserts equality, so they cannot drift)
 STAGE_KEYS = {
     "preparation": ("kind", "count", "radius", "stress", "radius_spread", "seed", "cloud_fraction",
                     "compaction_friction_deg", "friction_deg", "max_strain_rate", "settle_strain_rate",
@@ -88,14 +93,25 @@ def _rows(m):
 
 
 def raw_record(O, utils):
-    loaded = 0
+    loaded = real = 0
     for i in O.interactions:
-        if i.isReal and i.phys.normalForce.norm() != 0.0:
-            loaded += 1
+        if i.isReal:
+            real += 1
+            if i.phys.normalForce.norm() != 0.0:
+                loaded += 1
     unbalanced = utils.unbalancedForce()
+    b = body_arrays(O, with_forces=False)
+    mass, inertia = mass_inertia(O)
     return {"step": int(O.iter), "trsf": _rows(O.cell.trsf), "hsize": _rows(O.cell.hSize),
-            "stress": _rows(utils.getStress()), "n_loaded": loaded,
+            "stress": _rows(utils.getStress()), "n_loaded": loaded, "n_contacts": real,
+            "kinetic_energy": float(sum(kinetic_energy(mass, inertia, b["vel"], b["angvel"], b["orientation"]))),
             "unbalanced": None if math.isnan(unbalanced) else float(unbalanced)}
+
+
+def final_bodies(O):
+    """The spheres' final state (lists): pos, vel, angvel, orientation (w x y z)."""
+    b = body_arrays(O, with_forces=False)
+    return {k: b[k].tolist() for k in ("pos", "vel", "angvel", "orientation")}
 
 
 def build_scene(yw, utils, Vector3, Matrix3, job):
@@ -105,11 +121,11 @@ def build_scene(yw, utils, Vector3, Matrix3, job):
     O.reset()
     O.periodic = True
     O.cell.hSize = _matrix3(Matrix3, p["hsize"])
-    m = p["material"]
+    stage = job["stage"]
+    m = dict(p["material"], friction_deg=float(stage["compaction_friction_deg"] if stage["kind"] == "preparation"
+                                               else p["friction_deg"]))
     mat = O.materials.append(yw.FrictMat(young=float(m["young"]), poisson=float(m["ks_ratio"]),
-                                         frictionAngle=math.radians(float(p["friction_deg"]) if job["stage"]["kind"] != "preparation"
-                                                                    else float(job["stage"]["compaction_friction_deg"])),
-                                         density=float(m["density"])))
+                                         frictionAngle=math.radians(m["friction_deg"]), density=float(m["density"])))
     for k, r in enumerate(p["radius"]):
         body = utils.sphere(_vector3(Vector3, p["pos"][k]), float(r), material=mat)
         body.state.vel = _vector3(Vector3, p["vel"][k])
@@ -130,7 +146,7 @@ def build_scene(yw, utils, Vector3, Matrix3, job):
 
 
 def finished(O, Vector3, controller, stage, state):
-    """The stage's end rule (refdem.periodic.protocol: ``settle_now`` and ``finished``)."""
+    """The stage's end rule (demval.contract.periodic: ``settle_now`` and ``finished``)."""
     kind = stage["kind"]
     if kind == "preparation":
         if not state["settled"]:
@@ -197,5 +213,6 @@ def run_job(job, source):
     if run.error is not None:
         raise run.error
     with open(job["output"], "w") as fh:
-        json.dump({"records": run.records, "steps": int(O.iter), "done": bool(run.end)}, fh)
+        json.dump({"records": run.records, "steps": int(O.iter), "done": bool(run.end), "bodies": final_bodies(O),
+                   "trsf": _rows(O.cell.trsf), "hsize": _rows(O.cell.hSize)}, fh)
     return 0
