@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from demval.case import load_case
-from demval.lab import is_periodic
 from planted import plant
 from planted_source import planted_copy, run_python
 from validation import baseline as B
@@ -161,12 +160,8 @@ print(json.dumps(sorted({{d.label for d in drifts if d.fatal and d.engine != "pr
 """
 
 
-#: the windows that run refdem's compiled passes (the periodic cell runs the NumPy functors only)
-COMPILED_WINDOWS = tuple(e for e in WINDOWS if not is_periodic(load_case(e.case)))
-
-
 @pytest.mark.parametrize("bug, engine, windows", [
-    ("compiled_ks_x1.1", "ref", COMPILED_WINDOWS),
+    ("compiled_ks_x1.1", "ref", WINDOWS),  # the periodic windows run the compiled pass too
     pytest.param("yade_friction_plus_1deg", "yade", WINDOWS, marks=[needs_yade, pytest.mark.yade])])
 def test_a_bug_planted_in_the_source_drifts_every_window(tmp_path, bug, engine, windows):
     copy = planted_copy(bug, tmp_path / "copy")
