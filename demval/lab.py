@@ -72,6 +72,9 @@ def stage_dict(stage, planar: bool) -> dict:
     phi = field_of(stage, "friction_deg")
     if phi is not None:
         out["friction_deg"] = float(phi)
+    factor = field_of(stage, "dt_factor")  # a frictionless preparation stage's time-step factor (refdem only)
+    if factor is not None:
+        out["dt_factor"] = float(factor)
     return out
 
 

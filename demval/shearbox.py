@@ -83,6 +83,9 @@ def shear_stage_dict(stage) -> dict:
     phi = field_of(stage, "friction_deg")
     if phi is not None:
         out["friction_deg"] = float(phi)
+    factor = field_of(stage, "dt_factor")  # a frictionless preparation stage's time-step factor (refdem only)
+    if factor is not None:
+        out["dt_factor"] = float(factor)
     return out
 
 

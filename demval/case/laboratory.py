@@ -60,6 +60,17 @@ FRICTION_CHANGE = Key("friction_deg", FLOAT, default=None, check=Interval(0, 90,
                           "contact (YADE `setContactFriction`); absent: unchanged.")
 RECORD_EVERY = Key("record_every", INT, default=100, check=Interval(1),
                    doc="Record every N steps (and the first and last step of the stage).")
+#: the largest preparation step factor: without friction a sphere's translational stiffness is
+#: sum kn n_i^2 <= sum (n_i^2 (kn - ks) + ks), the global-stiffness stepper's K_t, and no torque
+#: acts, so a factor of 1 keeps the step within YADE's own critical estimate (yade-formulas §5)
+PREPARATION_DT_FACTOR_MAX = 1.0
+PREPARATION_DT_FACTOR = Key(
+    "dt_factor", FLOAT, default=None, check=Interval(0, PREPARATION_DT_FACTOR_MAX, lo_open=True),
+    doc="A frictionless preparation stage only (prepare = true, friction 0, the global-stiffness "
+        "time stepper): the stepper's safety coefficient while the stage runs, in place of "
+        "numerics.dt_factor. Without friction no shear or rotational stiffness carries a force, "
+        "so the step may take a larger part of the estimate (docs/preparation.md). Only refdem "
+        "runs preparation stages; absent: numerics.dt_factor.")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -195,6 +206,9 @@ class Stage:
         (YADE ``setContactFriction``); None leaves it as it is.
     record_every : int
     stop : StopRule
+    dt_factor : float or None
+        The time stepper's safety coefficient in a frictionless preparation stage (None:
+        ``numerics.dt_factor``; :func:`check_preparation_dt_factor`).
     """
 
     name: str
@@ -211,6 +225,7 @@ class Stage:
     friction_deg: float | None
     record_every: int
     stop: StopRule
+    dt_factor: float | None = None
 
     @property
     def axes(self) -> tuple[AxisControl | None, AxisControl | None, AxisControl | None]:
@@ -478,6 +493,7 @@ STAGE = Table(
         FRICTION_CHANGE,
         RECORD_EVERY,
         STOP,
+        PREPARATION_DT_FACTOR,
     ),
     build=lambda v, path: _build_stage(v, path),
 )
@@ -548,6 +564,29 @@ def check_stage_order(case: "Case") -> None:
                       "the last)", "stages")
 
 
+
+def check_preparation_dt_factor(case: "Case") -> None:
+    """A stage's ``dt_factor``: preparation stages only (refdem alone runs them), with the
+    global-stiffness time stepper, and without friction (the sample material's angle, as the
+    stages up to this one have set it, is 0: box-sphere contacts take the smaller angle)."""
+    phi = case.materials[case.sample.material].friction_deg
+    for i, stage in enumerate(case.stages):
+        if stage.friction_deg is not None:
+            phi = stage.friction_deg
+        if stage.dt_factor is None:
+            continue
+        where = join(index("stages", i), "dt_factor")
+        if not stage.prepare:
+            raise Invalid(f"{where} is for preparation stages only (prepare = true): the other stages run on "
+                          "both engines with numerics.dt_factor", where)
+        if case.numerics.timestepper != "global_stiffness":
+            raise Invalid(f"{where} needs numerics.timestepper = \"global_stiffness\" (it is the stepper's "
+                          f"safety coefficient), not {show(case.numerics.timestepper)}", where, "numerics.timestepper")
+        if phi != 0:
+            raise Invalid(f"{where} is for a frictionless preparation only; the stage compacts with friction "
+                          f"{show(phi)} deg (set {join(index('stages', i), 'friction_deg')} = 0, or remove "
+                          "dt_factor)", where)
+
 # ----------------------------------------------------------------------------------------------
 # The kinds
 
@@ -572,7 +611,8 @@ def _refusals(kind: str) -> tuple:
     return (bodies, numerics, run)
 
 
-_LAB_CHECKS = (check_sample_materials, check_sample_kind, check_stage_axes, check_stage_order)
+_LAB_CHECKS = (check_sample_materials, check_sample_kind, check_stage_axes, check_stage_order,
+               check_preparation_dt_factor)
 
 TRIAXIAL = register_kind(Kind(
     name="triaxial",

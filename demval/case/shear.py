@@ -32,8 +32,9 @@ from demval.contract.protocol import (DEFAULT_MAX_STEPS, SHEAR_CONTROL_NEEDS, SH
 from .errors import Invalid
 from .kinds import Kind, register_kind
 from .laboratory import SAMPLE as _LAB_SAMPLE
-from .laboratory import (FRICTION_CHANGE, RECORD_EVERY, SizeDistribution, build_sample,
-                         check_sample_materials, check_stage_order, check_stop_rules)
+from .laboratory import (FRICTION_CHANGE, PREPARATION_DT_FACTOR, RECORD_EVERY, SizeDistribution, build_sample,
+                         check_preparation_dt_factor, check_sample_materials, check_stage_order,
+                         check_stop_rules)
 from .model import RUN
 from .schema import (BOOL, FLOAT, INT, STRING, Choice, Interval, Key, Pattern, Refused, Table,
                      TableList, Vector, index, join, show)
@@ -111,6 +112,7 @@ class ShearStage:
     friction_deg: float | None
     record_every: int
     stop: ShearStop
+    dt_factor: float | None = None
 
 
 def _build_shear_sample(v: dict, path: str) -> ShearSample:
@@ -247,6 +249,7 @@ SHEAR_STAGE = Table(
         FRICTION_CHANGE,
         RECORD_EVERY,
         SHEAR_STOP,
+        PREPARATION_DT_FACTOR,
     ),
     build=lambda v, path: _build_shear_stage(v, path),
 )
@@ -291,5 +294,5 @@ SHEAR = register_kind(Kind(
         "load or constant height; compression positive.",
     sections=(SHEAR_SAMPLE, SHEAR_STAGES),
     replaces=_refusals(),
-    checks=(check_shear_materials, check_stage_order, check_shear_after_compression),
+    checks=(check_shear_materials, check_stage_order, check_shear_after_compression, check_preparation_dt_factor),
 ))

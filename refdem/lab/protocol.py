@@ -7,7 +7,7 @@ A lab run is an ordinary resolved run plus ``extra["lab"]`` (the laboratory-test
      "thickness": 0.01, "stress_update_every": 10,
      "stages": [{"name", "control": [[kind, value]] * 3, "method": "walls" | "growth",
                  "max_vel", "stress_damping", "strain_damping", "max_multiplier",
-                 "final_max_multiplier", "friction_deg", "record_every",
+                 "final_max_multiplier", "friction_deg", "record_every", "dt_factor" (optional),
                  "stop": {"max_steps", "steps", "axial_strain", "unbalanced", "stress_tolerance"}}]}
 
 :func:`parse_lab` turns it into a :class:`LabSpec` (or raises :class:`LabSpecError` naming the
@@ -27,7 +27,9 @@ Stage loop (per step, after the step):
 * records: the initial state (stage 0); in each stage its first step, every ``record_every``
   steps counted from the stage start, and its last step;
 * a new stage takes effect from the next step: servo goals, masks and caps change, the friction is
-  set (:func:`set_contact_friction`), the servo's memory carries over.
+  set (:func:`set_contact_friction`), the servo's memory carries over; a stage's ``dt_factor`` (a
+  frictionless preparation, demval.case.laboratory) is the global-stiffness stepper's safety
+  coefficient while it runs (:meth:`LabRun.set_stage_dt_factor`).
 """
 from __future__ import annotations
 
@@ -46,6 +48,7 @@ from refdem.lab.triaxial import WALL_AXIS, WALL_NAMES, TriaxialStressController,
 from refdem.monitors import Instability, SentinelEngine, StabilityMonitor
 from refdem.recorders import elastic_energies, kinetic_energy
 from refdem.runner import Outcome, Protocol, make_simulation
+from refdem.timestep import GlobalStiffnessTimeStepper
 
 KINDS = ("triaxial", "biaxial")
 METHODS = ("walls", "growth")
@@ -87,6 +90,7 @@ class Stage:
     friction_deg: float | None
     record_every: int
     stop: StopRule
+    dt_factor: float | None = None
 
     @property
     def stress_axes(self) -> np.ndarray:
@@ -247,6 +251,7 @@ def _parse_stage(raw, path: str, source: str, kind: str) -> Stage:
         friction_deg=f.number("friction_deg", None, lo=0.0, hi=90.0, hi_open=True),
         record_every=f.integer("record_every"),
         stop=_parse_stop(f.get("stop"), f"{path}.stop", source),
+        dt_factor=parse_dt_factor(f),
     )
     f.finish()
     return stage
@@ -277,6 +282,11 @@ def parse_lab(d, source: str = "<lab>") -> LabSpec:
         f.fail(f"stage names must be unique, got {names}", "stages")
     f.finish()
     return LabSpec(kind=kind, walls=walls, thickness=thickness, stress_update_every=every, stages=stages)
+
+
+def parse_dt_factor(f: _Fields) -> float | None:
+    """A stage's optional ``dt_factor``: 0 < value <= 1 (the case schema's rules say where)."""
+    return f.number("dt_factor", None, lo=0.0, hi=1.0, lo_open=True)
 
 
 def check_scene(spec: LabSpec, scene, source: str = "<lab>") -> None:
@@ -431,7 +441,30 @@ class LabRun:
                            final_max_multiplier=s.final_max_multiplier)
         if s.friction_deg is not None:
             set_contact_friction(scene, math.radians(s.friction_deg))
+        self.set_stage_dt_factor(s)
         self.log.append(StageLog(index, s.name, scene.step))
+
+    #: the run's own stepper safety (numerics.dt_factor) and first step, kept when a stage first sets its own
+    run_dt_factor: float | None = None
+    run_default_dt: float | None = None
+
+    def set_stage_dt_factor(self, stage) -> None:
+        """The global-stiffness stepper's safety coefficient from the next step: the stage's
+        ``dt_factor`` (a frictionless preparation, demval.case.laboratory), or the run's own
+        (``numerics.dt_factor``) for a stage without one; the stepper's first step (safety x the
+        P-wave step, demval.resolve.time_step) scales with it until the stepper has computed one."""
+        stepper = next((e for e in self.sim.engines if isinstance(e, GlobalStiffnessTimeStepper)), None)
+        if stepper is None:
+            if stage.dt_factor is not None:
+                raise LabSpecError(f"stage {stage.name!r}: dt_factor needs the global-stiffness time stepper")
+            return
+        if self.run_dt_factor is None:
+            self.run_dt_factor, self.run_default_dt = stepper.safety, stepper.default_dt
+        factor = self.run_dt_factor if stage.dt_factor is None else stage.dt_factor
+        stepper.safety = factor
+        stepper.default_dt = self.run_default_dt * factor / self.run_dt_factor
+        if not stepper.computed_once:
+            self.sim.scene.dt = stepper.default_dt
 
     def end_stage(self, reason: str) -> None:
         """Close the current stage after the step just done."""

@@ -40,7 +40,7 @@ from demval.contract.fields import SHEAR_CONTROLS, SHEAR_SERIES  # noqa: F401
 from refdem.engines import Simulation, build_pipeline
 from refdem.lab.measures import coordination, love_weber_stress, unbalanced_force
 from refdem.lab.protocol import (LabProtocol, LabRun, LabSpecError, StageLog, _Fields, check_scene,
-                                 set_contact_friction)
+                                 parse_dt_factor, set_contact_friction)
 from refdem.lab.triaxial import WALL_NAMES
 from refdem.runner import Runner, make_simulation
 from refdem.scene import scene_from_state
@@ -85,6 +85,7 @@ class ShearStage:
     friction_deg: float | None
     record_every: int
     stop: ShearStopRule
+    dt_factor: float | None = None
 
 
 @dataclass(frozen=True)
@@ -138,6 +139,7 @@ def _parse_stage(raw, path: str, source: str) -> ShearStage:
         friction_deg=f.number("friction_deg", None, lo=0.0, hi=90.0, hi_open=True),
         record_every=f.integer("record_every"),
         stop=stop,
+        dt_factor=parse_dt_factor(f),
     )
     f.finish()
     return stage
@@ -405,6 +407,7 @@ class ShearRun(LabRun):
                            max_vel=s.max_vel, wall_damping=s.wall_damping)
         if s.friction_deg is not None:
             set_contact_friction(scene, math.radians(s.friction_deg))
+        self.set_stage_dt_factor(s)
         self.log.append(StageLog(index, s.name, scene.step))
 
     def stop_reason(self) -> str | None:
