@@ -78,12 +78,13 @@ def stress_ratio(case, last) -> float:
     return float(np.mean(ratios))
 
 
-def measure_packing(name: str, seed: int, overrides=(), loading: bool = False) -> dict:
-    """Prepare the packing of ``name`` at ``seed`` (and run its loading with ``loading``): steps,
-    CPU seconds, quality (:data:`QUALITY`) and the loading metrics."""
+def measure_packing(name: str, seed: int, overrides=(), loading: bool = False, folder=None) -> dict:
+    """Prepare the packing of ``name`` at ``seed`` in ``folder`` (default: a new temporary one; and
+    run its loading with ``loading``): steps, CPU seconds, quality (:data:`QUALITY`) and the
+    loading metrics."""
     from refdem.run import run_resolved
     case = load_case(name, [*overrides, f"seed={seed}"])
-    folder = Path(tempfile.mkdtemp(prefix="prep-"))
+    folder = Path(folder) if folder is not None else Path(tempfile.mkdtemp(prefix="prep-"))
     resolved = resolve_preparation(case)
     t = time.process_time()
     path = run_resolved(resolved, folder / "packing.h5", progress=False)

@@ -17,6 +17,8 @@ import demval.shearbox
 import refdem.geometry.sphere_sphere
 import refdem.recorders
 import refdem.integrator
+import refdem.lab.protocol
+import refdem.lab.triaxial
 import refdem.laws.cundall_strack
 import refdem.laws.cohesion_moment
 import refdem.physics
@@ -50,6 +52,9 @@ BUGS = {
     "resolve_ks_ratio_x1.1": "Ks/Kn x 1.1 in the case -> engine material table (both engines)",
     "compiled_ks_x1.1": "shear stiffness 10 % too large in the compiled contact pass only",
     "hertz_friction_plus_2deg": "Hertz-Mindlin contact friction angle 2 degrees too large",
+    "servo_gain_sign_flipped": "the servo walls step along the force excess's opposite (TSC's gain sign flipped)",
+    "preparation_dt_x3": "a preparation stage's dt_factor taken 3 x (the step beyond its stable limit)",
+    "preparation_dt_ignored": "a preparation stage's dt_factor ignored (numerics.dt_factor throughout)",
 }
 
 
@@ -149,6 +154,20 @@ def plant(monkeypatch, bug: str) -> None:
 
         for module in (demval.resolve, demval.lab, demval.shearbox):  # every importer of the translation
             monkeypatch.setattr(module, "material_table", wrong)
+    elif bug == "servo_gain_sign_flipped":
+        original = refdem.lab.triaxial.servo_translation
+        monkeypatch.setattr(refdem.lab.triaxial, "servo_translation", lambda e, k, m: -original(e, k, m))
+    elif bug in ("preparation_dt_x3", "preparation_dt_ignored"):
+        original = refdem.lab.protocol.LabRun.set_stage_dt_factor
+
+        def wrong(self, stage):
+            if bug == "preparation_dt_ignored":
+                stage = dataclasses.replace(stage, dt_factor=None)
+            elif stage.dt_factor is not None:
+                stage = dataclasses.replace(stage, dt_factor=3.0 * stage.dt_factor)
+            original(self, stage)
+
+        monkeypatch.setattr(refdem.lab.protocol.LabRun, "set_stage_dt_factor", wrong)
     elif bug == "gsts_sqrt2":
         monkeypatch.setattr(refdem.timestep, "GSTS_FACTOR", np.sqrt(2.0))
     elif bug == "damping_sign_flipped":

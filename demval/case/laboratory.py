@@ -567,9 +567,11 @@ def check_stage_order(case: "Case") -> None:
 
 def check_preparation_dt_factor(case: "Case") -> None:
     """A stage's ``dt_factor``: preparation stages only (refdem alone runs them), with the
-    global-stiffness time stepper, and without friction (the sample material's angle, as the
-    stages up to this one have set it, is 0: box-sphere contacts take the smaller angle)."""
-    phi = case.materials[case.sample.material].friction_deg
+    global-stiffness time stepper, and without shear forces: no friction (the sample material's
+    angle, as the stages up to this one have set it, is 0: box-sphere contacts take the smaller
+    angle) and no cohesion (a cohesive contact has a shear strength without friction)."""
+    material = case.materials[case.sample.material]
+    phi = material.friction_deg
     for i, stage in enumerate(case.stages):
         if stage.friction_deg is not None:
             phi = stage.friction_deg
@@ -582,6 +584,9 @@ def check_preparation_dt_factor(case: "Case") -> None:
         if case.numerics.timestepper != "global_stiffness":
             raise Invalid(f"{where} needs numerics.timestepper = \"global_stiffness\" (it is the stepper's "
                           f"safety coefficient), not {show(case.numerics.timestepper)}", where, "numerics.timestepper")
+        if material.cohesion is not None:
+            raise Invalid(f"{where} is for a preparation without shear forces; the sample material "
+                          f"{show(case.sample.material)} is cohesive (remove dt_factor)", where)
         if phi != 0:
             raise Invalid(f"{where} is for a frictionless preparation only; the stage compacts with friction "
                           f"{show(phi)} deg (set {join(index('stages', i), 'friction_deg')} = 0, or remove "

@@ -1,0 +1,82 @@
+"""The packing preparation's cost and quality on a small sample (docs/preparation.md).
+
+triaxial-small's compaction stage (frictionless, 10 kPa, stop at unbalanced <= 0.01 with every
+stress within 1 %, ``dt_factor = 1``) on 80 spheres in a 6 cm box, seeds 5, 6 and 8. Measured
+with ``python -m bench.preparation --cases triaxial-small --seeds 10 --set sample.count=80 --set
+"sample.box=[0.06,0.06,0.06]"`` (seeds 0-9, mean ± sd):
+
+    numerics.dt_factor (0.5) throughout:  6561 ± 3438 steps, porosity 0.4815 ± 0.0070, Z 3.79 ± 0.13
+    stage dt_factor = 1 (the case now):   2668 ± 1194 steps, porosity 0.4809 ± 0.0080, Z 3.76 ± 0.17
+
+Seeds 5, 6, 8 take 1471 + 1721 + 1751 = 4943 steps now and 11781 + 4781 + 3961 = 20523 with the
+stage's dt_factor ignored. The budget, 14000 steps for the three, is the ten-seed mean now plus
+2.3 standard deviations of a sum of three (3 x 2668 + 2.3 x 1194 sqrt(3)): a change that moves the
+chaotic packings (a new summation order) exceeds it by chance about once in a hundred, the ignored
+dt_factor (the expected 3 x 6561 = 19683) well above it. Quality: the mean porosity and
+coordination of the three inside the 10-seed ensemble of before ± 3 standard errors of a mean of
+three; the stress and the unbalanced force are the stop rule's, checked at the end.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.preparation import measure_packing
+from demval.case import CaseError, load_case
+from planted import plant
+
+SMALL = ["sample.count=80", "sample.box=[0.06, 0.06, 0.06]", "stages[0].stop.max_steps=8000"]
+SEEDS = (5, 6, 8)
+STEP_BUDGET = 14000
+#: the before ensemble (numerics.dt_factor throughout, seeds 0-9): mean, standard deviation
+POROSITY = (0.4815, 0.0070)
+COORDINATION = (3.787, 0.13)
+
+
+def preparation_problems(tmp_path) -> list[str]:
+    """What is wrong with the small preparations of :data:`SEEDS` (empty: within budget and band);
+    stops at the first packing that did not end by its stop rule."""
+    rows, problems = [], []
+    for seed in SEEDS:
+        row = measure_packing("triaxial-small", seed, SMALL, folder=tmp_path / f"seed-{seed}")
+        if row["status"] != "ok" or row["stop"]["compaction"] != "unbalanced":
+            return [f"seed {seed}: {row['status']}, the compaction ended by {row['stop']['compaction']} "
+                    f"after {row['steps']} steps"]
+        rows.append(row)
+    steps = sum(r["steps"] for r in rows)
+    if steps > STEP_BUDGET:
+        problems.append(f"{steps} steps for seeds {SEEDS}, budget {STEP_BUDGET}")
+    for key, (mean, sd) in (("porosity", POROSITY), ("coordination", COORDINATION)):
+        now = float(np.mean([r[key] for r in rows]))
+        if abs(now - mean) > 3.0 * sd / np.sqrt(len(rows)):
+            problems.append(f"mean {key} {now:.4f}, the before ensemble's {mean} ± 3 x {sd}/sqrt({len(rows)})")
+    for r in rows:
+        if abs(r["stress_ratio"] - 1.0) > 0.01 or not r["unbalanced"] <= 0.01:
+            problems.append(f"seed {r['seed']}: stress/goal {r['stress_ratio']:.4f}, unbalanced {r['unbalanced']:.4f}")
+    return problems
+
+
+def test_small_preparation_within_step_budget_and_quality_band(tmp_path):
+    assert preparation_problems(tmp_path) == []
+
+
+@pytest.mark.parametrize("bug", ["servo_gain_sign_flipped", "preparation_dt_x3", "preparation_dt_ignored"])
+def test_planted_preparation_bug_is_caught(tmp_path, monkeypatch, bug):
+    plant(monkeypatch, bug)
+    assert preparation_problems(tmp_path)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["stages[1].dt_factor=1.0"], "for preparation stages only"),
+    (["stages[0].friction_deg=30", "stages[0].dt_factor=1.0"], "frictionless preparation only"),
+    (["stages[0].dt_factor=1.5"], "allowed 0 < dt_factor <= 1"),
+])
+def test_stage_dt_factor_refused_outside_a_frictionless_preparation(overrides, message):
+    with pytest.raises(CaseError, match=message):
+        load_case("triaxial-small", overrides)
+
+
+def test_stage_dt_factor_refused_after_frictional_compaction():
+    # triaxial-loose compacts with 30 deg: no stage dt_factor
+    with pytest.raises(CaseError, match="friction 30"):
+        load_case("triaxial-loose", ["stages[0].dt_factor=1.0"])
