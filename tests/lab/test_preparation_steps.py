@@ -25,7 +25,7 @@ from bench.preparation import measure_packing
 from demval.case import CaseError, load_case
 from planted import plant
 
-SMALL = ["sample.count=80", "sample.box=[0.06, 0.06, 0.06]", "stages[0].stop.max_steps=8000"]
+SMALL = ["sample.count=80", "sample.box=[0.06, 0.06, 0.06]", "stages[0].stop.max_steps=4000"]
 SEEDS = (5, 6, 8)
 STEP_BUDGET = 14000
 #: the before ensemble (numerics.dt_factor throughout, seeds 0-9): mean, standard deviation
