@@ -74,10 +74,12 @@ KEY_COPIES = [
     ("case stop table", tuple(k.name for k in case_lab.STOP.entries), protocol.LAB_STOP_KEYS),
     ("case shear stop", _names(case_shear.ShearStop), protocol.SHEAR_STOP_KEYS),
     ("case shear stop table", tuple(k.name for k in case_shear.SHEAR_STOP.entries), protocol.SHEAR_STOP_KEYS),
-    ("case shear stage", tuple(n for n in _names(case_shear.ShearStage) if n != "prepare"), protocol.SHEAR_STAGE_KEYS),
+    ("case shear stage", tuple(n for n in _names(case_shear.ShearStage) if n not in ("prepare", *protocol.PREPARATION_ONLY_KEYS)),
+     protocol.SHEAR_STAGE_KEYS),
     ("refdem stop rule", _names(refdem_lab.StopRule), protocol.LAB_STOP_KEYS),
     ("refdem shear stop rule", _names(refdem_shear.ShearStopRule), protocol.SHEAR_STOP_KEYS),
-    ("refdem shear stage", _names(refdem_shear.ShearStage), protocol.SHEAR_STAGE_KEYS),
+    ("refdem shear stage", tuple(n for n in _names(refdem_shear.ShearStage) if n not in protocol.PREPARATION_ONLY_KEYS),
+     protocol.SHEAR_STAGE_KEYS),
 ]
 
 

@@ -66,11 +66,11 @@ RECORD_EVERY = Key("record_every", INT, default=100, check=Interval(1),
 PREPARATION_DT_FACTOR_MAX = 1.0
 PREPARATION_DT_FACTOR = Key(
     "dt_factor", FLOAT, default=None, check=Interval(0, PREPARATION_DT_FACTOR_MAX, lo_open=True),
-    doc="A frictionless preparation stage only (prepare = true, friction 0, the global-stiffness "
-        "time stepper): the stepper's safety coefficient while the stage runs, in place of "
-        "numerics.dt_factor. Without friction no shear or rotational stiffness carries a force, "
-        "so the step may take a larger part of the estimate (docs/preparation.md). Only refdem "
-        "runs preparation stages; absent: numerics.dt_factor.")
+    doc="A preparation stage without shear forces only (prepare = true, friction 0, no cohesion, "
+        "the global-stiffness time stepper): the stepper's safety coefficient while the stage "
+        "runs, in place of numerics.dt_factor. No shear stiffness then carries a force, so the "
+        "step may take the whole estimate (docs/preparation.md). Only refdem runs preparation "
+        "stages; absent: numerics.dt_factor.")
 
 
 # ----------------------------------------------------------------------------------------------

@@ -70,6 +70,8 @@ SHEAR_STOP_RULES = {"compression": ("steps", "unbalanced"), "cnl": ("steps", "sh
 #: the keys of a shear-box stage of the lab dict (the case's stage has ``prepare`` besides)
 SHEAR_STAGE_KEYS = ("name", "control", "normal_stress", "speed", "shear_speed", "max_vel", "wall_damping",
                     "friction_deg", "record_every", "stop")
+#: stage keys of the preparation only (refdem alone runs it; YADE's runner never reads them)
+PREPARATION_ONLY_KEYS = ("dt_factor",)
 #: the targets each shear-box control needs; the others of these three must be absent
 SHEAR_CONTROL_NEEDS = {"compression": ("normal_stress", "speed"), "cnl": ("shear_speed",),
                        "cnd": ("shear_speed",)}
