@@ -2,6 +2,7 @@
 
     python -m bench.preparation [--cases a,b] [--seeds N] [--loading] [--set key=value ...] [--json OUT]
     python -m bench.preparation --compare BEFORE.json AFTER.json
+    python -m bench.preparation --compare-reports BEFORE/report.json AFTER/report.json
 
 For each bundled laboratory case with preparation stages (``prepare = true``) and each of its
 seeds (the report's: ``seed .. seed + n - 1`` with n from :data:`validation.tolerances.ENSEMBLES`,
@@ -18,6 +19,10 @@ Printed as a table per case: mean and sample standard deviation over the seeds. 
 every packing's numbers; ``--compare`` reads two such files (before, after) and prints, per case,
 the ratio of the mean steps and CPU, and for each quality the shift of the mean in units of the
 before ensemble's standard deviation, with the verdict of :func:`same_quality`.
+``--compare-reports`` reads two ``report.json`` files (``demval report``, or validation.report's
+build_report on some cases) and prints, per case both hold, the preparation CPU of all its packings
+(the noise ensemble's included) and, per ensemble metric, refdem's mean ± 95 % half-width before and
+after, the shift in before standard deviations, and the report's verdict after.
 """
 from __future__ import annotations
 
@@ -171,6 +176,35 @@ def compare(before: list[dict], after: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def report_comparison(before: dict, after: dict) -> str:
+    """Two report.json files side by side: preparation CPU per case, refdem's ensemble metrics."""
+    def prep_cpu(report, name):
+        runs = [r for r in report["runs"] if r["engine"] == "prepare" and r["task"].startswith(f"{name} seed ")]
+        return sum(r["cpu_s"] for r in runs), len(runs)
+
+    lines = ["| case | packings | preparation CPU before s | after s | ÷ |", "|---|---:|---:|---:|---:|"]
+    rows_b = {r["name"]: r for r in before["rows"]}
+    names = [r["name"] for r in after["rows"] if r["name"] in rows_b]
+    for name in names:
+        (cb, nb), (ca, na) = prep_cpu(before, name), prep_cpu(after, name)
+        if nb and na:
+            lines.append(f"| {name} | {na} | {cb:.1f} | {ca:.1f} | {cb / max(ca, 1e-12):.2f} |")
+    lines += ["", "| case | metric | refdem before | refdem after | shift (sd before) | ensemble check after |",
+              "|---|---|---:|---:|---:|---|"]
+    for name in names:
+        checks_b = {c["name"]: c for c in rows_b[name]["checks"] if c["kind"] == "ensemble"}
+        for c in (c for r in after["rows"] if r["name"] == name for c in r["checks"] if c["kind"] == "ensemble"):
+            b = checks_b.get(c["name"])
+            if b is None:
+                continue
+            (mb, hb, nb), (ma, ha, na) = b["values"]["ref"], c["values"]["ref"]
+            sd = hb * np.sqrt(nb) / stats.t.ppf(0.975, nb - 1) if nb > 1 else 0.0
+            shift = (ma - mb) / sd if sd > 0 else 0.0
+            verdict = {True: "pass", False: "FAIL", None: "not judged"}[c.get("passed")]
+            lines.append(f"| {name} | {c['name']} | {mb:.4g} ± {hb:.2g} | {ma:.4g} ± {ha:.2g} | {shift:+.2f} | {verdict} |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.preparation", description=__doc__.splitlines()[0])
     ap.add_argument("--cases", help="comma-separated case names (default: every bundled case with a preparation)")
@@ -179,7 +213,12 @@ def main(argv=None) -> int:
     ap.add_argument("--set", dest="overrides", action="append", default=[], help="a case override key=value")
     ap.add_argument("--json", type=Path, help="write every packing's numbers here")
     ap.add_argument("--compare", nargs=2, type=Path, metavar=("BEFORE", "AFTER"))
+    ap.add_argument("--compare-reports", nargs=2, type=Path, metavar=("BEFORE", "AFTER"))
     args = ap.parse_args(argv)
+    if args.compare_reports:
+        before, after = (json.loads(p.read_text()) for p in args.compare_reports)
+        print(report_comparison(before, after))
+        return 0
     if args.compare:
         before, after = (json.loads(p.read_text()) for p in args.compare)
         print(compare(before, after))
