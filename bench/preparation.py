@@ -43,6 +43,10 @@ from validation import tolerances as tol
 
 #: the packing's quality at the end of the preparation (the columns of the table)
 QUALITY = ("porosity", "coordination", "stress_ratio", "unbalanced")
+#: the qualities judged against the before ensemble; the stop rule's own (stress, unbalanced force)
+#: are shown as their worst packing
+JUDGED = ("porosity", "coordination")
+STOP_RULE = ("stress_ratio", "unbalanced")
 #: the loading metrics ``--loading`` adds, per kind (validation.metrics names)
 LOADING = {"triaxial": ("phi_peak", "phi_residual", "E50"), "biaxial": ("phi_peak", "phi_residual", "E50"),
            "shear": ("phi_peak", "phi_residual")}
@@ -150,8 +154,9 @@ def table(rows: list[dict]) -> str:
 
 def compare(before: list[dict], after: list[dict]) -> str:
     """Per case: before/after mean steps and CPU, their ratios, and each quality's shift."""
-    head = "| case | steps before | steps after | steps ÷ | CPU before s | CPU after s | CPU ÷ | quality shift (sd of before) |"
-    lines = [head, "|---|---:|---:|---:|---:|---:|---:|---|"]
+    head = ("| case | packings | steps before | steps after | steps ÷ | CPU before s | CPU after s | CPU ÷ | "
+            "quality: mean shift in sd of before (one packing: before → after); the stop rule's worst packing |")
+    lines = [head, "|---|---|---:|---:|---:|---:|---:|---:|---|"]
     total = {"b": 0.0, "a": 0.0}
     for name in dict.fromkeys(r["case"] for r in before):
         b = [r for r in before if r["case"] == name]
@@ -163,15 +168,23 @@ def compare(before: list[dict], after: list[dict]) -> str:
         total["b"] += cb * len(b)
         total["a"] += ca * len(a)
         shifts = []
-        for k in [*QUALITY, *{k for ks in LOADING.values() for k in ks}]:
+        for k in [*JUDGED, *{k for ks in LOADING.values() for k in ks}]:
             vb = [r[k] for r in b if k in r and np.isfinite(r[k])]
             va = [r[k] for r in a if k in r and np.isfinite(r[k])]
-            if vb and va:
+            if len(vb) < 2:
+                if vb and va:
+                    shifts.append(f"{k} {np.mean(vb):.4g} → {np.mean(va):.4g}")
+                continue
+            if va:
                 z, ok = same_quality(vb, va)
                 shifts.append(f"{k} {z:+.2f}{'' if ok else ' (differs)'}")
-        lines.append(f"| {name} | {sb:.0f} | {sa:.0f} | {sb / sa:.2f} | {cb:.2f} | {ca:.2f} | {cb / ca:.2f} | "
+        worst = {k: (max(abs(r[k] - (1.0 if k == "stress_ratio" else 0.0)) for r in b),
+                     max(abs(r[k] - (1.0 if k == "stress_ratio" else 0.0)) for r in a)) for k in STOP_RULE}
+        shifts.append(f"max |stress/goal - 1| {worst['stress_ratio'][0]:.4f} → {worst['stress_ratio'][1]:.4f}, "
+                      f"max unbalanced {worst['unbalanced'][0]:.4f} → {worst['unbalanced'][1]:.4f}")
+        lines.append(f"| {name} | {len(b)} / {len(a)} | {sb:.0f} | {sa:.0f} | {sb / sa:.2f} | {cb:.2f} | {ca:.2f} | {cb / ca:.2f} | "
                      + ", ".join(shifts) + " |")
-    lines.append(f"| all packings (CPU sum) | | | | {total['b']:.1f} | {total['a']:.1f} | "
+    lines.append(f"| all packings (CPU sum) | | | | | {total['b']:.1f} | {total['a']:.1f} | "
                  f"{total['b'] / max(total['a'], 1e-12):.2f} | |")
     return "\n".join(lines)
 
