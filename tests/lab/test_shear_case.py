@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from demval.case import Case, CaseError, load_case
+from demval.contract.protocol import PREPARATION_ONLY_KEYS
 from demval.lab import initial_state, lab_dict
 from refdem.lab.shear import parse_shear_lab, LabSpecError
 from yadebridge.runner.formats import JobError
@@ -60,7 +61,19 @@ def test_initial_state_is_the_simple_shear_geometry():
     assert st.material[2] == st.material[3] != st.material[0]
     lab = lab_dict(case, case.stages)
     assert parse_shear_lab(lab).stages[2].control == "cnl"
-    _validate_shear_lab(_Checker("job"), lab, _job_bodies(st))
+    # YADE's runner never runs a preparation stage, and refuses its refdem-only keys
+    with pytest.raises(JobError, match=r"lab.stages\[0\] has unknown key\(s\) dt_factor"):
+        _validate_shear_lab(_Checker("job"), lab, _job_bodies(st))
+    _validate_shear_lab(_Checker("job"), without_preparation_keys(lab), _job_bodies(st))
+
+
+def without_preparation_keys(lab: dict) -> dict:
+    """A copy of a lab dict without the refdem-only keys of its preparation stages."""
+    out = copy.deepcopy(lab)
+    for stage in out["stages"]:
+        for key in PREPARATION_ONLY_KEYS:
+            stage.pop(key, None)
+    return out
 
 
 @pytest.mark.parametrize("path, value, fragments", [
@@ -108,7 +121,7 @@ def test_lab_dict_errors_name_the_field():
     bad["stages"][2]["max_vel"] = 0.0
     with pytest.raises(LabSpecError, match=r"lab.stages\[2\].max_vel.*> 0"):
         parse_shear_lab(bad, "job.json")
-    bad = copy.deepcopy(lab)
+    bad = without_preparation_keys(lab)
     bad["stages"][0]["control"] = "cns"
     with pytest.raises(JobError, match=r"job.json: lab.stages\[0\].control must be one of"):
         _validate_shear_lab(_Checker("job.json"), bad, _job_bodies(initial_state(load_case("shear-small"))))
