@@ -9,12 +9,13 @@ with ``python -m bench.preparation --cases triaxial-small --seeds 10 --set sampl
     stage dt_factor = 1 (the case now):   2668 ± 1194 steps, porosity 0.4809 ± 0.0080, Z 3.76 ± 0.17
 
 Seeds 5, 6, 8 take 1471 + 1721 + 1751 = 4943 steps now and 11781 + 4781 + 3961 = 20523 with the
-stage's dt_factor ignored. The budget, 14000 steps for the three, is the ten-seed mean now plus
-2.3 standard deviations of a sum of three (3 x 2668 + 2.3 x 1194 sqrt(3)): a change that moves the
-chaotic packings (a new summation order) exceeds it by chance about once in a hundred, the ignored
-dt_factor (the expected 3 x 6561 = 19683) well above it. Quality: the mean porosity and
-coordination of the three inside the 10-seed ensemble of before ± 3 standard errors of a mean of
-three; the stress and the unbalanced force are the stop rule's, checked at the end.
+stage's dt_factor ignored. Each packing must end by its stop rule within 8000 steps (the ten-seed
+mean now + 4.5 standard deviations) and the three within 14000 (the mean of a sum of three + 2.9 of
+its standard deviations, 3 x 2668 + 2.9 x 1194 sqrt(3)): a change that only moves the chaotic
+packings (another summation order) fails it rarely (0.2 % for a normal spread; the steps have a
+longer tail), the ignored dt_factor (seed 5: 11781 steps) fails it. Quality: the mean porosity and coordination of the three inside the
+10-seed ensemble of before ± 3 standard errors of a mean of three; the stress and the unbalanced
+force are the stop rule's, checked at the end.
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ from bench.preparation import measure_packing
 from demval.case import CaseError, load_case
 from planted import plant
 
-SMALL = ["sample.count=80", "sample.box=[0.06, 0.06, 0.06]", "stages[0].stop.max_steps=4000"]
+SMALL = ["sample.count=80", "sample.box=[0.06, 0.06, 0.06]", "stages[0].stop.max_steps=8000"]
 SEEDS = (5, 6, 8)
 STEP_BUDGET = 14000
 #: the before ensemble (numerics.dt_factor throughout, seeds 0-9): mean, standard deviation
