@@ -25,7 +25,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from demval.contract.protocol import DEFAULT_MAX_STEPS, MULTIPLIER_RANGE, SERVO_DEFAULTS
+from demval.contract.protocol import (DEFAULT_MAX_STEPS, MULTIPLIER_RANGE, PREPARATION_DT_FACTOR_MAX,
+                                      SERVO_DEFAULTS)
 
 from .errors import Invalid
 from .kinds import Kind, register_kind
@@ -60,10 +61,6 @@ FRICTION_CHANGE = Key("friction_deg", FLOAT, default=None, check=Interval(0, 90,
                           "contact (YADE `setContactFriction`); absent: unchanged.")
 RECORD_EVERY = Key("record_every", INT, default=100, check=Interval(1),
                    doc="Record every N steps (and the first and last step of the stage).")
-#: the largest preparation step factor: without friction a sphere's translational stiffness is
-#: sum kn n_i^2 <= sum (n_i^2 (kn - ks) + ks), the global-stiffness stepper's K_t, and no torque
-#: acts, so a factor of 1 keeps the step within YADE's own critical estimate (yade-formulas §5)
-PREPARATION_DT_FACTOR_MAX = 1.0
 PREPARATION_DT_FACTOR = Key(
     "dt_factor", FLOAT, default=None, check=Interval(0, PREPARATION_DT_FACTOR_MAX, lo_open=True),
     doc="A preparation stage without shear forces only (prepare = true, friction 0, no cohesion, "
@@ -564,7 +561,6 @@ def check_stage_order(case: "Case") -> None:
                       "the last)", "stages")
 
 
-
 def check_preparation_dt_factor(case: "Case") -> None:
     """A stage's ``dt_factor``: preparation stages only (refdem alone runs them), with the
     global-stiffness time stepper, and without shear forces: no friction (the sample material's
@@ -591,6 +587,7 @@ def check_preparation_dt_factor(case: "Case") -> None:
             raise Invalid(f"{where} is for a frictionless preparation only; the stage compacts with friction "
                           f"{show(phi)} deg (set {join(index('stages', i), 'friction_deg')} = 0, or remove "
                           "dt_factor)", where)
+
 
 # ----------------------------------------------------------------------------------------------
 # The kinds

@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from demval.contract.protocol import DEFAULT_MAX_STEPS, MULTIPLIER_RANGE, SERVO_DEFAULTS
+from demval.contract.protocol import DEFAULT_MAX_STEPS, MULTIPLIER_RANGE, PREPARATION_DT_FACTOR_MAX, SERVO_DEFAULTS
 from refdem.lab.measures import LabMeasures, unbalanced_force
 from refdem.lab.triaxial import WALL_AXIS, WALL_NAMES, TriaxialStressController, box_size
 from refdem.monitors import Instability, SentinelEngine, StabilityMonitor
@@ -285,8 +285,9 @@ def parse_lab(d, source: str = "<lab>") -> LabSpec:
 
 
 def parse_dt_factor(f: _Fields) -> float | None:
-    """A stage's optional ``dt_factor``: 0 < value <= 1 (the case schema's rules say where)."""
-    return f.number("dt_factor", None, lo=0.0, hi=1.0, lo_open=True)
+    """A stage's optional ``dt_factor``: 0 < value <= PREPARATION_DT_FACTOR_MAX (the case schema's
+    rules say where)."""
+    return f.number("dt_factor", None, lo=0.0, hi=PREPARATION_DT_FACTOR_MAX, lo_open=True)
 
 
 def check_scene(spec: LabSpec, scene, source: str = "<lab>") -> None:
