@@ -39,7 +39,9 @@ from scipy import stats
 from demval.case import list_bundled_cases, load_case
 from demval.lab import has_preparation, is_lab, resolve_loading, resolve_preparation
 from demval.results import read_results
+from refdem.run import run_resolved
 from validation import tolerances as tol
+from validation.metrics import metrics
 
 #: the packing's quality at the end of the preparation (the columns of the table)
 QUALITY = ("porosity", "coordination", "stress_ratio", "unbalanced")
@@ -91,7 +93,6 @@ def measure_packing(name: str, seed: int, overrides=(), loading: bool = False, f
     """Prepare the packing of ``name`` at ``seed`` in ``folder`` (default: a new temporary one; and
     run its loading with ``loading``): steps, CPU seconds, quality (:data:`QUALITY`) and the
     loading metrics."""
-    from refdem.run import run_resolved
     case = load_case(name, [*overrides, f"seed={seed}"])
     folder = Path(folder) if folder is not None else Path(tempfile.mkdtemp(prefix="prep-"))
     resolved = resolve_preparation(case)
@@ -108,7 +109,6 @@ def measure_packing(name: str, seed: int, overrides=(), loading: bool = False, f
                porosity=float(last["porosity"]), coordination=float(last["coordination"]),
                stress_ratio=stress_ratio(case, last), unbalanced=float(last["unbalanced"]))
     if loading and res.status == "ok":
-        from validation.metrics import metrics
         out = run_resolved(resolve_loading(case, path), folder / "loading.h5", progress=False)
         m = metrics(read_results(out))
         row.update({k: float(m[k]) for k in LOADING[case.kind] if k in m})
