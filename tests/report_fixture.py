@@ -10,10 +10,13 @@ from pathlib import Path
 from demval.case import list_bundled_cases
 from validation.report import CasePlan, build_report
 
-TINY_TRIAXIAL = ("sample.count=60", "sample.box=[0.06, 0.06, 0.06]", "stages[1].y.strain_rate=0.5",
-                 "stages[1].stop.axial_strain=0.01")
-TINY_BIAXIAL = ("sample.count=60", "sample.box=[0.06, 0.06]", "stages[1].y.strain_rate=0.5",
-                "stages[1].stop.axial_strain=0.01")
+# the tiny windows keep the packings their planted-bug tolerances were measured on (the compaction at
+# numerics.dt_factor, as before the bundled cases took dt_factor = 1: tests/test_report_planted.py's
+# ks x 1.1 acts through the contacts made during loading, fewer from those packings)
+TINY_TRIAXIAL = ("sample.count=60", "sample.box=[0.06, 0.06, 0.06]", "stages[0].dt_factor=0.5",
+                 "stages[1].y.strain_rate=0.5", "stages[1].stop.axial_strain=0.01")
+TINY_BIAXIAL = ("sample.count=60", "sample.box=[0.06, 0.06]", "stages[0].dt_factor=0.5",
+                "stages[1].y.strain_rate=0.5", "stages[1].stop.axial_strain=0.01")
 TINY_SHEAR = ("sample.count=80", "stages[2].stop.shear_strain=0.01")
 
 
