@@ -25,7 +25,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from demval.contract.protocol import DEFAULT_MAX_STEPS, MULTIPLIER_RANGE, SERVO_DEFAULTS
+from demval.contract.protocol import (DEFAULT_MAX_STEPS, MULTIPLIER_RANGE, PREPARATION_DT_FACTOR_MAX,
+                                      SERVO_DEFAULTS)
 
 from .errors import Invalid
 from .kinds import Kind, register_kind
@@ -60,6 +61,13 @@ FRICTION_CHANGE = Key("friction_deg", FLOAT, default=None, check=Interval(0, 90,
                           "contact (YADE `setContactFriction`); absent: unchanged.")
 RECORD_EVERY = Key("record_every", INT, default=100, check=Interval(1),
                    doc="Record every N steps (and the first and last step of the stage).")
+PREPARATION_DT_FACTOR = Key(
+    "dt_factor", FLOAT, default=None, check=Interval(0, PREPARATION_DT_FACTOR_MAX, lo_open=True),
+    doc="A preparation stage without shear forces only (prepare = true, friction 0, no cohesion, "
+        "the global-stiffness time stepper): the stepper's safety coefficient while the stage "
+        "runs, in place of numerics.dt_factor. No shear stiffness then carries a force, so the "
+        "step may take the whole estimate (docs/preparation.md). Only refdem runs preparation "
+        "stages; absent: numerics.dt_factor.")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -206,6 +214,9 @@ class Stage:
         (YADE ``setContactFriction``); None leaves it as it is.
     record_every : int
     stop : StopRule
+    dt_factor : float or None
+        The time stepper's safety coefficient in a frictionless preparation stage (None:
+        ``numerics.dt_factor``; :func:`check_preparation_dt_factor`).
     """
 
     name: str
@@ -222,6 +233,7 @@ class Stage:
     friction_deg: float | None
     record_every: int
     stop: StopRule
+    dt_factor: float | None = None
 
     @property
     def axes(self) -> tuple[AxisControl | None, AxisControl | None, AxisControl | None]:
@@ -534,6 +546,7 @@ STAGE = Table(
         FRICTION_CHANGE,
         RECORD_EVERY,
         STOP,
+        PREPARATION_DT_FACTOR,
     ),
     build=lambda v, path: _build_stage(v, path),
 )
@@ -685,6 +698,34 @@ def check_periodic_stages(case: "Case") -> None:
                           "loaded axis)", where)
 
 
+def check_preparation_dt_factor(case: "Case") -> None:
+    """A stage's ``dt_factor``: preparation stages only (refdem alone runs them), with the
+    global-stiffness time stepper, and without shear forces: no friction (the sample material's
+    angle, as the stages up to this one have set it, is 0: box-sphere contacts take the smaller
+    angle) and no cohesion (a cohesive contact has a shear strength without friction)."""
+    material = case.materials[case.sample.material]
+    phi = material.friction_deg
+    for i, stage in enumerate(case.stages):
+        if stage.friction_deg is not None:
+            phi = stage.friction_deg
+        if stage.dt_factor is None:
+            continue
+        where = join(index("stages", i), "dt_factor")
+        if not stage.prepare:
+            raise Invalid(f"{where} is for preparation stages only (prepare = true): the other stages run on "
+                          "both engines with numerics.dt_factor", where)
+        if case.numerics.timestepper != "global_stiffness":
+            raise Invalid(f"{where} needs numerics.timestepper = \"global_stiffness\" (it is the stepper's "
+                          f"safety coefficient), not {show(case.numerics.timestepper)}", where, "numerics.timestepper")
+        if material.cohesion is not None:
+            raise Invalid(f"{where} is for a preparation without shear forces; the sample material "
+                          f"{show(case.sample.material)} is cohesive (remove dt_factor)", where)
+        if phi != 0:
+            raise Invalid(f"{where} is for a frictionless preparation only; the stage compacts with friction "
+                          f"{show(phi)} deg (set {join(index('stages', i), 'friction_deg')} = 0, or remove "
+                          "dt_factor)", where)
+
+
 # ----------------------------------------------------------------------------------------------
 # The kinds
 
@@ -710,7 +751,7 @@ def _refusals(kind: str) -> tuple:
 
 
 _LAB_CHECKS = (check_sample_materials, check_sample_kind, check_stage_axes, check_stage_order,
-               check_periodic_stages)
+               check_periodic_stages, check_preparation_dt_factor)
 
 TRIAXIAL = register_kind(Kind(
     name="triaxial",
