@@ -29,6 +29,7 @@ from demval.results import read_results
 from demval.sample import cell_cloud
 from refdem.periodic import lab
 from demval.contract.periodic import CellPreparation, PeriodicTriaxial
+from demval.lab import CELL_GLOB_UPDATE  # the bundled periodic cases' refresh: every step
 from validation.metrics import lab_curve_metrics, loading_records
 
 MATERIAL = dict(young=1e8, ks_ratio=0.5, density=2600.0)
@@ -62,7 +63,7 @@ def periodic_row(n: int, seed: int) -> dict:
     packing, _ = lab.prepare(prep, MATERIAL, cell_cloud(prep))
     every = max(1, int(AXIAL_STRAIN / STRAIN_RATE / packing["dt"] / 200))
     stage = PeriodicTriaxial(confining_stress=STRESS, axial_strain=AXIAL_STRAIN, strain_rate=STRAIN_RATE,
-                             record_every=every)
+                             record_every=every, glob_update=CELL_GLOB_UPDATE)
     recs = lab.run_stage(packing, stage, damping=DAMPING)
     col = {k: np.array([r[k] for r in recs]) for k in recs[0]}
     s3 = 0.5 * (col["stress_xx"] + col["stress_zz"])
