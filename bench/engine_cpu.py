@@ -16,22 +16,17 @@ import tempfile
 import time
 from pathlib import Path
 
-from demval.case import load_case
 from demval.runs import resolve_case
+from bench.lab_cpu import case_and_folder
 from refdem import engines
 from refdem.run import run_resolved
 
 
 def main(argv) -> int:
-    try:
-        import refdem.compiled.sphere_contacts  # noqa: F401  (Numba loaded before the clocks)
-    except ImportError:
-        pass
-    if len(argv) < 2:
-        print(__doc__, file=sys.stderr)
+    given = case_and_folder(argv, __doc__)
+    if given is None:
         return 2
-    case = load_case(argv[1])
-    out = Path(argv[2]) if len(argv) > 2 else Path(tempfile.mkdtemp())
+    case, out = given
     resolved = resolve_case(case, out, progress=False)
     spent = collections.defaultdict(float)
     steps = [0]

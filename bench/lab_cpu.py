@@ -22,16 +22,24 @@ from demval.runs import resolve_case
 from refdem.run import run_resolved
 
 
-def main(argv) -> int:
+def case_and_folder(argv, usage: str):
+    """``CASE [OUT]`` of a bench script -> (case, OUT or a new temporary folder), Numba's loops
+    loaded first (their load is start-up, not stepping); None (usage printed) without a case."""
     try:
         import refdem.compiled.sphere_contacts  # noqa: F401  (Numba loaded before the clocks)
     except ImportError:
         pass
     if len(argv) < 2:
-        print(__doc__, file=sys.stderr)
+        print(usage, file=sys.stderr)
+        return None
+    return load_case(argv[1]), Path(argv[2]) if len(argv) > 2 else Path(tempfile.mkdtemp())
+
+
+def main(argv) -> int:
+    given = case_and_folder(argv, __doc__)
+    if given is None:
         return 2
-    case = load_case(argv[1])
-    out = Path(argv[2]) if len(argv) > 2 else Path(tempfile.mkdtemp())
+    case, out = given
     t = time.process_time()
     resolved = resolve_case(case, out, progress=False)
     preparation = time.process_time() - t
