@@ -60,49 +60,60 @@ def draw_radii(sample, rng: np.random.Generator) -> np.ndarray:
     return np.sort(radii)[::-1]
 
 
-def random_cloud(radii: np.ndarray, box, rng: np.random.Generator, planar: bool = False, max_tries: int = 2000) -> np.ndarray:
-    """Non-overlapping random centres inside ``box`` (spheres entirely inside), largest first.
+def random_cloud(radii: np.ndarray, box, rng: np.random.Generator, planar: bool = False, max_tries: int = 2000,
+                 periodic: bool = False) -> np.ndarray:
+    """Non-overlapping random centres in ``box``, largest first.
 
-    Random sequential insertion with a hash grid of cell size 2 r_max. ``planar``: z = 0 (discs).
+    Random sequential insertion with a hash grid of cells at least 2 r_max wide. In walls (default)
+    every sphere lies entirely inside the box. ``periodic``: the box is a periodic cell, the centres
+    anywhere in [0, box) and the overlap test between nearest images (the grid wraps), so that a
+    cell holds as many spheres as its volume allows. ``planar``: z = 0 (discs; not periodic).
     Raises :class:`SampleError` when a sphere finds no room after ``max_tries`` attempts.
     """
     box = np.asarray(box, float)
-    cell = 2.0 * radii.max()
+    cells = np.maximum(np.floor(box / (2.0 * radii.max())).astype(int), 1) if periodic else None
+    cell = box / cells if periodic else np.full(3, 2.0 * radii.max())
     grid: dict[tuple, list[int]] = {}
     pos = np.zeros((len(radii), 3))
     for i, r in enumerate(radii):
-        lo, hi = np.full(3, r), box - r
+        lo, hi = (np.zeros(3), box.copy()) if periodic else (np.full(3, r), box - r)
         if planar:
             lo[2] = hi[2] = 0.0
         if np.any(hi < lo):
             raise SampleError(f"a sphere of radius {r:g} m does not fit in the sample box {box.tolist()}")
         for _ in range(max_tries):
             x = rng.uniform(lo, hi)
-            key = tuple((x // cell).astype(int))
-            near = [
-                j
-                for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in ((0,) if planar else (-1, 0, 1))
-                for j in grid.get((key[0] + dx, key[1] + dy, key[2] + dz), ())
-            ]
-            if not near or np.all(np.linalg.norm(pos[near] - x, axis=1) >= radii[near] + r):
+            key = (x // cell).astype(int)
+            keys = {tuple(np.mod(key + d, cells)) if periodic else tuple(key + d) for d in _GRID_NEIGHBOURS[planar]}
+            near = [j for k in keys for j in grid.get(k, ())]
+            branch = pos[near] - x
+            if periodic:  # the nearest image of each neighbour
+                branch -= box * np.round(branch / box)
+            if not near or np.all(np.linalg.norm(branch, axis=1) >= radii[near] + r):
                 pos[i] = x
-                grid.setdefault(key, []).append(i)
+                grid.setdefault(tuple(np.mod(key, cells)) if periodic else tuple(key), []).append(i)
                 break
         else:
-            raise SampleError(
-                f"no room for sphere {i} of {len(radii)} after {max_tries} tries: enlarge sample.box or reduce sample.count"
-            )
+            remedy = ("reduce sample.radius_spread (the cell holds its cloud at a fixed solid fraction)"
+                      if periodic else "enlarge sample.box or reduce sample.count")
+            raise SampleError(f"no room for sphere {i} of {len(radii)} after {max_tries} tries: {remedy}")
     return pos
+
+
+#: the grid offsets searched around a cell: 27 in 3D, the 9 of the z = 0 plane for discs
+_GRID_NEIGHBOURS = {planar: np.array([(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1)
+                                      for dz in ((0,) if planar else (-1, 0, 1))]) for planar in (False, True)}
 
 
 def cell_cloud(prep) -> dict:
     """The random cloud of a periodic-cell preparation (demval.contract.periodic.CellPreparation:
     count, radius, radius_spread, cloud_fraction, seed): radii, then centres in a cube of side
-    (V_s / cloud_fraction)^(1/3), which is the cell. -> dict(radius, pos, side)."""
+    (V_s / cloud_fraction)^(1/3), which is the cell, inserted periodically (:func:`random_cloud`).
+    -> dict(radius, pos, side)."""
     rng = np.random.default_rng(prep.seed)
     radius = draw_radii(dict(count=prep.count, radius=prep.radius, radius_spread=prep.radius_spread), rng)
     side = float((np.sum(4.0 / 3.0 * np.pi * radius**3) / prep.cloud_fraction) ** (1.0 / 3.0))
-    return dict(radius=radius, pos=random_cloud(radius, np.full(3, side), rng), side=side)
+    return dict(radius=radius, pos=random_cloud(radius, np.full(3, side), rng, periodic=True), side=side)
 
 
 def _cloud_fraction(radii, box, planar) -> float:
