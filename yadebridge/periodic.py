@@ -61,6 +61,22 @@ def run_periodic_job(packing: dict, stage, workdir, damping: float, timeout_s: f
     return out
 
 
+def final_contacts(contacts) -> dict:
+    """The runner's final contacts (yadebridge/runner/periodic.py ``final_contacts``) in the layout
+    of refdem's periodic ``final/contacts``: id1, id2, kind, cell_dist, the vectors (C,3) and the
+    scalars (C,); {} without contacts."""
+    if not contacts or not contacts["id1"]:
+        return {}
+    n = len(contacts["id1"])
+    out = dict(id1=np.array(contacts["id1"], np.int64), id2=np.array(contacts["id2"], np.int64),
+               kind=np.full(n, "sphere_sphere"), cell_dist=np.array(contacts["cell_dist"], float).reshape(n, 3))
+    for key in ("normal", "normal_force", "shear_force", "contact_point"):
+        out[key] = np.array(contacts[key], float).reshape(n, 3)
+    for key in ("un", "kn", "ks", "tan_phi"):
+        out[key] = np.array(contacts[key], float).reshape(n)
+    return out
+
+
 def run_resolved_cell(resolved, out_path, *, threads: int = 1) -> Path:
     """Run the periodic stage of ``resolved`` in YADE and write ``out_path`` (job, output and log in
     ``yade/`` beside it); a failure of the run is the file's status ``failed`` with YADE's output."""
@@ -88,7 +104,7 @@ def run_resolved_cell(resolved, out_path, *, threads: int = 1) -> Path:
                              vel=np.array(b["vel"], float), angvel=np.array(b["angvel"], float),
                              orientation=np.array(b["orientation"], float), material=st.material.copy(),
                              blocked=st.blocked.copy(), mass=mass, inertia=inertia),
-                 contacts={}, cell=dict(hsize=np.array(out["hsize"], float), trsf=np.array(out["trsf"], float)),
+                 contacts=final_contacts(out.get("contacts")), cell=dict(hsize=np.array(out["hsize"], float), trsf=np.array(out["trsf"], float)),
                  time=np.float64(out["steps"] * resolved.dt), step=np.int64(out["steps"]), dt=np.float64(resolved.dt))
     attrs = root_attrs(resolved.case, engine="yade", engine_version=yade_version(), dt=resolved.dt,
                        steps=int(out["steps"]), wall_time_s=time.perf_counter() - start, status=status,

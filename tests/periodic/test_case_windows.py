@@ -43,9 +43,23 @@ def test_periodic_window_on_both_engines(label, tmp_path):
     assert max(errors.values()) <= WINDOW_TOL, errors
     cell = np.abs(ref.final["cell"]["hsize"] - yade.final["cell"]["hsize"]).max() / np.abs(yade.final["cell"]["hsize"]).max()
     assert cell <= WINDOW_TOL
+    # the final contacts: the same pairs through the same images, the same forces
+    ref_c, yade_c = (sorted_contacts(r.final["contacts"]) for r in (ref, yade))
+    for key in ("id1", "id2", "cell_dist"):
+        np.testing.assert_array_equal(ref_c[key], yade_c[key])
+    for key in ("normal_force", "shear_force", "un", "contact_point"):
+        scale = np.abs(yade_c[key]).max()
+        assert np.abs(ref_c[key] - yade_c[key]).max() <= WINDOW_TOL * scale, key
     # the results read as a laboratory file of its kind: the baseline's window metrics exist
     assert metrics.kind_of(ref) == ("shear" if label.startswith("shear") else "triaxial")
     assert set(baseline.run_metrics(ref)) == set(baseline.run_metrics(yade))
+
+
+def sorted_contacts(contacts) -> dict:
+    """The final contacts ordered by (id1, id2); a window ends with contacts (asserted)."""
+    assert len(contacts.get("id1", ())) > 0
+    order = np.lexsort((contacts["id2"], contacts["id1"]))
+    return {k: np.asarray(v)[order] for k, v in contacts.items()}
 
 
 def window_errors(label, ref, yade) -> dict[str, float]:

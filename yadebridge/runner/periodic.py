@@ -5,7 +5,8 @@ The job holds numbers only (nothing of it is executed)::
 
     format   "demval-yade-periodic/1"
     output   path of the JSON written at the end: {"records": [raw records], "steps", "done",
-             "bodies": the final pos, vel, angvel, orientation (w x y z), "trsf", "hsize"}
+             "bodies": the final pos, vel, angvel, orientation (w x y z), "contacts": the final
+             real contacts (:func:`final_contacts`), "trsf", "hsize"}
     packing  pos, vel, angvel (N,3), radius (N,), hsize (3,3), material {young, ks_ratio,
              density}, friction_deg, dt, damping (refdem.periodic.lab's packing, as lists)
     damping  Cundall damping of the stage
@@ -35,7 +36,7 @@ import math
 from .formats import JobError
 from .measures import kinetic_energy
 from .scene import mass_inertia
-from .state import body_arrays
+from .state import body_arrays, contact_arrays
 
 PERIODIC_JOB_FORMAT = "demval-yade-periodic/1"
 
@@ -112,6 +113,20 @@ def final_bodies(O):
     """The spheres' final state (lists): pos, vel, angvel, orientation (w x y z)."""
     b = body_arrays(O, with_forces=False)
     return {k: b[k].tolist() for k in ("pos", "vel", "angvel", "orientation")}
+
+
+def final_contacts(O):
+    """The real contacts at the end (lists, one entry per contact): id1, id2, cell_dist (the
+    integer cell distance of body 2's image, Interaction.cellDist), normal, normal_force,
+    shear_force, contact_point (C,3), un (penetrationDepth), kn, ks, tan_phi (C,)."""
+    c = contact_arrays(O)
+    cell_dist = [tuple(i.cellDist) for i in O.interactions if i.isReal]
+    out = {key: c[src].tolist() for key, src in (("id1", "id1"), ("id2", "id2"), ("normal", "normal"),
+                                                 ("normal_force", "fn"), ("shear_force", "fs"),
+                                                 ("contact_point", "point"), ("un", "un"), ("kn", "kn"),
+                                                 ("ks", "ks"), ("tan_phi", "tan_phi"))}
+    out["cell_dist"] = [[int(v) for v in d] for d in cell_dist]
+    return out
 
 
 def build_scene(yw, utils, Vector3, Matrix3, job):
@@ -214,5 +229,5 @@ def run_job(job, source):
         raise run.error
     with open(job["output"], "w") as fh:
         json.dump({"records": run.records, "steps": int(O.iter), "done": bool(run.end), "bodies": final_bodies(O),
-                   "trsf": _rows(O.cell.trsf), "hsize": _rows(O.cell.hSize)}, fh)
+                   "contacts": final_contacts(O), "trsf": _rows(O.cell.trsf), "hsize": _rows(O.cell.hSize)}, fh)
     return 0
