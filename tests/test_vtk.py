@@ -374,3 +374,83 @@ def test_files_open_in_vtk(tmp_path):
     reader.SetFileName(str(empty))
     reader.Update()
     assert reader.GetErrorCode() == 0 and reader.GetOutput().GetNumberOfPoints() == 0
+
+
+# --------------------------------------------------------------------------------------------------
+# a periodic cell
+
+
+def test_two_spheres_pressed_across_the_cell_boundary_by_hand():
+    """The pair of test_two_pressed_spheres_axis_aligned_by_hand, body 2 now held through its image:
+    its centre lies one period L to the left of where the contact needs it (cell distance c = +1
+    along x), so x_2 + H c is the pressing centre and the stresses are those of the free pair."""
+    r1, r2, un, side = 0.01, 0.02, 1e-4, 0.2
+    pos = [[0.17, 0.05, 0.05], [0.17 + r1 + r2 - un - side, 0.05, 0.05]]
+    final = final_state(pos, [r1, r2], [("sphere_sphere", 0, 1, [100.0, 0, 0], [0, 0, 0], [0.17 + r1 - un / 2, 0.05, 0.05])])
+    final["contacts"]["cell_dist"] = np.array([[1.0, 0.0, 0.0]])
+    final["cell"] = {"hsize": np.diag([side, 0.15, 0.15]), "trsf": np.eye(3)}
+    s = particle_stress(final)
+    assert s[0, 0, 0] == pytest.approx(237538.75, rel=1e-6)
+    assert s[1, 0, 0] == pytest.approx(59533.90, rel=1e-6)
+    s[:, 0, 0] = 0.0
+    assert np.all(s == 0.0)
+
+
+def test_periodic_file_needs_the_cell_distance():
+    final = final_state([[0, 0, 0], [0.05, 0, 0]], [0.03, 0.03], [("sphere_sphere", 0, 1, [1, 0, 0], [0, 0, 0], [0.025, 0, 0])])
+    final["cell"] = {"hsize": np.eye(3), "trsf": np.eye(3)}
+    with pytest.raises(ValueError, match="cell_dist"):
+        particle_stress(final)
+
+
+def test_wrapped_centres_lie_in_a_sheared_cell():
+    hsize = np.array([[0.2, 0.05, 0.0], [0.0, 0.18, 0.0], [0.0, 0.0, 0.21]])
+    pos = RNG.uniform(-1.0, 1.0, size=(200, 3))
+    out = vtk_mod.wrapped(pos, hsize)
+    reduced = np.linalg.solve(hsize, out.T).T
+    assert np.all(reduced >= -1e-12) and np.all(reduced < 1.0 + 1e-12)
+    periods = np.linalg.solve(hsize, (pos - out).T).T  # moved by whole periods
+    np.testing.assert_allclose(periods, np.round(periods), atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def periodic_window(tmp_path_factory):
+    """refdem's loading of the shipped triaxial periodic window packing (100 spheres, sheared cell
+    not needed: the triaxial cell is a box whose contacts cross its faces)."""
+    from demval.case import load_case
+    from demval.engines import run_engine
+    from demval.results import read_results
+    from demval.runs import resolve_case
+    from validation import baseline
+
+    entry = {e.label: e for e in baseline.SUBSETS["ci"]}["triaxial-periodic-window"]
+    out = tmp_path_factory.mktemp("periodic-vtk")
+    resolved = resolve_case(load_case(entry.case, list(entry.overrides)), out, packing=entry.packing_file())
+    return read_results(run_engine("ref", resolved, out, progress=False))
+
+
+def test_periodic_sphere_stresses_add_up_to_the_cell_stress(periodic_window):
+    """sum_p V_p sigma_p / det H is the cell's Love-Weber stress of the last record (lw_*): holds
+    only with the shift H c of every contact across the boundary. The record's stress takes the
+    centres after the step (refdem.periodic.stress S1), so the identity is checked on those
+    (``vel`` left out: particle_stress then takes ``pos`` as it is)."""
+    res = periodic_window
+    final = dict(res.final, bodies={k: v for k, v in res.final["bodies"].items() if k != "vel"})
+    assert np.any(final["contacts"]["cell_dist"] != 0.0)  # the window has contacts across the faces
+    s = particle_stress(final)
+    radius = final["bodies"]["radius"]
+    total = np.einsum("p,pij->ij", 4.0 / 3.0 * np.pi * radius**3, s) / np.linalg.det(final["cell"]["hsize"])
+    last = res.series.iloc[-1]
+    lw = np.array([[last[f"lw_{a}{b}" if a <= b else f"lw_{b}{a}"] for b in "xyz"] for a in "xyz"])
+    np.testing.assert_allclose(total, lw, rtol=0, atol=1e-9 * np.abs(lw).max())
+
+
+def test_periodic_series_writes_the_cell_and_wrapped_spheres(periodic_window, tmp_path):
+    pvd = write_series(periodic_window, tmp_path)
+    assert (pvd.parent / "cell.vtu").exists() and not (pvd.parent / "walls.vtu").exists()
+    mesh = meshio.read(pvd.parent / "final.vtu")
+    hsize = periodic_window.final["cell"]["hsize"]
+    reduced = np.linalg.solve(hsize, mesh.points.T).T
+    assert np.all(reduced >= 0.0) and np.all(reduced < 1.0)
+    cell = meshio.read(pvd.parent / "cell.vtu")
+    np.testing.assert_allclose(cell.points.max(axis=0) - cell.points.min(axis=0), np.diag(hsize), rtol=1e-12)

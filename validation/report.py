@@ -161,10 +161,8 @@ def _lab(row, case, p, members, primary, both, img) -> None:
             row["plots"].append(("sample", _rel(png, out)))
 
     for e, r in primary.items():
-        if r.attrs.get("boundary") == "periodic":  # no VTK of the cell: the per-sphere stress would need the shift H c
-            continue
         pvd = write_series(r, out / "vtk" / p.title / e, every=max(1, len(r.series) // VTK_RECORDS))
-        row["vtk"][e] = {name: _rel(pvd.parent / name, out) for name in ("spheres.pvd", "final.vtu", "walls.vtu")
+        row["vtk"][e] = {name: _rel(pvd.parent / name, out) for name in ("spheres.pvd", "final.vtu", "walls.vtu", "cell.vtu")
                          if (pvd.parent / name).exists()}
 
 

@@ -3,8 +3,13 @@
     write_snapshot(path, pos, radius, point_data)   one ``.vtu``: a vertex cell per sphere
     write_walls(path, final_bodies)                 the boxes of a scene as hexahedra
     particle_stress(final)                          per-sphere stress tensor (N, 3, 3)
-    write_series(results, directory, every)         a ``.vtu`` per record, final.vtu, walls.vtu and
-                                                    a ``.pvd`` collection with the record times
+    write_cell(path, hsize)                         a periodic cell as one hexahedron (parallelepiped)
+    write_series(results, directory, every)         a ``.vtu`` per record, final.vtu, walls.vtu (or
+                                                    cell.vtu) and a ``.pvd`` collection of the records
+
+A periodic results file (``final/cell/hsize``) keeps its centres unwrapped, as both engines do; the
+snapshots show them wrapped into the cell, and a contact with the image of body 2 shifted by the
+cell distance c enters the stress at x_2 + H c (docs/periodic.md P4).
 
 Spheres are points carrying a ``radius`` array: in ParaView show them with the "Point Gaussian"
 representation (shader preset "Sphere", "Scale By Array" = radius, "Use Scale Function" off,
@@ -171,7 +176,9 @@ def particle_stress(final: dict) -> np.ndarray:
     ``final/bodies/pos``, ``vel`` and ``final/dt``; without ``vel`` or ``dt``, ``pos`` as it is.
 
     A check on any packing: sum_p V_p sigma_p = sum_c sym(F_c (x) (x_2 - x_1)) for sphere-sphere
-    contacts, whatever the contact points.
+    contacts, whatever the contact points. In a periodic cell (``final/cell/hsize`` H and the
+    contacts' ``cell_dist`` c) body 2 is the image at x_2 + H c, and the sum is the cell's
+    Love–Weber stress times det H.
     """
     try:
         pos = np.asarray(final["bodies"]["pos"], dtype=float)
@@ -189,8 +196,14 @@ def particle_stress(final: dict) -> np.ndarray:
     ids = np.concatenate((id1, id2))
     if ids.size and (ids.min() < 0 or ids.max() >= n):
         raise ValueError(f"final/contacts: body ids must be in [0, {n - 1}], got {ids.min()}..{ids.max()}")
+    centre = pos[ids]
+    if "cell" in final:  # body 2 is the image x_2 + H c (P4)
+        if "cell_dist" not in contacts:
+            raise ValueError("final/contacts: a periodic file needs cell_dist (the image of body 2)")
+        shift = np.asarray(contacts["cell_dist"], dtype=float).reshape(-1, 3) @ np.asarray(final["cell"]["hsize"], float).T
+        centre[len(id1):] += shift
     force = np.concatenate((-f2, f2)).reshape(-1, 3)  # on body 1, then on body 2
-    arm = pos[ids] - np.concatenate((cp, cp)).reshape(-1, 3)  # x_p - x_c
+    arm = centre - np.concatenate((cp, cp)).reshape(-1, 3)  # x_p - x_c
     outer = force[:, :, None] * arm[:, None, :]
     acc = np.zeros((n, 3, 3))
     np.add.at(acc, ids, 0.5 * (outer + outer.transpose(0, 2, 1)))
@@ -228,7 +241,26 @@ def write_final(path, final: dict) -> Path:
     }
     if "material" in fb:
         data["material"] = np.asarray(fb["material"])[sphere]
-    return write_snapshot(path, np.asarray(fb["pos"])[sphere], np.asarray(fb["radius"])[sphere], data)
+    pos = np.asarray(fb["pos"], dtype=float)[sphere]
+    if "cell" in final:
+        pos = wrapped(pos, final["cell"]["hsize"])
+    return write_snapshot(path, pos, np.asarray(fb["radius"])[sphere], data)
+
+
+def wrapped(pos, hsize) -> np.ndarray:
+    """(N,3) unwrapped centres -> the same points moved by whole periods into the cell H (base
+    vectors as columns): x - H floor(H^-1 x)."""
+    hsize = np.asarray(hsize, dtype=float)
+    pos = np.asarray(pos, dtype=float)
+    return pos - np.floor(np.linalg.solve(hsize, pos.T)).T @ hsize.T
+
+
+def write_cell(path, hsize) -> Path:
+    """Write the periodic cell H (base vectors as columns, origin at 0) as one hexahedron (.vtu)."""
+    hsize = np.asarray(hsize, dtype=float)
+    corners = (0.5 * (_HEX_CORNERS + 1.0)) @ hsize.T  # the unit cube's corners in the base vectors
+    mesh = meshio.Mesh(corners, [("hexahedron", np.arange(8, dtype=np.int64).reshape(1, 8))])
+    return _atomic(path, lambda tmp: meshio.write(tmp, mesh, file_format="vtu"))
 
 
 def write_series(results, directory, every: int = 1) -> Path:
@@ -238,6 +270,7 @@ def write_series(results, directory, every: int = 1) -> Path:
       recorded): spheres only, with ``id``, ``velocity``, ``angular_velocity``, ``force``, ``torque``;
     * ``final.vtu``: the final state with ``stress`` and ``velocity`` (see :func:`write_final`);
     * ``walls.vtu``: the boxes of the final state as hexahedra (when there are boxes);
+    * ``cell.vtu``: the periodic cell at the end (periodic files);
     * ``spheres.pvd``: the collection of the record snapshots with their times, or of
       ``final.vtu`` alone when no bodies were recorded.
 
@@ -271,6 +304,8 @@ def write_series(results, directory, every: int = 1) -> Path:
             entries.append((times[k], file.name))
     if res.final:
         write_final(directory / "final.vtu", res.final)
+        if "cell" in res.final:
+            write_cell(directory / "cell.vtu", res.final["cell"]["hsize"])
         write_walls(directory / "walls.vtu", res.final["bodies"])
         if not entries:
             entries.append((float(res.final.get("time", 0.0)), "final.vtu"))
