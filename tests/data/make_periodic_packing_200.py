@@ -6,7 +6,9 @@ The preparation of demval.contract.periodic (``PREPARATION`` below: a random clo
 isotropic compaction with the PeriTriaxController to 50 kPa, then friction 30 deg) on refdem; the
 packing is the start of the cross-engine windows of tests/periodic/test_protocol_yade.py.
 Deterministic (same seed, same file); shipped, since the compaction is chaotic (a last-bit
-difference grows into another packing, validation/baseline.py).
+difference grows into another packing, validation/baseline.py). The shipped file was made before
+the cell's cloud was inserted periodically (demval.sample.random_cloud ``periodic``, commit
+73254af): this script now draws another cloud, so it makes another packing of the same recipe.
 """
 from __future__ import annotations
 
