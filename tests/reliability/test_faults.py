@@ -36,8 +36,16 @@ def demval(*argv, check=True) -> subprocess.CompletedProcess:
     return done
 
 
+def _as_in_the_foreground() -> None:
+    """In the child before exec: SIGINT back to its default. A test run started in the background
+    of a shell without job control (a CI script's ``&``, ``nohup``) inherits SIGINT ignored, and
+    Python then installs no KeyboardInterrupt for it: Ctrl-C would never reach demval."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(*argv) -> subprocess.Popen:
-    return subprocess.Popen([*DEMVAL, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen([*DEMVAL, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_as_in_the_foreground)
 
 
 def wait_for(condition, proc, timeout=60.0, what="the condition"):
@@ -78,9 +86,14 @@ def no_half_written(folder: Path) -> None:
         read_results(path)
 
 
+#: how long an interrupted demval may take to unwind and exit: a hang detector, not a speed test
+#: (on a 2-core machine at load 8, 60 s was once too short for a run interrupted in its first step)
+EXIT_TIMEOUT_S = 180
+
+
 def interrupted(proc, sig) -> str:
     proc.send_signal(sig)
-    out, err = proc.communicate(timeout=60)
+    out, err = proc.communicate(timeout=EXIT_TIMEOUT_S)
     assert proc.returncode == 130, (proc.returncode, err)
     assert "Traceback" not in err and "interrupted" in err
     return err
