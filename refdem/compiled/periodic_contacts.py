@@ -14,12 +14,15 @@ physics and law, one or more threads) with each pair's image terms as its per-pa
 3-5). Those terms are the cell's own product :meth:`refdem.periodic.cell.PeriodicCell.image_terms`
 on the whole table, of which the reference geometry reads the columns, after the same nearest-image update of the pairs that are not contacts
 (:func:`refdem.periodic.geometry.update_images`): the results are the reference's bits
-(tests/periodic/test_compiled_periodic.py).
+(tests/periodic/test_compiled_periodic.py). That update runs first in the compiled loop
+:func:`refdem.compiled.periodic_cell.nearest_images`, which takes a pair's image only where no
+rounding can change it, and leaves the step to the reference otherwise (tests/periodic/test_compiled_cell.py).
 """
 from __future__ import annotations
 
 import numpy as np
 
+from refdem.compiled import module as compiled_module
 from refdem.compiled.sphere_contacts import SphereContactPass
 from refdem.periodic.geometry import CELL_DIST, update_images
 
@@ -35,7 +38,10 @@ class PeriodicContactPass(SphereContactPass):
 
     def closest_points(self, scene, table) -> np.ndarray:
         """(P,6) the image terms of every pair: H c, L H_prev c (P4, P5)."""
-        cell_dist = update_images(self.cell, scene.bodies.pos, table)
+        cell, cell_dist = self.cell, table[CELL_DIST]
+        if not compiled_module("periodic_cell").nearest_images(scene.bodies.pos, table.id1, table.id2, table.real,
+                                                               cell.inverse, cell.hsize, cell.sheared, cell_dist):
+            cell_dist = update_images(cell, scene.bodies.pos, table)  # a pair near a rounding tie: the reference
         self._was_contact = table.real.copy()
         return self.cell.image_terms(cell_dist)
 

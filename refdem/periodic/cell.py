@@ -72,6 +72,7 @@ class PeriodicCell:
         self._shift_vel_matrix = np.zeros((3, 3))
         self._image_matrix = _image_matrix(self.hsize, self._shift_vel_matrix)
         self._inverse = np.linalg.inv(hsize)
+        self._shape_of = None  # the hsize array whose volume and shear are cached (:meth:`_shape`)
         if vel_grad is not None:
             self.set_vel_grad(vel_grad)
 
@@ -92,15 +93,24 @@ class PeriodicCell:
         self.prev_hsize = self.hsize
         self._shift_vel_matrix = self.vel_grad @ self.prev_hsize
         self.hsize = self.hsize + increment @ self.hsize
-        if not np.linalg.det(self.hsize) > 0.0:
+        if not self._shape()[0] > 0.0:
             raise ValueError("the periodic cell degenerated (volume <= 0): the velocity gradient is too large")
         self._image_matrix = _image_matrix(self.hsize, self._shift_vel_matrix)
         self._inverse = np.linalg.inv(self.hsize)
 
+    def _shape(self) -> tuple:
+        """(det H, whether H has an off-diagonal term), computed once per hsize array: ``integrate``
+        makes a new array each step (an hsize changed in place would not be seen; nothing does that)."""
+        if self._shape_of is not self.hsize:
+            self._volume = float(np.linalg.det(self.hsize))
+            self._sheared = bool(np.any(self.hsize[~np.eye(3, dtype=bool)] != 0.0))
+            self._shape_of = self.hsize
+        return self._volume, self._sheared
+
     @property
     def volume(self) -> float:
         """det H [m^3] (YADE ``Cell.volume``)."""
-        return float(np.linalg.det(self.hsize))
+        return self._shape()[0]
 
     @property
     def size(self) -> np.ndarray:
@@ -110,7 +120,7 @@ class PeriodicCell:
     @property
     def sheared(self) -> bool:
         """Whether H has an off-diagonal term (YADE ``Cell.hasShear``)."""
-        return bool(np.any(self.hsize[~np.eye(3, dtype=bool)] != 0.0))
+        return self._shape()[1]
 
     @property
     def inverse(self) -> np.ndarray:

@@ -1,0 +1,145 @@
+"""The periodic loop's per-step NumPy work in compiled loops (Numba), with the reference's answers.
+
+Two kinds of function, as in :mod:`refdem.compiled.checks`:
+
+* :func:`nearest_images` decides the cell distance of each potential pair (the reference:
+  :meth:`refdem.periodic.cell.PeriodicCell.nearest_image`, called by
+  :func:`refdem.periodic.geometry.update_images`) only where rounding cannot change the answer,
+  and otherwise says so, and the caller runs the reference on the whole table. The reference
+  rounds s = H^-1 d (a BLAS product: any order of the three terms, with or without fused
+  multiply-adds) and in a sheared cell compares |d + H c|^2 over 27 neighbours (BLAS again, then
+  an einsum). Any evaluation of a sum of k products is within gamma_k sum |terms| of the exact
+  value (gamma_k = k u / (1 - k u), u = 2^-53; Higham, *Accuracy and Stability of Numerical
+  Algorithms*, 2nd ed., eq. (3.5)); so two evaluations differ by at most 2 gamma_k sum |terms|,
+  here < 1e-15 sum |terms|. The loop decides a pair only when every component of s is farther
+  than :data:`IMAGE_ROUNDING_MARGIN` sum |terms| from a half-integer (both roundings then give
+  the same integer), in a box also that far from 0 (the reference's ``-round`` keeps the sign of
+  a zero: -0.0 or 0.0), and in a sheared cell when the best distance beats the second best by
+  more than that margin times the largest sum of squared terms (both comparisons then pick the
+  same image, whatever order they sum in). The margin (1e-9) is a million times those bounds.
+* :func:`stress_sum` and :func:`stiffness_sum` are the sums of :func:`refdem.periodic.stress.cell_stress`
+  (Love–Weber, S1) and :meth:`refdem.periodic.controller.PeriTriaxController.update` (C2), term by
+  term in the reference's order: NumPy's ``einsum("ci,cj->ij")`` and ``np.sum(axis=0)`` of a
+  C-ordered (C,3) array both add the contacts one after the other to an output that starts at
+  +0.0 (the reduction runs along the slow axis: no pairwise summation; einsum without
+  ``optimize`` is NumPy's own loop, no BLAS). tests/periodic/test_compiled_cell.py compares them
+  with the reference on random arrays of 1 to 300 and 5000 rows, zeros and negative zeros included.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+_jit = numba.njit(cache=True, fastmath=False, boundscheck=False, error_model="numpy")
+
+#: a rounding decision is left to the reference within this fraction of the sum of |terms|
+IMAGE_ROUNDING_MARGIN = 1e-9
+
+
+@_jit
+def _round_decided(s, scale, box):
+    """(decided, -round(s)) for a reduced coordinate s whose terms sum to ``scale`` in absolute value:
+    decided when s is clear of every half-integer (and in a box of 0) by the margin."""
+    r = np.floor(s + 0.5)
+    margin = IMAGE_ROUNDING_MARGIN * scale
+    if not abs(abs(s - r) - 0.5) > margin:
+        return False, 0.0
+    if r == 0.0:
+        if box and not abs(s) > margin:
+            return False, 0.0
+        r = math.copysign(0.0, s)  # np.round keeps the sign of a zero
+    return True, -r
+
+
+@_jit
+def nearest_images(pos, id1, id2, real, inverse, hsize, sheared, cell_dist):
+    """The cell distances of the pairs that are not contacts, written into ``cell_dist`` (P,3) as
+    :func:`refdem.periodic.geometry.update_images` writes them; False as soon as one pair is not
+    decided (module docstring: the caller then runs the reference, which writes every such row).
+    The 27 offsets are taken in the reference's order, ``itertools.product((-1, 0, 1), repeat=3)``."""
+    box = not sheared
+    for p in range(id1.shape[0]):
+        if real[p]:
+            continue
+        i, j = id1[p], id2[p]
+        d0 = pos[j, 0] - pos[i, 0]
+        d1 = pos[j, 1] - pos[i, 1]
+        d2 = pos[j, 2] - pos[i, 2]
+        base = [0.0, 0.0, 0.0]
+        for k in range(3):
+            t0, t1, t2 = inverse[k, 0] * d0, inverse[k, 1] * d1, inverse[k, 2] * d2
+            decided, c = _round_decided((t0 + t1) + t2, (abs(t0) + abs(t1)) + abs(t2), box)
+            if not decided:
+                return False
+            base[k] = c
+        if box:
+            for k in range(3):
+                cell_dist[p, k] = base[k]
+            continue
+        best = math.inf
+        second = math.inf
+        largest = 0.0
+        b0 = b1 = b2 = 0.0
+        for o0 in (-1.0, 0.0, 1.0):
+            for o1 in (-1.0, 0.0, 1.0):
+                for o2 in (-1.0, 0.0, 1.0):
+                    c0, c1, c2 = base[0] + o0, base[1] + o1, base[2] + o2
+                    d_sq = 0.0
+                    terms = 0.0
+                    for k in range(3):
+                        h0, h1, h2 = hsize[k, 0] * c0, hsize[k, 1] * c1, hsize[k, 2] * c2
+                        dk = ((h0 + h1) + h2) + (d0 if k == 0 else (d1 if k == 1 else d2))
+                        ak = ((abs(h0) + abs(h1)) + abs(h2)) + abs(d0 if k == 0 else (d1 if k == 1 else d2))
+                        d_sq += dk * dk
+                        terms += ak * ak
+                    largest = max(largest, terms)
+                    if d_sq < best:
+                        second, best = best, d_sq
+                        b0, b1, b2 = c0, c1, c2
+                    elif d_sq < second:
+                        second = d_sq
+        if not second - best > IMAGE_ROUNDING_MARGIN * largest:
+            return False
+        cell_dist[p, 0], cell_dist[p, 1], cell_dist[p, 2] = b0, b1, b2
+    return True
+
+
+@_jit
+def stress_sum(pos, id1, id2, idx, normal_force, shear_force, shift, total):
+    """``total`` (3,3) = sum_c F_i (x1 - x2 - H c)_j over the contacts ``idx`` (S1 before 1/V), with
+    ``shift`` (C,3) the reference's H c of those contacts; F = Fn + Fs and the branch in the
+    reference's order."""
+    for a in range(3):
+        for b in range(3):
+            total[a, b] = 0.0
+    for q in range(idx.shape[0]):
+        p = idx[q]
+        i, j = id1[p], id2[p]
+        f0 = normal_force[p, 0] + shear_force[p, 0]
+        f1 = normal_force[p, 1] + shear_force[p, 1]
+        f2 = normal_force[p, 2] + shear_force[p, 2]
+        l0 = (pos[i, 0] - pos[j, 0]) - shift[q, 0]
+        l1 = (pos[i, 1] - pos[j, 1]) - shift[q, 1]
+        l2 = (pos[i, 2] - pos[j, 2]) - shift[q, 2]
+        total[0, 0] += f0 * l0
+        total[0, 1] += f0 * l1
+        total[0, 2] += f0 * l2
+        total[1, 0] += f1 * l0
+        total[1, 1] += f1 * l1
+        total[1, 2] += f1 * l2
+        total[2, 0] += f2 * l0
+        total[2, 1] += f2 * l1
+        total[2, 2] += f2 * l2
+
+
+@_jit
+def stiffness_sum(idx, normal, kn, ks, total):
+    """``total`` (3,) = sum_c |n_i| kn + (1 - |n_i|) ks over the contacts ``idx`` (C2 before the mean)."""
+    total[0] = total[1] = total[2] = 0.0
+    for q in range(idx.shape[0]):
+        p = idx[q]
+        for k in range(3):
+            n = abs(normal[p, k])
+            total[k] += n * kn[p] + (1.0 - n) * ks[p]
