@@ -133,3 +133,59 @@ def inside_bounds(pos, ori, box_ids, ext_ori, ext, margin):
             if not (pos[i, k] >= lo and pos[i, k] <= hi):
                 return False
     return True
+
+
+@_jit
+def cell_reach_clear(inverse, reach):
+    """True when :func:`refdem.periodic.collider.check_cell_reach` would pass: ``reach`` below half
+    the distance between the cell's lattice planes (1 / max |row of H^-1|) by more than
+    :data:`NORM_ROUNDING_MARGIN` (a row norm is within a few ulps of NumPy's whatever order it sums in)."""
+    largest = 0.0
+    for k in range(3):
+        largest = max(largest, math.sqrt(inverse[k, 0] * inverse[k, 0] + inverse[k, 1] * inverse[k, 1]
+                                         + inverse[k, 2] * inverse[k, 2]))
+    return reach * largest * (1.0 + NORM_ROUNDING_MARGIN) < 0.5 * (1.0 - NORM_ROUNDING_MARGIN)
+
+
+@_jit
+def cell_pairs_still_complete(pos, ref_pos, hsize, ref_inverse, reach, skin):
+    """True when :meth:`refdem.periodic.collider.PeriodicCollider.needs_search` would answer False
+    (no search), provably; False when the reference must decide.
+
+    The reference's bound is ``2 max|u| + max(0, 1 - s_min(A)) reach`` with A = H H_ref^-1 and
+    u_i = x_i - A x_ref_i (BLAS products, the smallest singular value from LAPACK). Here
+    1 - s_min(A) <= ||A - I||_2 <= ||A - I||_F (Weyl's inequality), and every product is bounded
+    by the sums of the absolute values of its terms, within which any two evaluations differ by a
+    few ulps (and LAPACK's singular values by a few ulps of ||A||): the loop answers True only when
+    its bound plus :data:`NORM_ROUNDING_MARGIN` times those sums stays at or below the reference's
+    threshold ``skin (1 - 1e-9)``."""
+    a = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    a_abs = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    deviation_sq = 0.0
+    a_norm = 0.0
+    for r in range(3):
+        for c in range(3):
+            value, size = 0.0, 0.0
+            for k in range(3):
+                term = hsize[r, k] * ref_inverse[k, c]
+                value += term
+                size += abs(term)
+            a[r][c], a_abs[r][c] = value, size
+            e = value - (1.0 if r == c else 0.0)
+            deviation_sq += e * e
+            a_norm += size
+    u_sq = 0.0
+    scale = 0.0
+    for i in range(pos.shape[0]):
+        x0, x1, x2 = ref_pos[i, 0], ref_pos[i, 1], ref_pos[i, 2]
+        row_sq, row_scale = 0.0, 0.0
+        for r in range(3):
+            affine = a[r][0] * x0 + a[r][1] * x1 + a[r][2] * x2
+            d = pos[i, r] - affine
+            row_sq += d * d
+            row_scale += abs(pos[i, r]) + a_abs[r][0] * abs(x0) + a_abs[r][1] * abs(x1) + a_abs[r][2] * abs(x2)
+        u_sq = max(u_sq, row_sq)
+        scale = max(scale, row_scale)
+    bound = 2.0 * math.sqrt(u_sq) + math.sqrt(deviation_sq) * reach
+    slack = NORM_ROUNDING_MARGIN * (2.0 * scale + (1.0 + a_norm) * reach)
+    return bound + slack <= skin * (1.0 - 1e-9)

@@ -197,3 +197,13 @@ def turn_orientations(*args):
 def advance_in_cell(*args):
     """:func:`_advance_in_cell` (one thread, or in parallel)."""
     return _loop("cell")(*args)
+
+
+def cell_loop(parallel: bool):
+    """:func:`_advance_in_cell` compiled for one thread, or its parallel form: chosen once by the
+    periodic Newton (:class:`refdem.periodic.newton.PeriodicNewton`) instead of at every call."""
+    if not parallel:
+        return _ONE_THREAD["cell"]
+    if "cell" not in _PARALLEL:
+        _PARALLEL["cell"] = _pjit(_SOURCES["cell"])
+    return _PARALLEL["cell"]

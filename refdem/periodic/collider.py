@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from refdem.compiled import module as compiled_module
 from refdem.periodic.cell import rows_times
 from refdem.periodic.geometry import CELL_DIST
 
@@ -75,12 +76,15 @@ def periodic_pairs(cell, pos: np.ndarray, radius: np.ndarray, skin: float) -> np
 class PeriodicCollider:
     """Engine: the sphere–sphere table's potential pairs, searched again by the rule above.
 
-    Attributes: ``n_searches``; ``pairs`` the (P,2) pairs of the last search."""
+    ``compiled``: the per-step checks (the cell's reach, the re-search rule) first in the compiled
+    loops of refdem.compiled.checks, which answer only where the NumPy check here would provably
+    answer the same ("nothing to do"); otherwise these decide. Attributes: ``n_searches``."""
 
-    def __init__(self, cell, skin: float):
+    def __init__(self, cell, skin: float, compiled: bool = False):
         if not skin >= 0.0:
             raise ValueError(f"collider skin: {skin!r} must be >= 0")
         self.cell, self.skin = cell, float(skin)
+        self.compiled = bool(compiled)
         self.n_searches = 0
         self._pos_ref = self._inverse_ref = None
 
@@ -94,10 +98,19 @@ class PeriodicCollider:
         reach = 2.0 * float(radius.max()) + self.skin
         return 2.0 * u_max + max(0.0, 1.0 - s_min) * reach > self.skin * (1.0 - 1e-9)
 
+    def still_complete(self, pos: np.ndarray, reach: float) -> bool:
+        """True when the compiled check shows that :meth:`needs_search` would answer False."""
+        if not self.compiled or self._pos_ref is None or self._pos_ref.shape != pos.shape:
+            return False
+        return compiled_module("checks").cell_pairs_still_complete(pos, self._pos_ref, self.cell.hsize,
+                                                                   self._inverse_ref, reach, self.skin)
+
     def __call__(self, scene) -> None:
         b = scene.bodies
-        check_cell_reach(self.cell, 2.0 * float(b.radius.max()) + self.skin)
-        if not self.needs_search(b.pos, b.radius):
+        reach = 2.0 * float(b.radius.max()) + self.skin
+        if not (self.compiled and compiled_module("checks").cell_reach_clear(self.cell.inverse, reach)):
+            check_cell_reach(self.cell, reach)
+        if self.still_complete(b.pos, reach) or not self.needs_search(b.pos, b.radius):
             return
         table = scene.contacts["sphere_sphere"]
         table.add_field(CELL_DIST, (3,))

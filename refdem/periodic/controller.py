@@ -28,6 +28,7 @@ import math
 
 import numpy as np
 
+from refdem.compiled import module as compiled_module
 from refdem.kernels import take_rows
 from refdem.periodic.stress import cell_stress, unbalanced_force
 
@@ -44,7 +45,9 @@ class PeriTriaxController:
 
     Attributes (as YADE's): stress, strain, stiff, strain_rate, prev_grow (3,); stress_tensor (3,3);
     curr_unbalanced; ``done`` is True from the first step the goal is reached and balanced,
-    ``done_step`` that step.
+    ``done_step`` that step. ``compiled`` (set by :class:`refdem.periodic.run.PeriodicRun` with
+    compiled kernels): the sums of (C2) and (S1) in the compiled loops of
+    refdem.compiled.periodic_cell, with the same bits.
     """
 
     def __init__(self, goal=(0.0, 0.0, 0.0), stress_mask: int = 0, max_strain_rate=(1.0, 1.0, 1.0),
@@ -74,6 +77,7 @@ class PeriTriaxController:
         self.max_body_span = np.zeros(3)
         self.curr_unbalanced = math.nan
         self.done, self.done_step = False, None
+        self.compiled = False
 
     def stress_controlled(self, axis: int) -> bool:
         return bool(self.stress_mask & (1 << axis))
@@ -84,50 +88,62 @@ class PeriTriaxController:
         self.strain = np.log(np.diag(cell.trsf))
         table = scene.contacts.get("sphere_sphere")
         idx = table.real_ids() if table is not None else np.zeros(0, np.int64)
-        if len(idx):
+        if len(idx) and self.compiled:
+            total = np.empty(3)
+            h = table.history
+            compiled_module("periodic_cell").stiffness_sum(idx, h["normal"], h["kn"], h["ks"], total)
+            self.stiff = total / len(idx)
+        elif len(idx):
             n = np.abs(take_rows(table.history["normal"], idx))
             kn, ks = table.history["kn"].take(idx)[:, None], table.history["ks"].take(idx)[:, None]
             self.stiff = np.sum(n * kn + (1.0 - n) * ks, axis=0) / len(idx)
         else:
             self.stiff = np.zeros(3)
-        self.stress_tensor = cell_stress(scene)
+        self.stress_tensor = cell_stress(scene, self.compiled)
         self.stress = np.diag(self.stress_tensor).copy()
 
     def __call__(self, scene) -> None:
+        # the per-axis arithmetic on Python floats: the IEEE operations of NumPy's float64 scalars,
+        # in the same order, without their per-operation cost
         cell, dt = scene.cell, scene.dt
-        size = cell.size
-        area = np.array([size[1] * size[2], size[0] * size[2], size[0] * size[1]])
+        size = cell.size.tolist()
+        area = (size[1] * size[2], size[0] * size[2], size[0] * size[1])
         if self.max_body_span[0] <= 0.0:
             self.max_body_span[:] = 2.0 * float(scene.bodies.radius.max())
-        if np.any(2.1 * self.max_body_span > size):
-            raise ValueError(f"periodic cell {size} smaller than 2.1 body spans {2.1 * self.max_body_span}")
+        span = self.max_body_span.tolist()
+        if any(2.1 * span[axis] > size[axis] for axis in range(3)):
+            raise ValueError(f"periodic cell {cell.size} smaller than 2.1 body spans {2.1 * self.max_body_span}")
         do_update = scene.step % self.glob_update == 0
         if do_update or self.stiff.min() <= 0.0:
             self.update(scene)
+        stress, strain, stiff = self.stress.tolist(), self.strain.tolist(), self.stiff.tolist()
+        goals, prev_grow, max_rate = self.goal.tolist(), self.prev_grow.tolist(), self.max_strain_rate.tolist()
+        rates = [0.0, 0.0, 0.0]
         reached = True
         for axis in range(3):
-            goal = self.goal[axis]
-            if self.stress_controlled(axis):  # (C3)
-                stiff = self.stiff[axis] if self.stiff[axis] > 0.0 else 1.0
-                rate = 1.0 / dt * (goal - self.stress[axis]) * area[axis] / stiff
+            goal = goals[axis]
+            if self.stress_mask & (1 << axis):  # (C3)
+                axis_stiff = stiff[axis] if stiff[axis] > 0.0 else 1.0
+                rate = 1.0 / dt * (goal - stress[axis]) * area[axis] / axis_stiff
             else:  # (C4)
-                rate = (math.exp(goal - self.strain[axis]) - 1.0) / dt
-            rate = (1.0 - self.grow_damping) * rate + 0.8 * self.prev_grow[axis]  # (C5)
-            if abs(rate) > self.max_strain_rate[axis]:
-                rate = math.copysign(self.max_strain_rate[axis], rate)
-            rate = max(rate, -(size[axis] - 2.1 * self.max_body_span[axis]) / dt)
-            cell.vel_grad[axis, axis] = rate
-            self.strain[axis] += rate * dt
-            if self.stress_controlled(axis):
-                current, rel_tol, abs_tol = self.stress[axis], self.rel_stress_tol, self.abs_stress_tol
+                rate = (math.exp(goal - strain[axis]) - 1.0) / dt
+            rate = (1.0 - self.grow_damping) * rate + 0.8 * prev_grow[axis]  # (C5)
+            if abs(rate) > max_rate[axis]:
+                rate = math.copysign(max_rate[axis], rate)
+            rate = max(rate, -(size[axis] - 2.1 * span[axis]) / dt)
+            cell.vel_grad[axis, axis] = rates[axis] = rate
+            strain[axis] += rate * dt
+            if self.stress_mask & (1 << axis):
+                current, rel_tol, abs_tol = stress[axis], self.rel_stress_tol, self.abs_stress_tol
             else:
-                current, rel_tol, abs_tol = self.strain[axis], 1e-6, 1e-6
+                current, rel_tol, abs_tol = strain[axis], 1e-6, 1e-6
             if (goal != 0.0 and abs((current - goal) / goal) > rel_tol) or abs(current - goal) > abs_tol:
                 reached = False
         for axis in range(3):
-            if self.stiff[axis] > 0.0:
-                self.stress[axis] += (cell.vel_grad[axis, axis] * dt / size[axis]) * (self.stiff[axis] / area[axis])
-        self.strain_rate = np.diag(cell.vel_grad).copy()
+            if stiff[axis] > 0.0:
+                stress[axis] += (rates[axis] * dt / size[axis]) * (stiff[axis] / area[axis])
+        self.stress[:], self.strain[:] = stress, strain
+        self.strain_rate = np.array(rates)
         self.prev_grow = self.strain_rate.copy()
         if reached:
             if do_update or self.curr_unbalanced < 0.0:

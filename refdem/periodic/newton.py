@@ -51,6 +51,7 @@ class PeriodicNewton:
         self.damping = float(scene.damping)
         self.free_t = ~scene.bodies.blocked[:, :3]
         self.free_r = ~scene.bodies.blocked[:, 3:]
+        self._parallel = self._angle = self._half = None  # the loops' form and the orientations' work arrays
 
     def __call__(self, scene) -> None:
         cell, b, dt = self.cell, scene.bodies, scene.dt
@@ -83,19 +84,22 @@ class PeriodicNewton:
         cell.prev_vel_grad = cell.vel_grad.copy()
 
     def _compiled_step(self, b, homo: int, d_vel_grad: np.ndarray, dt: float) -> None:
-        """The same step in the compiled loop (refdem.compiled.newton.advance_in_cell), given the
-        matrix products above, made here by the same NumPy calls on the same arrays (same bits)."""
-        from refdem.compiled.newton import advance_in_cell
-
+        """The same step in the compiled loop (refdem.compiled.newton.advance_in_cell, chosen once:
+        ``cell_loop``), given the matrix products above, made here by the same NumPy calls on the
+        same arrays (same bits); the orientation update's work arrays are kept."""
+        n = len(b.ori)
+        if self._angle is None or len(self._angle) != n:  # chosen at the first step, kept
+            self._parallel = threads() > 1
+            self._angle, self._half = np.empty(n), np.empty(n)
+        newton = compiled_module("newton")
         prev = self.cell.prev_vel_grad
         mean_vel = gradient_times(prev, b.pos) if self.damping > 0.0 else _NO_ROWS
         convective = gradient_times(prev, b.vel) if homo > 1 else _NO_ROWS
         jump = mean_field_jump(d_vel_grad, b.pos) if homo > 0 else _NO_ROWS
         spin_jump = axial_vector(d_vel_grad) if homo > 0 else np.zeros(3)
-        advance_in_cell(b.force, b.mass, self.free_t, self.damping, dt, mean_vel, convective, jump, b.vel, b.pos,
-                        b.torque, b.inertia, self.free_r, spin_jump, b.angvel)
-        n = len(b.ori)
-        compiled_orientations(compiled_module("newton"), b.ori, b.angvel, dt, np.empty(n), np.empty(n), threads() > 1)
+        newton.cell_loop(self._parallel)(b.force, b.mass, self.free_t, self.damping, dt, mean_vel, convective, jump,
+                                         b.vel, b.pos, b.torque, b.inertia, self.free_r, spin_jump, b.angvel)
+        compiled_orientations(newton, b.ori, b.angvel, dt, self._angle, self._half, self._parallel)
 
 
 _NO_ROWS = np.empty((0, 3))

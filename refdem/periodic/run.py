@@ -75,10 +75,11 @@ class PeriodicRun:
         self.scene = scene
         self.controller = controller
         cell = scene.cell
-        engines = [CellPrologue(), ForceResetter(), PeriodicCollider(cell, skin),
+        engines = [CellPrologue(), ForceResetter(), PeriodicCollider(cell, skin, compiled=compiled.use_compiled(kernels)),
                    InteractionLoop([PeriodicSphereGeometry(cell)], FrictionalPhysics(), CundallStrack(),
                                    passes=contact_passes(cell, kernels))]
         if controller is not None:
+            controller.compiled = compiled.use_compiled(kernels)
             engines.append(controller)
         engines.append(PeriodicNewton(scene, compiled=compiled.use_compiled(kernels)))
         self.simulation = Simulation(scene, engines)

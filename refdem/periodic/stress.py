@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from refdem.compiled import module as compiled_module
 from refdem.kernels import take_rows
 from refdem.lab.measures import unbalanced_force
 from refdem.periodic.geometry import CELL_DIST
@@ -38,17 +39,23 @@ def porosity(scene) -> float:
     return (volume - solid_volume(scene)) / volume
 
 
-def cell_stress(scene) -> np.ndarray:
-    """(3,3) stress (S1) from the real sphere–sphere contacts [Pa], tension positive."""
+def cell_stress(scene, compiled: bool = False) -> np.ndarray:
+    """(3,3) stress (S1) from the real sphere–sphere contacts [Pa], tension positive; ``compiled``:
+    the sum in the compiled loop :func:`refdem.compiled.periodic_cell.stress_sum` (the same bits;
+    the shifts H c are this function's own product)."""
     table = scene.contacts.get("sphere_sphere")
     total = np.zeros((3, 3))
     if table is not None and len(table):
         idx = table.real_ids()
         h = table.history
         pos = scene.bodies.pos
-        # gathers by ``take`` (the values of fancy indexing, several times faster)
-        force = take_rows(h["normal_force"], idx) + take_rows(h["shear_force"], idx)
-        branch = (take_rows(pos, table.id1.take(idx)) - take_rows(pos, table.id2.take(idx))
-                  - scene.cell.shift(take_rows(h[CELL_DIST], idx)))
-        total = np.einsum("ci,cj->ij", force, branch)
+        shift = scene.cell.shift(take_rows(h[CELL_DIST], idx))
+        if compiled:
+            compiled_module("periodic_cell").stress_sum(pos, table.id1, table.id2, idx, h["normal_force"],
+                                                        h["shear_force"], shift, total)
+        else:
+            # gathers by ``take`` (the values of fancy indexing, several times faster)
+            force = take_rows(h["normal_force"], idx) + take_rows(h["shear_force"], idx)
+            branch = take_rows(pos, table.id1.take(idx)) - take_rows(pos, table.id2.take(idx)) - shift
+            total = np.einsum("ci,cj->ij", force, branch)
     return total / stress_volume(scene)
