@@ -103,6 +103,28 @@ SOURCE_BUGS = {
                                                  [("u = vel[b, k] - mean_vel[b, k]", "u = vel[b, k]", 1)],
                                                  "the damping's sign from the total velocity instead of the "
                                                  "fluctuation v - L_prev x, in the compiled loop only"),
+    # the periodic loop's compiled per-step work (caught by tests/periodic/test_compiled_cell.py)
+    "compiled_nearest_image_zero_sign": ("refdem/compiled/periodic_cell.py",
+                                         [("r = math.copysign(0.0, s)", "r = 0.0", 1)],
+                                         "a zero cell distance always -0.0 (the reference's -round keeps the "
+                                         "sign of s), in the compiled nearest image only"),
+    "compiled_nearest_image_two_offsets": ("refdem/compiled/periodic_cell.py",
+                                           [("for o1 in (-1.0, 0.0, 1.0):", "for o1 in (0.0, 1.0):", 1)],
+                                           "the sheared cell's images searched over 18 neighbours, not 27, in the "
+                                           "compiled nearest image only"),
+    "compiled_stress_branch_sign": ("refdem/compiled/periodic_cell.py",
+                                    [("l0 = (pos[i, 0] - pos[j, 0]) - shift[q, 0]",
+                                      "l0 = (pos[i, 0] - pos[j, 0]) + shift[q, 0]", 1)],
+                                    "the cell stress's branch with +H c on x, in the compiled sum only"),
+    "compiled_stiffness_ks_as_kn": ("refdem/compiled/periodic_cell.py",
+                                    [("total[k] += n * kn[p] + (1.0 - n) * ks[p]",
+                                      "total[k] += n * kn[p] + (1.0 - n) * kn[p]", 1)],
+                                    "the controller's mean stiffness with kn for ks, in the compiled sum only"),
+    "compiled_cell_check_without_deformation": ("refdem/compiled/checks.py",
+                                                [("bound = 2.0 * math.sqrt(u_sq) + math.sqrt(deviation_sq) * reach",
+                                                  "bound = 2.0 * math.sqrt(u_sq)", 1)],
+                                                "the compiled re-search check of the periodic collider forgets the "
+                                                "cell's own deformation"),
     "yade_friction_plus_1deg": (("yadebridge/runner/scene.py", "yadebridge/runner/tsc.py",
                                  "yadebridge/runner/shear.py", "yadebridge/runner/periodic.py"),
                                 [('math.radians(m["friction_deg"])', 'math.radians(m["friction_deg"] + 1.0)', 2),
