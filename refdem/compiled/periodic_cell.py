@@ -17,6 +17,12 @@ Two kinds of function, as in :mod:`refdem.compiled.checks`:
   a zero: -0.0 or 0.0), and in a sheared cell when the best distance beats the second best by
   more than that margin times the largest sum of squared terms (both comparisons then pick the
   same image, whatever order they sum in). The margin (1e-9) is a million times those bounds.
+  In a sheared cell the rounded image c (offset 0) is taken without the other 26 when any other
+  image is provably farther by more than the margin: every lattice vector H m (m != 0) is at
+  least the smallest distance g between lattice planes long (it crosses |m_k| >= 1 planes of
+  some family k, g_k = 1 / |row k of H^-1| apart), so any other image is at least g - |d + H c|
+  away; the reference's running minimum over the 27 then ends at c as well. That is the case for
+  every pair within the collider's reach (below g/2, refdem.periodic.collider.check_cell_reach).
 * :func:`stress_sum` and :func:`stiffness_sum` are the sums of :func:`refdem.periodic.stress.cell_stress`
   (Love–Weber, S1) and :meth:`refdem.periodic.controller.PeriTriaxController.update` (C2), term by
   term in the reference's order: NumPy's ``einsum("ci,cj->ij")`` and ``np.sum(axis=0)`` of a
@@ -60,6 +66,11 @@ def nearest_images(pos, id1, id2, real, inverse, hsize, sheared, cell_dist):
     decided (module docstring: the caller then runs the reference, which writes every such row).
     The 27 offsets are taken in the reference's order, ``itertools.product((-1, 0, 1), repeat=3)``."""
     box = not sheared
+    largest_row = 0.0
+    for k in range(3):
+        largest_row = max(largest_row, math.sqrt(inverse[k, 0] * inverse[k, 0] + inverse[k, 1] * inverse[k, 1]
+                                                 + inverse[k, 2] * inverse[k, 2]))
+    plane_gap = (1.0 - IMAGE_ROUNDING_MARGIN) / largest_row  # the smallest distance between lattice planes
     for p in range(id1.shape[0]):
         if real[p]:
             continue
@@ -77,6 +88,19 @@ def nearest_images(pos, id1, id2, real, inverse, hsize, sheared, cell_dist):
         if box:
             for k in range(3):
                 cell_dist[p, k] = base[k]
+            continue
+        # the rounded image first: well inside half the plane gap, no other image can be nearer
+        near_sq, terms = 0.0, 0.0
+        for k in range(3):
+            h0, h1, h2 = hsize[k, 0] * base[0], hsize[k, 1] * base[1], hsize[k, 2] * base[2]
+            dk = ((h0 + h1) + h2) + (d0 if k == 0 else (d1 if k == 1 else d2))
+            ak = (abs(hsize[k, 0]) * (abs(base[0]) + 1.0) + abs(hsize[k, 1]) * (abs(base[1]) + 1.0)
+                  + abs(hsize[k, 2]) * (abs(base[2]) + 1.0)) + abs(d0 if k == 0 else (d1 if k == 1 else d2))
+            near_sq += dk * dk
+            terms += ak * ak
+        other = plane_gap - math.sqrt(near_sq) * (1.0 + IMAGE_ROUNDING_MARGIN)
+        if other > 0.0 and other * other - near_sq > IMAGE_ROUNDING_MARGIN * terms:
+            cell_dist[p, 0], cell_dist[p, 1], cell_dist[p, 2] = base[0] + 0.0, base[1] + 0.0, base[2] + 0.0
             continue
         best = math.inf
         second = math.inf
