@@ -60,6 +60,28 @@ def _round_decided(s, scale, box):
 
 
 @_jit
+def _image_sq(hsize, d0, d1, d2, c0, c1, c2, spread):
+    """(|d + H c|^2, sum_k (|d_k| + sum_m |H_km| (|c_m| + spread))^2): the squared distance of the
+    image c and a bound of its terms (``spread`` 1: a bound for every image within c +- 1 as well)."""
+    d_sq, terms = 0.0, 0.0
+    for k in range(3):
+        dk = d0 if k == 0 else (d1 if k == 1 else d2)
+        shifted = ((hsize[k, 0] * c0 + hsize[k, 1] * c1) + hsize[k, 2] * c2) + dk
+        size = ((abs(hsize[k, 0]) * (abs(c0) + spread) + abs(hsize[k, 1]) * (abs(c1) + spread))
+                + abs(hsize[k, 2]) * (abs(c2) + spread)) + abs(dk)
+        d_sq += shifted * shifted
+        terms += size * size
+    return d_sq, terms
+
+
+@_jit
+def _reduced(inverse, k, d0, d1, d2, box):
+    """(decided, -round(s_k)) of the reduced separation's component k (:func:`_round_decided`)."""
+    t0, t1, t2 = inverse[k, 0] * d0, inverse[k, 1] * d1, inverse[k, 2] * d2
+    return _round_decided((t0 + t1) + t2, (abs(t0) + abs(t1)) + abs(t2), box)
+
+
+@_jit
 def nearest_images(pos, id1, id2, real, inverse, hsize, sheared, cell_dist):
     """The cell distances of the pairs that are not contacts, written into ``cell_dist`` (P,3) as
     :func:`refdem.periodic.geometry.update_images` writes them; False as soon as one pair is not
@@ -78,29 +100,19 @@ def nearest_images(pos, id1, id2, real, inverse, hsize, sheared, cell_dist):
         d0 = pos[j, 0] - pos[i, 0]
         d1 = pos[j, 1] - pos[i, 1]
         d2 = pos[j, 2] - pos[i, 2]
-        base = [0.0, 0.0, 0.0]
-        for k in range(3):
-            t0, t1, t2 = inverse[k, 0] * d0, inverse[k, 1] * d1, inverse[k, 2] * d2
-            decided, c = _round_decided((t0 + t1) + t2, (abs(t0) + abs(t1)) + abs(t2), box)
-            if not decided:
-                return False
-            base[k] = c
+        ok0, a0 = _reduced(inverse, 0, d0, d1, d2, box)
+        ok1, a1 = _reduced(inverse, 1, d0, d1, d2, box)
+        ok2, a2 = _reduced(inverse, 2, d0, d1, d2, box)
+        if not (ok0 and ok1 and ok2):
+            return False
         if box:
-            for k in range(3):
-                cell_dist[p, k] = base[k]
+            cell_dist[p, 0], cell_dist[p, 1], cell_dist[p, 2] = a0, a1, a2
             continue
         # the rounded image first: well inside half the plane gap, no other image can be nearer
-        near_sq, terms = 0.0, 0.0
-        for k in range(3):
-            h0, h1, h2 = hsize[k, 0] * base[0], hsize[k, 1] * base[1], hsize[k, 2] * base[2]
-            dk = ((h0 + h1) + h2) + (d0 if k == 0 else (d1 if k == 1 else d2))
-            ak = (abs(hsize[k, 0]) * (abs(base[0]) + 1.0) + abs(hsize[k, 1]) * (abs(base[1]) + 1.0)
-                  + abs(hsize[k, 2]) * (abs(base[2]) + 1.0)) + abs(d0 if k == 0 else (d1 if k == 1 else d2))
-            near_sq += dk * dk
-            terms += ak * ak
+        near_sq, terms = _image_sq(hsize, d0, d1, d2, a0, a1, a2, 1.0)
         other = plane_gap - math.sqrt(near_sq) * (1.0 + IMAGE_ROUNDING_MARGIN)
         if other > 0.0 and other * other - near_sq > IMAGE_ROUNDING_MARGIN * terms:
-            cell_dist[p, 0], cell_dist[p, 1], cell_dist[p, 2] = base[0] + 0.0, base[1] + 0.0, base[2] + 0.0
+            cell_dist[p, 0], cell_dist[p, 1], cell_dist[p, 2] = a0 + 0.0, a1 + 0.0, a2 + 0.0
             continue
         best = math.inf
         second = math.inf
@@ -109,15 +121,8 @@ def nearest_images(pos, id1, id2, real, inverse, hsize, sheared, cell_dist):
         for o0 in (-1.0, 0.0, 1.0):
             for o1 in (-1.0, 0.0, 1.0):
                 for o2 in (-1.0, 0.0, 1.0):
-                    c0, c1, c2 = base[0] + o0, base[1] + o1, base[2] + o2
-                    d_sq = 0.0
-                    terms = 0.0
-                    for k in range(3):
-                        h0, h1, h2 = hsize[k, 0] * c0, hsize[k, 1] * c1, hsize[k, 2] * c2
-                        dk = ((h0 + h1) + h2) + (d0 if k == 0 else (d1 if k == 1 else d2))
-                        ak = ((abs(h0) + abs(h1)) + abs(h2)) + abs(d0 if k == 0 else (d1 if k == 1 else d2))
-                        d_sq += dk * dk
-                        terms += ak * ak
+                    c0, c1, c2 = a0 + o0, a1 + o1, a2 + o2
+                    d_sq, terms = _image_sq(hsize, d0, d1, d2, c0, c1, c2, 0.0)
                     largest = max(largest, terms)
                     if d_sq < best:
                         second, best = best, d_sq
