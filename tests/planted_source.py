@@ -120,6 +120,11 @@ SOURCE_BUGS = {
                                     [("total[k] += n * kn[p] + (1.0 - n) * ks[p]",
                                       "total[k] += n * kn[p] + (1.0 - n) * kn[p]", 1)],
                                     "the controller's mean stiffness with kn for ks, in the compiled sum only"),
+    "compiled_pairwise_sum_sequential_block": ("refdem/compiled/periodic_cell.py",
+                                               [("res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))",
+                                                 "res = (((r0 + r1) + r2) + r3) + ((r4 + r5) + (r6 + r7))", 1)],
+                                               "NumPy's pairwise summation combined in another order, in the "
+                                               "compiled unbalanced force only"),
     "compiled_cell_check_without_deformation": ("refdem/compiled/checks.py",
                                                 [("bound = 2.0 * math.sqrt(u_sq) + math.sqrt(deviation_sq) * reach",
                                                   "bound = 2.0 * math.sqrt(u_sq)", 1)],

@@ -30,6 +30,10 @@ Two kinds of function, as in :mod:`refdem.compiled.checks`:
   +0.0 (the reduction runs along the slow axis: no pairwise summation; einsum without
   ``optimize`` is NumPy's own loop, no BLAS). tests/periodic/test_compiled_cell.py compares them
   with the reference on random arrays of 1 to 300 and 5000 rows, zeros and negative zeros included.
+* :func:`body_force_norm_sum` and :func:`contact_force_norm_sum` are the two sums of
+  :func:`refdem.lab.measures.unbalanced_force` (yade-formulas §7.6), each a ``np.sum`` (or
+  ``np.mean``) of a contiguous 1D array, which NumPy adds by pairwise summation: :func:`pairwise_sum`
+  is that algorithm (compared with ``np.sum`` on 1 to 1200 values and larger arrays).
 """
 from __future__ import annotations
 
@@ -172,3 +176,73 @@ def stiffness_sum(idx, normal, kn, ks, total):
         for k in range(3):
             n = abs(normal[p, k])
             total[k] += n * kn[p] + (1.0 - n) * ks[p]
+
+
+#: NumPy's pairwise summation: blocks of at most this many values summed with 8 accumulators
+PAIRWISE_BLOCK = 128
+
+
+@_jit
+def pairwise_sum(a, start, n):
+    """sum of ``a[start:start + n]`` in the order of NumPy's ``np.add.reduce`` over a contiguous
+    float64 array (numpy/_core/src/umath/loops_utils.h.src ``pairwise_sum``): fewer than 8 values
+    one after the other from -0.0; up to 128 with 8 interleaved partial sums, combined as
+    ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)), then the rest; more: the two halves (the
+    first a multiple of 8 long) summed so and added."""
+    if n < 8:
+        res = -0.0
+        for i in range(start, start + n):
+            res += a[i]
+        return res
+    if n <= PAIRWISE_BLOCK:
+        r0, r1, r2, r3 = a[start], a[start + 1], a[start + 2], a[start + 3]
+        r4, r5, r6, r7 = a[start + 4], a[start + 5], a[start + 6], a[start + 7]
+        i = 8
+        while i < n - n % 8:
+            k = start + i
+            r0 += a[k]
+            r1 += a[k + 1]
+            r2 += a[k + 2]
+            r3 += a[k + 3]
+            r4 += a[k + 4]
+            r5 += a[k + 5]
+            r6 += a[k + 6]
+            r7 += a[k + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[start + i]
+            i += 1
+        return res
+    half = n // 2
+    half -= half % 8
+    return pairwise_sum(a, start, half) + pairwise_sum(a, start + half, n - half)
+
+
+@_jit
+def body_force_norm_sum(force, mass, gravity, dynamic, norms):
+    """(sum over the dynamic bodies of |f + m g|, their count): the numerator of
+    :func:`refdem.lab.measures.unbalanced_force` before its mean, in its order (a row's
+    ``einsum("ij,ij->i")`` is (f0^2 + f2^2) + f1^2, as in refdem.integrator); ``norms`` (N,) work."""
+    n = 0
+    for b in range(force.shape[0]):
+        if dynamic[b]:
+            f0 = force[b, 0] + mass[b] * gravity[0]
+            f1 = force[b, 1] + mass[b] * gravity[1]
+            f2 = force[b, 2] + mass[b] * gravity[2]
+            norms[n] = math.sqrt((f0 * f0 + f2 * f2) + f1 * f1)
+            n += 1
+    return pairwise_sum(norms, 0, n), n
+
+
+@_jit
+def contact_force_norm_sum(idx, normal_force, shear_force, norms):
+    """sum over the contacts ``idx`` of |Fn + Fs| in :func:`refdem.lab.measures.unbalanced_force`'s
+    order; ``norms`` (at least len(idx),) work."""
+    for q in range(idx.shape[0]):
+        p = idx[q]
+        c0 = normal_force[p, 0] + shear_force[p, 0]
+        c1 = normal_force[p, 1] + shear_force[p, 1]
+        c2 = normal_force[p, 2] + shear_force[p, 2]
+        norms[q] = math.sqrt((c0 * c0 + c2 * c2) + c1 * c1)
+    return pairwise_sum(norms, 0, idx.shape[0])

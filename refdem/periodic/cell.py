@@ -103,7 +103,8 @@ class PeriodicCell:
         makes a new array each step (an hsize changed in place would not be seen; nothing does that)."""
         if self._shape_of is not self.hsize:
             self._volume = float(np.linalg.det(self.hsize))
-            self._sheared = bool(np.any(self.hsize[~np.eye(3, dtype=bool)] != 0.0))
+            rows = self.hsize.tolist()
+            self._sheared = any(rows[a][b] != 0.0 for a in range(3) for b in range(3) if a != b)
             self._shape_of = self.hsize
         return self._volume, self._sheared
 

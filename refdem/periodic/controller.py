@@ -30,7 +30,7 @@ import numpy as np
 
 from refdem.compiled import module as compiled_module
 from refdem.kernels import take_rows
-from refdem.periodic.stress import cell_stress, unbalanced_force
+from refdem.periodic.stress import cell_stress, unbalanced
 
 
 class PeriTriaxController:
@@ -46,7 +46,7 @@ class PeriTriaxController:
     Attributes (as YADE's): stress, strain, stiff, strain_rate, prev_grow (3,); stress_tensor (3,3);
     curr_unbalanced; ``done`` is True from the first step the goal is reached and balanced,
     ``done_step`` that step. ``compiled`` (set by :class:`refdem.periodic.run.PeriodicRun` with
-    compiled kernels): the sums of (C2) and (S1) in the compiled loops of
+    compiled kernels): the sums of (C2), (S1) and the unbalanced force in the compiled loops of
     refdem.compiled.periodic_cell, with the same bits.
     """
 
@@ -147,7 +147,7 @@ class PeriTriaxController:
         self.prev_grow = self.strain_rate.copy()
         if reached:
             if do_update or self.curr_unbalanced < 0.0:
-                self.curr_unbalanced = unbalanced_force(scene)
+                self.curr_unbalanced = unbalanced(scene, self.compiled)
             if self.curr_unbalanced < self.max_unbalanced and not self.done:
                 self.done, self.done_step = True, scene.step
 

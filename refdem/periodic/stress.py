@@ -19,7 +19,7 @@ from refdem.kernels import take_rows
 from refdem.lab.measures import unbalanced_force
 from refdem.periodic.geometry import CELL_DIST
 
-__all__ = ["cell_stress", "stress_volume", "solid_volume", "unbalanced_force", "porosity"]
+__all__ = ["cell_stress", "stress_volume", "solid_volume", "unbalanced_force", "unbalanced", "porosity"]
 
 
 def stress_volume(scene) -> float:
@@ -59,3 +59,29 @@ def cell_stress(scene, compiled: bool = False) -> np.ndarray:
             branch = take_rows(pos, table.id1.take(idx)) - take_rows(pos, table.id2.take(idx)) - shift
             total = np.einsum("ci,cj->ij", force, branch)
     return total / stress_volume(scene)
+
+
+def unbalanced(scene, compiled: bool = False) -> float:
+    """:func:`refdem.lab.measures.unbalanced_force`; ``compiled``: its two sums in the compiled loops
+    of refdem.compiled.periodic_cell (NumPy's pairwise order: the same bits), then the same divisions."""
+    if not compiled:
+        return unbalanced_force(scene)
+    b = scene.bodies
+    dyn = b.dynamic
+    if not dyn.any():
+        return float("nan")
+    kernels = compiled_module("periodic_cell")
+    body_sum, n_dynamic = kernels.body_force_norm_sum(b.force, b.mass, np.asarray(scene.gravity, float), dyn,
+                                                      np.empty(len(dyn)))
+    mean_body = float(body_sum / n_dynamic)
+    total, count = 0.0, 0
+    for table in scene.contacts.values():
+        idx = table.real_ids()
+        if len(idx) == 0:
+            continue
+        total += float(kernels.contact_force_norm_sum(idx, table.history["normal_force"], table.history["shear_force"],
+                                                      np.empty(len(idx))))
+        count += len(idx)
+    if count == 0 or total == 0.0:
+        return float("nan")
+    return mean_body / (total / count)

@@ -6,8 +6,9 @@ distance of -0.0 is not one of 0.0).
   a box, a sheared cell, a cell sheared by more than half a period, positions unwrapped over
   several periods (pairs across the boundary, and far apart), contacts keeping their own rows;
   a pair at a rounding tie is left to the reference;
-* the cell stress (S1) and the controller's mean stiffness (C2), against the NumPy sums, on 1 to
-  300 and 5000 contacts with zero and negative-zero entries;
+* the cell stress (S1), the controller's mean stiffness (C2) and the unbalanced force (NumPy's
+  pairwise sums), against the NumPy sums, on 1 to 300 and 5000 contacts (4 to 1666 bodies) with
+  zero and negative-zero entries;
 * the collider's checks: never "nothing to do" where the reference would search or refuse the cell.
 
 Bugs planted in the compiled copies only (tests/planted_source.py) are each caught.
@@ -27,7 +28,7 @@ from refdem.interactions import ContactTable  # noqa: E402
 from refdem.periodic import PeriodicCell, PeriTriaxController  # noqa: E402
 from refdem.periodic.collider import PeriodicCollider, check_cell_reach  # noqa: E402
 from refdem.periodic.geometry import CELL_DIST, update_images  # noqa: E402
-from refdem.periodic.stress import cell_stress  # noqa: E402
+from refdem.periodic.stress import cell_stress, unbalanced  # noqa: E402
 
 SIDE = 0.05
 #: (name, H): a box, a small shear, shears of more than half a period (x-y, and z-x with y-z)
@@ -156,7 +157,11 @@ def contact_scene(rng, n_contacts: int, hsize: np.ndarray):
     h[CELL_DIST][:] = rng.integers(-2, 3, size=(len(table), 3))
     pos = unwrapped_positions(rng, hsize, n)
     pos[rng.integers(0, n, 2)] = 0.0
-    return SimpleNamespace(bodies=SimpleNamespace(pos=pos), contacts={"sphere_sphere": table}, cell=PeriodicCell(hsize))
+    force = rng.standard_normal((n, 3)) * 10.0 ** rng.integers(-3, 3, (n, 1))
+    force[rng.random(force.shape) < 0.1] = 0.0
+    bodies = SimpleNamespace(pos=pos, force=force, mass=rng.uniform(1e-4, 1e-2, n), dynamic=rng.random(n) < 0.9)
+    gravity = (0.0, 0.0, 0.0) if n_contacts % 3 else (0.0, -9.81, 0.0)
+    return SimpleNamespace(bodies=bodies, contacts={"sphere_sphere": table}, cell=PeriodicCell(hsize), gravity=gravity)
 
 
 def sum_mismatches(seed: int = 5) -> list[str]:
@@ -177,6 +182,8 @@ def sum_mismatches(seed: int = 5) -> list[str]:
             out.append(f"{size}: stiffness")
         if not same_bits(numpy.stress_tensor, fast.stress_tensor):
             out.append(f"{size}: controller stress")
+        if not same_bits(np.float64(unbalanced(scene)), np.float64(unbalanced(scene, compiled=True))):
+            out.append(f"{size}: unbalanced")
     return out
 
 
@@ -232,6 +239,7 @@ print("RESULT", dict(images=t.image_mismatches(), sums=t.sum_mismatches(), colli
     ("compiled_nearest_image_two_offsets", "images", ["sheared", "sheared_past_half"]),
     ("compiled_stress_branch_sign", "sums", "stress"),
     ("compiled_stiffness_ks_as_kn", "sums", "stiffness"),
+    ("compiled_pairwise_sum_sequential_block", "sums", "unbalanced"),
     ("compiled_cell_check_without_deformation", "collider", None),
 ])
 def test_a_bug_planted_in_the_compiled_cell_work_is_caught(tmp_path, bug, key, expected):
