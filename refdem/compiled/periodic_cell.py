@@ -33,7 +33,7 @@ Two kinds of function, as in :mod:`refdem.compiled.checks`:
 * :func:`body_force_norm_sum` and :func:`contact_force_norm_sum` are the two sums of
   :func:`refdem.lab.measures.unbalanced_force` (yade-formulas §7.6), each a ``np.sum`` (or
   ``np.mean``) of a contiguous 1D array, which NumPy adds by pairwise summation: :func:`pairwise_sum`
-  is that algorithm (compared with ``np.sum`` on 1 to 1200 values and larger arrays).
+  is that algorithm (compared with ``np.sum`` on 0 to 1500 values and larger arrays, tests/periodic/test_compiled_cell.py).
 """
 from __future__ import annotations
 
@@ -183,40 +183,72 @@ PAIRWISE_BLOCK = 128
 
 
 @_jit
-def pairwise_sum(a, start, n):
-    """sum of ``a[start:start + n]`` in the order of NumPy's ``np.add.reduce`` over a contiguous
-    float64 array (numpy/_core/src/umath/loops_utils.h.src ``pairwise_sum``): fewer than 8 values
-    one after the other from -0.0; up to 128 with 8 interleaved partial sums, combined as
-    ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)), then the rest; more: the two halves (the
-    first a multiple of 8 long) summed so and added."""
+def _block_sum(a, start, n):
+    """NumPy's sum of at most :data:`PAIRWISE_BLOCK` values (:func:`pairwise_sum`)."""
     if n < 8:
         res = -0.0
         for i in range(start, start + n):
             res += a[i]
         return res
+    r0, r1, r2, r3 = a[start], a[start + 1], a[start + 2], a[start + 3]
+    r4, r5, r6, r7 = a[start + 4], a[start + 5], a[start + 6], a[start + 7]
+    i = 8
+    while i < n - n % 8:
+        k = start + i
+        r0 += a[k]
+        r1 += a[k + 1]
+        r2 += a[k + 2]
+        r3 += a[k + 3]
+        r4 += a[k + 4]
+        r5 += a[k + 5]
+        r6 += a[k + 6]
+        r7 += a[k + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[start + i]
+        i += 1
+    return res
+
+
+@_jit
+def pairwise_sum(a, start, n):
+    """sum of ``a[start:start + n]`` in the order of NumPy's ``np.add.reduce`` over a contiguous
+    float64 array (numpy/_core/src/umath/loops_utils.h.src ``pairwise_sum``): fewer than 8 values
+    one after the other from -0.0; up to 128 with 8 interleaved partial sums, combined as
+    ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)), then the rest; more: the two halves (the
+    first a multiple of 8 long) summed so and added. NumPy recurses; here an explicit stack does
+    (a recursive function loaded from Numba's cache can crash)."""
     if n <= PAIRWISE_BLOCK:
-        r0, r1, r2, r3 = a[start], a[start + 1], a[start + 2], a[start + 3]
-        r4, r5, r6, r7 = a[start + 4], a[start + 5], a[start + 6], a[start + 7]
-        i = 8
-        while i < n - n % 8:
-            k = start + i
-            r0 += a[k]
-            r1 += a[k + 1]
-            r2 += a[k + 2]
-            r3 += a[k + 3]
-            r4 += a[k + 4]
-            r5 += a[k + 5]
-            r6 += a[k + 6]
-            r7 += a[k + 7]
-            i += 8
-        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-        while i < n:
-            res += a[start + i]
-            i += 1
-        return res
-    half = n // 2
-    half -= half % 8
-    return pairwise_sum(a, start, half) + pairwise_sum(a, start + half, n - half)
+        return _block_sum(a, start, n)
+    depth = 64  # > log2 of any array's length
+    first = np.empty(depth, np.int64)
+    length = np.empty(depth, np.int64)
+    stage = np.zeros(depth, np.int64)  # 0: left half next, 1: right half next, 2: both summed
+    left = np.empty(depth)
+    first[0], length[0], stage[0] = start, n, 0
+    top, value = 1, 0.0
+    while top > 0:
+        f = top - 1
+        m = length[f]
+        if m <= PAIRWISE_BLOCK:
+            value = _block_sum(a, first[f], m)
+            top -= 1
+            continue
+        half = m // 2
+        half -= half % 8
+        if stage[f] == 0:
+            stage[f] = 1
+            first[top], length[top], stage[top] = first[f], half, 0
+            top += 1
+        elif stage[f] == 1:
+            left[f], stage[f] = value, 2
+            first[top], length[top], stage[top] = first[f] + half, m - half, 0
+            top += 1
+        else:
+            value = left[f] + value
+            top -= 1
+    return value
 
 
 @_jit

@@ -191,6 +191,15 @@ def test_the_compiled_cell_sums_are_the_reference_bits():
     assert sum_mismatches() == []
 
 
+def test_the_pairwise_sum_is_numpys():
+    """refdem.compiled.periodic_cell.pairwise_sum against np.sum: every length to 1500 (the blocks of
+    8 and 128 and their rests), NumPy's buffer size 8192 and beyond, values over six decades."""
+    rng = np.random.default_rng(2)
+    for n in (*range(0, 1501), 8191, 8192, 8193, 50_000, 200_001):
+        a = rng.random(n) * 10.0 ** rng.integers(-3, 3, n)
+        assert same_bits(np.float64(np.sum(a)), np.float64(0.0 + periodic_cell.pairwise_sum(a, 0, n))), n
+
+
 def collider_wrong_answers(seed: int = 11, trials: int = 400) -> tuple[int, int, int]:
     """(compiled "complete" where the reference searches, compiled "reach clear" where the reference
     refuses the cell, compiled "complete" answers): random moves and deformations around the threshold."""
