@@ -188,5 +188,5 @@ def _image_matrix(hsize: np.ndarray, shift_vel_matrix: np.ndarray) -> np.ndarray
 
 def axial_vector(matrix: np.ndarray) -> np.ndarray:
     """(3,3) -> (3,) axial vector of the skew part W = (M - M^T)/2: (-W12, W02, -W01) (core/Cell.hpp ``getSpin``)."""
-    w = 0.5 * (matrix - matrix.T)
-    return np.array([-w[1, 2], w[0, 2], -w[0, 1]])
+    m = matrix.tolist()  # w_ab = 0.5 (m_ab - m_ba), on Python floats: the same IEEE operations
+    return np.array([-(0.5 * (m[1][2] - m[2][1])), 0.5 * (m[0][2] - m[2][0]), -(0.5 * (m[0][1] - m[1][0]))])
