@@ -252,13 +252,17 @@ def pairwise_sum(a, start, n):
 
 
 @_jit
-def body_force_norm_sum(force, mass, gravity, dynamic, norms):
+def body_force_norm_sum(force, mass, gravity, blocked, norms):
     """(sum over the dynamic bodies of |f + m g|, their count): the numerator of
     :func:`refdem.lab.measures.unbalanced_force` before its mean, in its order (a row's
-    ``einsum("ij,ij->i")`` is (f0^2 + f2^2) + f1^2, as in refdem.integrator); ``norms`` (N,) work."""
+    ``einsum("ij,ij->i")`` is (f0^2 + f2^2) + f1^2, as in refdem.integrator); a body is dynamic
+    when one of its six DOFs (``blocked`` (N,6)) is free (``Bodies.dynamic``); ``norms`` (N,) work."""
     n = 0
     for b in range(force.shape[0]):
-        if dynamic[b]:
+        free = False
+        for k in range(6):
+            free = free or not blocked[b, k]
+        if free:
             f0 = force[b, 0] + mass[b] * gravity[0]
             f1 = force[b, 1] + mass[b] * gravity[1]
             f2 = force[b, 2] + mass[b] * gravity[2]

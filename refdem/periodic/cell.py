@@ -183,7 +183,7 @@ def rows_times(matrix: np.ndarray, vectors: np.ndarray) -> np.ndarray:
 
 def _image_matrix(hsize: np.ndarray, shift_vel_matrix: np.ndarray) -> np.ndarray:
     """(3,6) [H^T | (L H_prev)^T], contiguous: c @ it is [H c | L H_prev c] per row (P4, P5)."""
-    return np.ascontiguousarray(np.hstack((hsize.T, shift_vel_matrix.T)))
+    return np.concatenate((hsize, shift_vel_matrix)).T.copy()  # copy: C order
 
 
 def axial_vector(matrix: np.ndarray) -> np.ndarray:

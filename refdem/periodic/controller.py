@@ -99,7 +99,7 @@ class PeriTriaxController:
             self.stiff = np.sum(n * kn + (1.0 - n) * ks, axis=0) / len(idx)
         else:
             self.stiff = np.zeros(3)
-        self.stress_tensor = cell_stress(scene, self.compiled)
+        self.stress_tensor = cell_stress(scene, self.compiled, idx)
         self.stress = np.diag(self.stress_tensor).copy()
 
     def __call__(self, scene) -> None:

@@ -39,14 +39,15 @@ def porosity(scene) -> float:
     return (volume - solid_volume(scene)) / volume
 
 
-def cell_stress(scene, compiled: bool = False) -> np.ndarray:
+def cell_stress(scene, compiled: bool = False, idx=None) -> np.ndarray:
     """(3,3) stress (S1) from the real sphere–sphere contacts [Pa], tension positive; ``compiled``:
     the sum in the compiled loop :func:`refdem.compiled.periodic_cell.stress_sum` (the same bits;
-    the shifts H c are this function's own product)."""
+    the shifts H c are this function's own product); ``idx``: the table's ``real_ids()`` when the
+    caller has them."""
     table = scene.contacts.get("sphere_sphere")
     total = np.zeros((3, 3))
     if table is not None and len(table):
-        idx = table.real_ids()
+        idx = table.real_ids() if idx is None else idx
         h = table.history
         pos = scene.bodies.pos
         shift = scene.cell.shift(take_rows(h[CELL_DIST], idx))
@@ -67,12 +68,11 @@ def unbalanced(scene, compiled: bool = False) -> float:
     if not compiled:
         return unbalanced_force(scene)
     b = scene.bodies
-    dyn = b.dynamic
-    if not dyn.any():
-        return float("nan")
     kernels = compiled_module("periodic_cell")
-    body_sum, n_dynamic = kernels.body_force_norm_sum(b.force, b.mass, np.asarray(scene.gravity, float), dyn,
-                                                      np.empty(len(dyn)))
+    body_sum, n_dynamic = kernels.body_force_norm_sum(b.force, b.mass, np.asarray(scene.gravity, float), b.blocked,
+                                                      np.empty(len(b.force)))
+    if n_dynamic == 0:
+        return float("nan")
     mean_body = float(body_sum / n_dynamic)
     total, count = 0.0, 0
     for table in scene.contacts.values():
