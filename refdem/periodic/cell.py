@@ -24,6 +24,7 @@ Array shapes: positions and vectors (N,3); cell distances (A,3) integers stored 
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 
@@ -99,14 +100,19 @@ class PeriodicCell:
         self._inverse = np.linalg.inv(self.hsize)
 
     def _shape(self) -> tuple:
-        """(det H, whether H has an off-diagonal term), computed once per hsize array: ``integrate``
-        makes a new array each step (an hsize changed in place would not be seen; nothing does that)."""
+        """(det H, whether H has an off-diagonal term, the column lengths), computed once per hsize
+        array: ``integrate`` makes a new array each step (an hsize changed in place would not be
+        seen; nothing does that). The lengths are ``np.linalg.norm(H, axis=0)`` on Python floats:
+        its ``sqrt(add.reduce(H * H, axis=0))`` adds the rows one after the other from 0
+        (tests/periodic/test_compiled_cell.py compares the bits)."""
         if self._shape_of is not self.hsize:
             self._volume = float(np.linalg.det(self.hsize))
             rows = self.hsize.tolist()
             self._sheared = any(rows[a][b] != 0.0 for a in range(3) for b in range(3) if a != b)
+            self._size = [math.sqrt((rows[0][j] * rows[0][j] + rows[1][j] * rows[1][j]) + rows[2][j] * rows[2][j])
+                          for j in range(3)]
             self._shape_of = self.hsize
-        return self._volume, self._sheared
+        return self._volume, self._sheared, self._size
 
     @property
     def volume(self) -> float:
@@ -116,7 +122,7 @@ class PeriodicCell:
     @property
     def size(self) -> np.ndarray:
         """(3,) lengths of the base vectors (YADE ``Cell.size``)."""
-        return np.linalg.norm(self.hsize, axis=0)
+        return np.array(self._shape()[2])
 
     @property
     def sheared(self) -> bool:

@@ -159,7 +159,11 @@ def contact_scene(rng, n_contacts: int, hsize: np.ndarray):
     pos[rng.integers(0, n, 2)] = 0.0
     force = rng.standard_normal((n, 3)) * 10.0 ** rng.integers(-3, 3, (n, 1))
     force[rng.random(force.shape) < 0.1] = 0.0
-    bodies = SimpleNamespace(pos=pos, force=force, mass=rng.uniform(1e-4, 1e-2, n), dynamic=rng.random(n) < 0.9)
+    blocked = np.zeros((n, 6), bool)
+    blocked[rng.random(n) < 0.1] = True  # some bodies fully blocked (not dynamic), some DOFs of others
+    blocked[rng.random((n, 6)) < 0.2] = True
+    bodies = SimpleNamespace(pos=pos, force=force, mass=rng.uniform(1e-4, 1e-2, n), blocked=blocked,
+                             dynamic=~blocked.all(axis=1))
     gravity = (0.0, 0.0, 0.0) if n_contacts % 3 else (0.0, -9.81, 0.0)
     return SimpleNamespace(bodies=bodies, contacts={"sphere_sphere": table}, cell=PeriodicCell(hsize), gravity=gravity)
 
@@ -198,6 +202,17 @@ def test_the_pairwise_sum_is_numpys():
     for n in (*range(0, 1501), 8191, 8192, 8193, 50_000, 200_001):
         a = rng.random(n) * 10.0 ** rng.integers(-3, 3, n)
         assert same_bits(np.float64(np.sum(a)), np.float64(0.0 + periodic_cell.pairwise_sum(a, 0, n))), n
+
+
+def test_the_cell_lengths_are_numpys_norm():
+    """PeriodicCell.size (Python floats, cached per hsize) against np.linalg.norm(H, axis=0)."""
+    rng = np.random.default_rng(4)
+    for _ in range(3000):
+        hsize = np.diag(rng.uniform(0.01, 1.0, 3)) + rng.standard_normal((3, 3)) * 10.0 ** rng.integers(-12, 0)
+        hsize[rng.random((3, 3)) < 0.3] = 0.0
+        hsize[np.diag_indices(3)] = np.abs(hsize[np.diag_indices(3)]) + 1e-3
+        if np.linalg.det(hsize) > 0.0:
+            assert same_bits(PeriodicCell(hsize).size, np.linalg.norm(hsize, axis=0))
 
 
 def collider_wrong_answers(seed: int = 11, trials: int = 400) -> tuple[int, int, int]:
