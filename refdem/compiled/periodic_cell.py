@@ -23,6 +23,9 @@ Two kinds of function, as in :mod:`refdem.compiled.checks`:
   some family k, g_k = 1 / |row k of H^-1| apart), so any other image is at least g - |d + H c|
   away; the reference's running minimum over the 27 then ends at c as well. That is the case for
   every pair within the collider's reach (below g/2, refdem.periodic.collider.check_cell_reach).
+  The bound takes |d + H c|^2 at most its computed value plus the margin times the terms' bound
+  (for c and its 26 neighbours), and g from NumPy's H^-1 reduced by the margin (LAPACK's inverse
+  is within a few ulps times cond(H) of the exact one: 1e-9 covers any cell that holds a sphere).
 * :func:`stress_sum` and :func:`stiffness_sum` are the sums of :func:`refdem.periodic.stress.cell_stress`
   (Love–Weber, S1) and :meth:`refdem.periodic.controller.PeriTriaxController.update` (C2), term by
   term in the reference's order: NumPy's ``einsum("ci,cj->ij")`` and ``np.sum(axis=0)`` of a
@@ -114,8 +117,9 @@ def nearest_images(pos, id1, id2, real, inverse, hsize, sheared, cell_dist):
             continue
         # the rounded image first: well inside half the plane gap, no other image can be nearer
         near_sq, terms = _image_sq(hsize, d0, d1, d2, a0, a1, a2, 1.0)
-        other = plane_gap - math.sqrt(near_sq) * (1.0 + IMAGE_ROUNDING_MARGIN)
-        if other > 0.0 and other * other - near_sq > IMAGE_ROUNDING_MARGIN * terms:
+        near_upper = near_sq + IMAGE_ROUNDING_MARGIN * terms  # >= |d + H c|^2, and >= the reference's
+        other = plane_gap - math.sqrt(near_upper)  # <= the distance of any other image
+        if other > 0.0 and other * other - near_upper > IMAGE_ROUNDING_MARGIN * terms:
             cell_dist[p, 0], cell_dist[p, 1], cell_dist[p, 2] = a0 + 0.0, a1 + 0.0, a2 + 0.0
             continue
         best = math.inf
