@@ -24,6 +24,7 @@ Array shapes: positions and vectors (N,3); cell distances (A,3) integers stored 
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 
@@ -72,6 +73,7 @@ class PeriodicCell:
         self._shift_vel_matrix = np.zeros((3, 3))
         self._image_matrix = _image_matrix(self.hsize, self._shift_vel_matrix)
         self._inverse = np.linalg.inv(hsize)
+        self._shape_of = None  # the hsize array whose volume and shear are cached (:meth:`_shape`)
         if vel_grad is not None:
             self.set_vel_grad(vel_grad)
 
@@ -92,25 +94,40 @@ class PeriodicCell:
         self.prev_hsize = self.hsize
         self._shift_vel_matrix = self.vel_grad @ self.prev_hsize
         self.hsize = self.hsize + increment @ self.hsize
-        if not np.linalg.det(self.hsize) > 0.0:
+        if not self._shape()[0] > 0.0:
             raise ValueError("the periodic cell degenerated (volume <= 0): the velocity gradient is too large")
         self._image_matrix = _image_matrix(self.hsize, self._shift_vel_matrix)
         self._inverse = np.linalg.inv(self.hsize)
 
+    def _shape(self) -> tuple:
+        """(det H, whether H has an off-diagonal term, the column lengths), computed once per hsize
+        array: ``integrate`` makes a new array each step (an hsize changed in place would not be
+        seen; nothing does that). The lengths are ``np.linalg.norm(H, axis=0)`` on Python floats:
+        its ``sqrt(add.reduce(H * H, axis=0))`` adds the rows one after the other from 0
+        (tests/periodic/test_compiled_cell.py compares the bits)."""
+        if self._shape_of is not self.hsize:
+            self._volume = float(np.linalg.det(self.hsize))
+            rows = self.hsize.tolist()
+            self._sheared = any(rows[a][b] != 0.0 for a in range(3) for b in range(3) if a != b)
+            self._size = [math.sqrt((rows[0][j] * rows[0][j] + rows[1][j] * rows[1][j]) + rows[2][j] * rows[2][j])
+                          for j in range(3)]
+            self._shape_of = self.hsize
+        return self._volume, self._sheared, self._size
+
     @property
     def volume(self) -> float:
         """det H [m^3] (YADE ``Cell.volume``)."""
-        return float(np.linalg.det(self.hsize))
+        return self._shape()[0]
 
     @property
     def size(self) -> np.ndarray:
         """(3,) lengths of the base vectors (YADE ``Cell.size``)."""
-        return np.linalg.norm(self.hsize, axis=0)
+        return np.array(self._shape()[2])
 
     @property
     def sheared(self) -> bool:
         """Whether H has an off-diagonal term (YADE ``Cell.hasShear``)."""
-        return bool(np.any(self.hsize[~np.eye(3, dtype=bool)] != 0.0))
+        return self._shape()[1]
 
     @property
     def inverse(self) -> np.ndarray:
@@ -172,10 +189,10 @@ def rows_times(matrix: np.ndarray, vectors: np.ndarray) -> np.ndarray:
 
 def _image_matrix(hsize: np.ndarray, shift_vel_matrix: np.ndarray) -> np.ndarray:
     """(3,6) [H^T | (L H_prev)^T], contiguous: c @ it is [H c | L H_prev c] per row (P4, P5)."""
-    return np.ascontiguousarray(np.hstack((hsize.T, shift_vel_matrix.T)))
+    return np.concatenate((hsize, shift_vel_matrix)).T.copy()  # copy: C order
 
 
 def axial_vector(matrix: np.ndarray) -> np.ndarray:
     """(3,3) -> (3,) axial vector of the skew part W = (M - M^T)/2: (-W12, W02, -W01) (core/Cell.hpp ``getSpin``)."""
-    w = 0.5 * (matrix - matrix.T)
-    return np.array([-w[1, 2], w[0, 2], -w[0, 1]])
+    m = matrix.tolist()  # w_ab = 0.5 (m_ab - m_ba), on Python floats: the same IEEE operations
+    return np.array([-(0.5 * (m[1][2] - m[2][1])), 0.5 * (m[0][2] - m[2][0]), -(0.5 * (m[0][1] - m[1][0]))])
