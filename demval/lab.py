@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from demval.contract.bodies import BodyState, blocked_mask, disc_mass_inertia, shape_mass_inertia
-from demval.contract.contact_physics import rotational_physics
+from demval.contract.contact_physics import NEW_MOMENT_HISTORY, rotational_physics
 from demval.case.laboratory import PERIODIC_CLOUD_FRACTION
-from demval.contract.fields import DOF_LETTERS, WALL_NAMES
+from demval.contract.fields import DOF_LETTERS, MOMENT_FIELDS, WALL_NAMES
 from demval.contract.periodic import CellPreparation, PeriodicSimpleShear, PeriodicTriaxial
 from demval.contract.protocol import LAB_STOP_KEYS, ServoSettings
 from demval.resolve import (ResolvedRun, RestartError, check_restart_state, material_table, restart_state,
@@ -105,9 +105,12 @@ def with_disc_masses(case, state: BodyState, materials) -> BodyState:
     return state.with_masses(*shape_mass_inertia(state.radius, state.half_size, density, disc_mass_inertia))
 
 
-def resolved_lab(case, state: BodyState, contacts, stages) -> ResolvedRun:
-    """A resolved run of ``stages`` from ``state`` (walls first, then spheres)."""
+def resolved_lab(case, state: BodyState, contacts, stages, moment_law: bool = True) -> ResolvedRun:
+    """A resolved run of ``stages`` from ``state`` (walls first, then spheres); ``moment_law``
+    False: without the materials' rolling and twisting moments (:func:`resolve_preparation`)."""
     materials = material_table(case)
+    if not moment_law:
+        materials = dataclasses.replace(materials, moments=None)
     state = with_disc_masses(case, state, materials)
     num = case.numerics
     dt, safety, skin = time_step(state, materials, num)
@@ -142,13 +145,20 @@ def packing_path(case, out_dir) -> Path:
     return Path(out_dir) / case.name / f"packing-{packing_key(case)[:16]}.h5"
 
 
+def preparation_moment_law(case) -> bool:
+    """Does the preparation of ``case`` run with the materials' moment law? False when its
+    (frictionless) preparation stages say ``moment_law = false`` (the schema has them all agree,
+    :func:`demval.case.laboratory.check_preparation_moment_law`)."""
+    return all(field_of(s, "moment_law", True) for s in split_stages(case)[0])
+
+
 def resolve_preparation(case) -> ResolvedRun:
     """The preparation stages of ``case`` from its sample (:class:`SampleError` without one)."""
     prep, _ = split_stages(case)
     if not prep:
         raise SampleError(f"{case.source or case.name}: no preparation stage (prepare = true) to build the packing")
     state, contacts = sample_state(case)
-    return resolved_lab(case, state, contacts, prep)
+    return resolved_lab(case, state, contacts, prep, moment_law=preparation_moment_law(case))
 
 
 def resolve_sample(case) -> ResolvedRun:
@@ -170,7 +180,9 @@ def resolve_loading(case, packing_path) -> ResolvedRun:
     check_restart_state(res, state, len(material_table(case).names))
     check_lab_start(case, res, state)
     _, rest = split_stages(case)
-    return resolved_lab(case, state, contacts, rest)
+    resolved = resolved_lab(case, state, contacts, rest)
+    add_moment_history(resolved)
+    return resolved
 
 
 def expected_sphere_dofs(case) -> str:
@@ -224,6 +236,23 @@ def refit_moment_contacts(resolved: ResolvedRun) -> None:
     mat = st.material
     (c["kr"], c["ktw"], c["max_roll"], c["max_twist"], c["moment_law"]) = rotational_physics(
         moments, mat[id1], mat[id2], r1, r2, np.asarray(c["ks"], float))
+
+
+def add_moment_history(resolved: ResolvedRun) -> None:
+    """Restart contacts without the moment law's history (a packing prepared with
+    ``moment_law = false``) in a run with a moment law: each gets the history of a contact the
+    law creates now, as both engines create it (:data:`NEW_MOMENT_HISTORY`, reference
+    orientations the bodies' current ones: YADE's ``createInteraction`` takes them from the
+    bodies) and the materials' rolling physics (:func:`refit_moment_contacts`). In place; a no-op
+    without restart contacts, without a moment law, or when the contacts carry its history."""
+    c, st = resolved.contacts, resolved.state
+    if not c or getattr(resolved.materials, "moments", None) is None or "ori1_0" in c:
+        return
+    n = len(np.asarray(c["id1"]))
+    for key, value in NEW_MOMENT_HISTORY.items():
+        c[key] = np.full((n, *MOMENT_FIELDS[key]), value)
+    c["ori1_0"], c["ori2_0"] = st.ori[np.asarray(c["id1"])].copy(), st.ori[np.asarray(c["id2"])].copy()
+    refit_moment_contacts(resolved)
 
 
 def is_lab(case) -> bool:

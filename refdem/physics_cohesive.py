@@ -32,8 +32,8 @@ import numpy as np
 from demval.contract.fields import MOMENT_FIELDS  # noqa: F401
 from demval.contract.fields import MOMENT_RESTART_FIELDS as RESTART_FIELDS  # noqa: F401
 from demval.contract.materials import COHESION_SET_ON, FORMS, CohesiveMaterials, cohesive_materials  # noqa: F401
-from demval.contract.contact_physics import (cap_lengths, frictional_contact_physics, harmonic_or_zero,  # noqa: F401
-                                             rotational_physics)
+from demval.contract.contact_physics import (NEW_MOMENT_HISTORY, cap_lengths, frictional_contact_physics,  # noqa: F401
+                                             harmonic_or_zero, rotational_physics)
 
 
 def adhesions(cm: CohesiveMaterials, mat1, mat2, radius1, radius2):
@@ -67,10 +67,8 @@ class CohesiveFrictionalPhysics:
             hist["shear_force"][new] = 0.0
             (hist["kr"][new], hist["ktw"][new], hist["max_roll"][new], hist["max_twist"][new],
              hist["moment_law"][new]) = rotational_physics(cm, m1, m2, r1, r2, ks)
-            for key in ("moment_bending", "moment_twist", "unp", "rolling_energy", "normal_adhesion", "shear_adhesion", "cohesive"):
-                hist[key][new] = 0.0
-            hist["fragile"][new] = 1.0
-            hist["disables_friction"][new] = 0.0
+            for key, value in NEW_MOMENT_HISTORY.items():
+                hist[key][new] = value
             hist["ori1_0"][new] = scene.bodies.ori[geom.id1[geom.is_new]]
             hist["ori2_0"][new] = scene.bodies.ori[geom.id2[geom.is_new]]
             table.real[new] = True

@@ -68,6 +68,14 @@ PREPARATION_DT_FACTOR = Key(
         "runs, in place of numerics.dt_factor. No shear stiffness then carries a force, so the "
         "step may take the whole estimate (docs/preparation.md). Only refdem runs preparation "
         "stages; absent: numerics.dt_factor.")
+PREPARATION_MOMENT_LAW = Key(
+    "moment_law", BOOL, default=True,
+    doc="false: a preparation stage without shear forces (prepare = true, friction 0, no cohesion) "
+        "runs without the materials' rolling and twisting moments. No shear force and no normal "
+        "force turns a sphere there, so no relative rotation arises and the moment law adds "
+        "nothing (docs/preparation.md); its stiffness only shortens the time step. The loading "
+        "gives the packing's contacts the moment law's physics of a new contact. Every "
+        "preparation stage of the case must then say false; only refdem runs them.")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -217,6 +225,9 @@ class Stage:
     dt_factor : float or None
         The time stepper's safety coefficient in a frictionless preparation stage (None:
         ``numerics.dt_factor``; :func:`check_preparation_dt_factor`).
+    moment_law : bool
+        False: a frictionless preparation stage runs without the rolling and twisting moments
+        (:func:`check_preparation_moment_law`).
     """
 
     name: str
@@ -234,6 +245,7 @@ class Stage:
     record_every: int
     stop: StopRule
     dt_factor: float | None = None
+    moment_law: bool = True
 
     @property
     def axes(self) -> tuple[AxisControl | None, AxisControl | None, AxisControl | None]:
@@ -547,6 +559,7 @@ STAGE = Table(
         RECORD_EVERY,
         STOP,
         PREPARATION_DT_FACTOR,
+        PREPARATION_MOMENT_LAW,
     ),
     build=lambda v, path: _build_stage(v, path),
 )
@@ -704,10 +717,7 @@ def check_preparation_dt_factor(case: "Case") -> None:
     angle, as the stages up to this one have set it, is 0: box-sphere contacts take the smaller
     angle) and no cohesion (a cohesive contact has a shear strength without friction)."""
     material = case.materials[case.sample.material]
-    phi = material.friction_deg
-    for i, stage in enumerate(case.stages):
-        if stage.friction_deg is not None:
-            phi = stage.friction_deg
+    for i, (stage, phi) in enumerate(zip(case.stages, stage_frictions(case))):
         if stage.dt_factor is None:
             continue
         where = join(index("stages", i), "dt_factor")
@@ -724,6 +734,59 @@ def check_preparation_dt_factor(case: "Case") -> None:
             raise Invalid(f"{where} is for a frictionless preparation only; the stage compacts with friction "
                           f"{show(phi)} deg (set {join(index('stages', i), 'friction_deg')} = 0, or remove "
                           "dt_factor)", where)
+
+
+def stage_frictions(case: "Case") -> list[float]:
+    """The sample material's friction angle [deg] in each stage, as the stages up to it set it."""
+    phi, out = case.materials[case.sample.material].friction_deg, []
+    for stage in case.stages:
+        if stage.friction_deg is not None:
+            phi = stage.friction_deg
+        out.append(phi)
+    return out
+
+
+def check_preparation_moment_law(case: "Case") -> None:
+    """``moment_law = false``: on preparation stages only (refdem alone runs them), on all of them
+    (the preparation runs with one material table), in a case whose materials have a moment law
+    and no cohesion, with six walls and a generated or text sample (no restart contacts whose
+    moments would be dropped), each stage without friction (no shear force: the contacts'
+    forces then pass through the sphere centres and nothing turns a sphere)."""
+    off = [i for i, s in enumerate(case.stages) if not s.moment_law]
+    if not off:
+        return
+    first = join(index("stages", off[0]), "moment_law")
+    for i in off:
+        if not case.stages[i].prepare:
+            where = join(index("stages", i), "moment_law")
+            raise Invalid(f"{where} = false is for preparation stages only (prepare = true): the other stages run "
+                          "on both engines with the materials' moment law", where)
+    for i, stage in enumerate(case.stages):
+        if stage.prepare and stage.moment_law:
+            where = join(index("stages", i), "moment_law")
+            raise Invalid(f"{where} must be false as {first} is: the preparation runs with one moment law "
+                          "(set moment_law = false on every preparation stage, or on none)", where, first)
+    mats = case.materials.values()
+    if not any(m.rolling is not None for m in mats):
+        raise Invalid(f"{first} = false: no material has a rolling block, there is no moment law to leave out "
+                      "(remove moment_law)", first)
+    cohesive = [name for name, m in case.materials.items() if m.cohesion is not None]
+    if cohesive:
+        raise Invalid(f"{first} = false is for a preparation without shear forces; material {show(cohesive[0])} is "
+                      "cohesive (remove moment_law)", first)
+    if case.sample.periodic:
+        raise Invalid(f"{first} = false is for the walled preparation; the periodic cell's does not read it "
+                      "(remove moment_law)", first, "sample.boundary")
+    if case.sample.file is not None and case.sample.file.lower().endswith(HDF5_SUFFIXES):
+        raise Invalid(f"{first} = false starts from a cloud or a text sample; the sample file "
+                      f"{show(case.sample.file)} brings contacts whose moments it would drop (remove moment_law)",
+                      first, "sample.file")
+    for i, phi in zip(off, (stage_frictions(case)[i] for i in off)):
+        if phi != 0:
+            where = join(index("stages", i), "moment_law")
+            raise Invalid(f"{where} = false is for a frictionless preparation only; the stage compacts with friction "
+                          f"{show(phi)} deg (set {join(index('stages', i), 'friction_deg')} = 0, or remove "
+                          "moment_law)", where)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -751,7 +814,7 @@ def _refusals(kind: str) -> tuple:
 
 
 _LAB_CHECKS = (check_sample_materials, check_sample_kind, check_stage_axes, check_stage_order,
-               check_periodic_stages, check_preparation_dt_factor)
+               check_periodic_stages, check_preparation_dt_factor, check_preparation_moment_law)
 
 TRIAXIAL = register_kind(Kind(
     name="triaxial",

@@ -14,10 +14,21 @@ closed forms. All arguments are (A,) arrays unless said otherwise.
 
     kr  = R1 R2 ks harm(alpha_kr_1, alpha_kr_2)   (0 if either is 0);   ktw likewise
     max_roll  = min(eta_roll_1 R1, eta_roll_2 R2)   (-1 per material without a cap: elastic)
+
+A new contact of the moment law starts with no moment, no cohesion and no plastic history
+(:data:`NEW_MOMENT_HISTORY`), its reference orientations the bodies' own at its creation
+(ScGeom6D ``initialOrientation1/2``).
 """
 from __future__ import annotations
 
 import numpy as np
+
+
+#: the moment-law history of a new contact before its cohesion is set (CohFrictPhys defaults: no
+#: moment, intact = not cohesive, fragile, friction kept), besides its references and stiffnesses
+NEW_MOMENT_HISTORY = {"moment_bending": 0.0, "moment_twist": 0.0, "unp": 0.0, "rolling_energy": 0.0,
+                      "normal_adhesion": 0.0, "shear_adhesion": 0.0, "cohesive": 0.0, "fragile": 1.0,
+                      "disables_friction": 0.0}
 
 
 def harmonic_mean2(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -405,7 +405,7 @@ def test_stage_unknown_key(tri, expect_error):
     tri["stages"][1]["rate"] = 0.1
     expect_error(tri, "unknown key stages[1].rate (allowed: name, prepare, x, y, z, method, "
                       "max_vel, stress_damping, strain_damping, max_multiplier, "
-                      "final_max_multiplier, friction_deg, record_every, stop, dt_factor)")
+                      "final_max_multiplier, friction_deg, record_every, stop, dt_factor, moment_law)")
 
 
 def test_stages_may_not_be_empty(tri, expect_error):
