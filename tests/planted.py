@@ -55,6 +55,8 @@ BUGS = {
     "servo_gain_sign_flipped": "the servo walls step along the force excess's opposite (TSC's gain sign flipped)",
     "preparation_dt_x3": "a preparation stage's dt_factor taken 3 x (the step beyond its stable limit)",
     "preparation_dt_ignored": "a preparation stage's dt_factor ignored (numerics.dt_factor throughout)",
+    "preparation_moment_law_kept": "a preparation's moment_law = false ignored (the moment law runs)",
+    "restart_moment_history_missing": "restart contacts without the moment history left so (the engines' zeros)",
 }
 
 
@@ -168,6 +170,10 @@ def plant(monkeypatch, bug: str) -> None:
             original(self, stage)
 
         monkeypatch.setattr(refdem.lab.protocol.LabRun, "set_stage_dt_factor", wrong)
+    elif bug == "preparation_moment_law_kept":
+        monkeypatch.setattr(demval.lab, "preparation_moment_law", lambda case: True)
+    elif bug == "restart_moment_history_missing":
+        monkeypatch.setattr(demval.lab, "add_moment_history", lambda resolved: None)
     elif bug == "gsts_sqrt2":
         monkeypatch.setattr(refdem.timestep, "GSTS_FACTOR", np.sqrt(2.0))
     elif bug == "damping_sign_flipped":

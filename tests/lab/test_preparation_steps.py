@@ -24,6 +24,10 @@ import pytest
 
 from bench.preparation import measure_packing
 from demval.case import CaseError, load_case
+from demval.contract.contact_physics import NEW_MOMENT_HISTORY
+from demval.lab import resolve_loading
+from demval.resolve import restart_state
+from demval.results import read_results
 from planted import plant
 
 SMALL = ["sample.count=80", "sample.box=[0.06, 0.06, 0.06]", "stages[0].stop.max_steps=8000"]
@@ -89,3 +93,80 @@ def test_stage_dt_factor_refused_after_frictional_compaction():
     # triaxial-loose compacts with 30 deg: no stage dt_factor
     with pytest.raises(CaseError, match="friction 30"):
         load_case("triaxial-loose", ["stages[0].dt_factor=1.0"])
+
+
+# --- the moment law left out of a frictionless preparation (stages[i].moment_law = false) -------------
+#: triaxial-rolling's compaction on the small sample; triaxial-small's is the same stage and sample
+#: but for the rolling block
+ROLLING_SMALL = [*SMALL, "seed=5"]
+
+
+def _prepare(name, tmp_path, overrides=()):
+    """(row of :func:`measure_packing`, restart state, restart contacts) of ``name``'s small packing."""
+    row = measure_packing(name, 5, [*SMALL, *overrides], folder=tmp_path / name)
+    res = read_results(tmp_path / name / "packing.h5")
+    return row, *restart_state(res)
+
+
+def test_moment_law_adds_nothing_to_a_frictionless_preparation(tmp_path):
+    """With the moment law on (the case's ``moment_law = false`` undone), 600 steps into the
+    compaction of triaxial-rolling: no shear force acts and the normal forces pass through the
+    centres, so the spheres turn by rounding alone and every moment is below 1e-9 of its cap
+    eta_roll min(R) |Fn| (measured: 1e-14 of it; at the end of the full compaction
+    |M| <= 1.2e-17 N m against caps of ~1e-4 N m, |omega| <= 2e-13 rad/s)."""
+    _, state, c = _prepare("triaxial-rolling", tmp_path, ["stages[0].moment_law=true", "stages[0].stop.max_steps=600"])
+    assert "moment_bending" in c and len(c["id1"]) > 50
+    cap = np.asarray(c["max_roll"]) * np.linalg.norm(np.asarray(c["normal_force"]), axis=1)
+    assert cap.max() > 0
+    for key in ("moment_bending", "moment_twist"):
+        assert np.linalg.norm(np.asarray(c[key]), axis=1).max() <= 1e-9 * cap.max(), key
+    assert np.abs(np.asarray(c["shear_force"])).max() == 0.0
+    assert np.abs(state.angvel).max() < 1e-9
+
+
+def preparation_without_moments_problems(tmp_path) -> list[str]:
+    """What is wrong with triaxial-rolling's small preparation (moment_law = false) and the loading's
+    restart contacts from it (empty: nothing)."""
+    rolling, state, c = _prepare("triaxial-rolling", tmp_path)
+    plain, plain_state, _ = _prepare("triaxial-small", tmp_path)
+    problems = []
+    if rolling["steps"] != plain["steps"] or not np.array_equal(state.pos, plain_state.pos):
+        problems.append(f"the preparation without moments took {rolling['steps']} steps, the plain one "
+                        f"{plain['steps']}, and their packings differ")
+    loading = resolve_loading(load_case("triaxial-rolling", ROLLING_SMALL), tmp_path / "triaxial-rolling" / "packing.h5")
+    lc, st = loading.contacts, loading.state
+    if not all(key in lc for key in NEW_MOMENT_HISTORY) or "ori1_0" not in lc:
+        return [*problems, "the loading's restart contacts carry no moment history"]
+    for key, value in NEW_MOMENT_HISTORY.items():
+        if not np.all(np.asarray(lc[key]) == value):
+            problems.append(f"restart contacts' {key} is not a new contact's {value}")
+    for side, ids in (("ori1_0", lc["id1"]), ("ori2_0", lc["id2"])):
+        if not np.array_equal(np.asarray(lc[side]), st.ori[np.asarray(ids)]):
+            problems.append(f"restart contacts' {side} are not the bodies' orientations")
+    spheres = np.asarray(lc["kind"]).astype(str) == "sphere_sphere"
+    r1, r2 = st.radius[np.asarray(lc["id1"])], st.radius[np.asarray(lc["id2"])]
+    kr = r1 * r2 * np.asarray(lc["ks"])  # alpha_kr = 1 on both sides (cases/triaxial-rolling.toml)
+    if not np.allclose(np.asarray(lc["kr"])[spheres], kr[spheres], rtol=1e-12, atol=0):
+        problems.append("restart contacts' kr is not alpha_kr R1 R2 ks")
+    return problems
+
+
+def test_preparation_without_moments_is_the_plain_one_and_the_loading_gets_them(tmp_path):
+    assert preparation_without_moments_problems(tmp_path) == []
+
+
+@pytest.mark.parametrize("bug", ["preparation_moment_law_kept", "restart_moment_history_missing"])
+def test_planted_moment_law_bug_is_caught(tmp_path, monkeypatch, bug):
+    plant(monkeypatch, bug)
+    assert preparation_without_moments_problems(tmp_path)
+
+
+@pytest.mark.parametrize("name, overrides, message", [
+    ("triaxial-rolling", ["stages[1].moment_law=false"], "for preparation stages only"),
+    ("triaxial-rolling", ["stages[0].friction_deg=30"], "frictionless preparation only; the stage compacts with friction 30"),
+    ("triaxial-small", ["stages[0].moment_law=false"], "no material has a rolling block"),
+    ("triaxial-rolling", ["materials.sand.cohesion.normal=1e3", "materials.sand.cohesion.shear=1e3"], "is cohesive"),
+])
+def test_stage_moment_law_refused_outside_a_frictionless_preparation(name, overrides, message):
+    with pytest.raises(CaseError, match=message):
+        load_case(name, overrides)
