@@ -149,7 +149,7 @@ def preparation_moment_law(case) -> bool:
     """Does the preparation of ``case`` run with the materials' moment law? False when its
     (frictionless) preparation stages say ``moment_law = false`` (the schema has them all agree,
     :func:`demval.case.laboratory.check_preparation_moment_law`)."""
-    return all(field_of(s, "moment_law", True) for s in split_stages(case)[0])
+    return all(field_of(s, "moment_law") is not False for s in split_stages(case)[0])
 
 
 def resolve_preparation(case) -> ResolvedRun:

@@ -69,13 +69,14 @@ PREPARATION_DT_FACTOR = Key(
         "step may take the whole estimate (docs/preparation.md). Only refdem runs preparation "
         "stages; absent: numerics.dt_factor.")
 PREPARATION_MOMENT_LAW = Key(
-    "moment_law", BOOL, default=True,
+    "moment_law", BOOL, default=None,
     doc="false: a preparation stage without shear forces (prepare = true, friction 0, no cohesion) "
         "runs without the materials' rolling and twisting moments. No shear force and no normal "
         "force turns a sphere there, so no relative rotation arises and the moment law adds "
         "nothing (docs/preparation.md); its stiffness only shortens the time step. The loading "
         "gives the packing's contacts the moment law's physics of a new contact. Every "
-        "preparation stage of the case must then say false; only refdem runs them.")
+        "preparation stage of the case must then say false; only refdem runs them. Absent (or "
+        "true): the materials' moment law.")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -225,9 +226,9 @@ class Stage:
     dt_factor : float or None
         The time stepper's safety coefficient in a frictionless preparation stage (None:
         ``numerics.dt_factor``; :func:`check_preparation_dt_factor`).
-    moment_law : bool
+    moment_law : bool or None
         False: a frictionless preparation stage runs without the rolling and twisting moments
-        (:func:`check_preparation_moment_law`).
+        (:func:`check_preparation_moment_law`); None (absent) or True: with the materials' law.
     """
 
     name: str
@@ -245,7 +246,7 @@ class Stage:
     record_every: int
     stop: StopRule
     dt_factor: float | None = None
-    moment_law: bool = True
+    moment_law: bool | None = None
 
     @property
     def axes(self) -> tuple[AxisControl | None, AxisControl | None, AxisControl | None]:
@@ -752,7 +753,7 @@ def check_preparation_moment_law(case: "Case") -> None:
     and no cohesion, with six walls and a generated or text sample (no restart contacts whose
     moments would be dropped), each stage without friction (no shear force: the contacts'
     forces then pass through the sphere centres and nothing turns a sphere)."""
-    off = [i for i, s in enumerate(case.stages) if not s.moment_law]
+    off = [i for i, s in enumerate(case.stages) if s.moment_law is False]
     if not off:
         return
     first = join(index("stages", off[0]), "moment_law")
@@ -762,7 +763,7 @@ def check_preparation_moment_law(case: "Case") -> None:
             raise Invalid(f"{where} = false is for preparation stages only (prepare = true): the other stages run "
                           "on both engines with the materials' moment law", where)
     for i, stage in enumerate(case.stages):
-        if stage.prepare and stage.moment_law:
+        if stage.prepare and stage.moment_law is not False:
             where = join(index("stages", i), "moment_law")
             raise Invalid(f"{where} must be false as {first} is: the preparation runs with one moment law "
                           "(set moment_law = false on every preparation stage, or on none)", where, first)
