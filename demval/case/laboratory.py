@@ -63,11 +63,12 @@ RECORD_EVERY = Key("record_every", INT, default=100, check=Interval(1),
                    doc="Record every N steps (and the first and last step of the stage).")
 PREPARATION_DT_FACTOR = Key(
     "dt_factor", FLOAT, default=None, check=Interval(0, PREPARATION_DT_FACTOR_MAX, lo_open=True),
-    doc="A preparation stage without shear forces only (prepare = true, friction 0, no cohesion, "
-        "the global-stiffness time stepper): the stepper's safety coefficient while the stage "
-        "runs, in place of numerics.dt_factor. No shear stiffness then carries a force, so the "
-        "step may take the whole estimate (docs/preparation.md). Only refdem runs preparation "
-        "stages; absent: numerics.dt_factor.")
+    doc="A preparation stage only (prepare = true, no cohesion, the global-stiffness time "
+        "stepper): the stepper's safety coefficient while the stage runs, in place of "
+        "numerics.dt_factor. At 1 the step is YADE's own estimate of the critical step of the "
+        "contact springs (every stiffness counted; without friction the shear springs carry no "
+        "force at all); measured stable limit between 1.25 and 1.6, with and without friction "
+        "(docs/preparation.md). Only refdem runs preparation stages; absent: numerics.dt_factor.")
 PREPARATION_MOMENT_LAW = Key(
     "moment_law", BOOL, default=None,
     doc="false: a preparation stage without shear forces (prepare = true, friction 0, no cohesion) "
@@ -224,7 +225,7 @@ class Stage:
     record_every : int
     stop : StopRule
     dt_factor : float or None
-        The time stepper's safety coefficient in a frictionless preparation stage (None:
+        The time stepper's safety coefficient in a preparation stage (None:
         ``numerics.dt_factor``; :func:`check_preparation_dt_factor`).
     moment_law : bool or None
         False: a frictionless preparation stage runs without the rolling and twisting moments
@@ -714,11 +715,10 @@ def check_periodic_stages(case: "Case") -> None:
 
 def check_preparation_dt_factor(case: "Case") -> None:
     """A stage's ``dt_factor``: preparation stages only (refdem alone runs them), with the
-    global-stiffness time stepper, and without shear forces: no friction (the sample material's
-    angle, as the stages up to this one have set it, is 0: box-sphere contacts take the smaller
-    angle) and no cohesion (a cohesive contact has a shear strength without friction)."""
+    global-stiffness time stepper, and without cohesion (its stable limit is measured on the
+    frictional and frictionless compactions only, docs/preparation.md)."""
     material = case.materials[case.sample.material]
-    for i, (stage, phi) in enumerate(zip(case.stages, stage_frictions(case))):
+    for i, stage in enumerate(case.stages):
         if stage.dt_factor is None:
             continue
         where = join(index("stages", i), "dt_factor")
@@ -729,12 +729,8 @@ def check_preparation_dt_factor(case: "Case") -> None:
             raise Invalid(f"{where} needs numerics.timestepper = \"global_stiffness\" (it is the stepper's "
                           f"safety coefficient), not {show(case.numerics.timestepper)}", where, "numerics.timestepper")
         if material.cohesion is not None:
-            raise Invalid(f"{where} is for a preparation without shear forces; the sample material "
+            raise Invalid(f"{where} is for a preparation without cohesion; the sample material "
                           f"{show(case.sample.material)} is cohesive (remove dt_factor)", where)
-        if phi != 0:
-            raise Invalid(f"{where} is for a frictionless preparation only; the stage compacts with friction "
-                          f"{show(phi)} deg (set {join(index('stages', i), 'friction_deg')} = 0, or remove "
-                          "dt_factor)", where)
 
 
 def stage_frictions(case: "Case") -> list[float]:

@@ -72,10 +72,10 @@ SHEAR_STAGE_KEYS = ("name", "control", "normal_stress", "speed", "shear_speed", 
                     "friction_deg", "record_every", "stop")
 #: stage keys of the preparation only (refdem alone runs it; YADE's runner never reads them)
 PREPARATION_ONLY_KEYS = ("dt_factor",)
-#: the largest preparation step factor: without friction a sphere's translational stiffness is
-#: sum kn n_i^2 <= sum (n_i^2 (kn - ks) + ks), the global-stiffness stepper's K_t, and no torque
-#: acts, so a factor of 1 keeps the step within YADE's own critical estimate (yade-formulas §5,
-#: docs/preparation.md)
+#: the largest preparation step factor: at 1 the global-stiffness step 1.41044 sqrt(m / K) is
+#: YADE's own estimate of the critical step of the contact springs, sqrt(2 m / K) for omega^2 <=
+#: 2 K / m (yade-formulas §5); without friction the shear springs it counts carry no force. The
+#: measured limit lies between 1.25 and 1.6, frictionless and at 30 deg (docs/preparation.md)
 PREPARATION_DT_FACTOR_MAX = 1.0
 #: the targets each shear-box control needs; the others of these three must be absent
 SHEAR_CONTROL_NEEDS = {"compression": ("normal_stress", "speed"), "cnl": ("shear_speed",),

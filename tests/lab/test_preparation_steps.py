@@ -15,9 +15,12 @@ its standard deviations, 3 x 2668 + 2.9 x 1194 sqrt(3)): a change that only move
 packings (another summation order) fails it rarely (0.2 % for a normal spread; the steps have a
 longer tail), the ignored dt_factor (seed 5: 11781 steps) fails it. Quality: the mean porosity and coordination of the three inside the
 10-seed ensemble of before ± 4 standard errors of a mean of three (:data:`QUALITY_BAND`); the stress and the unbalanced
-force are the stop rule's, checked at the end.
+force are the stop rule's, checked at the end. triaxial-loose's compaction (30 deg of friction,
+``dt_factor = 1``) likewise, with its own budget and band (:data:`BUDGETS`).
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -32,11 +35,27 @@ from planted import plant
 
 SMALL = ["sample.count=80", "sample.box=[0.06, 0.06, 0.06]", "stages[0].stop.max_steps=8000"]
 SEEDS = (5, 6, 8)
-STEP_BUDGET = 14000
-#: the before ensemble (numerics.dt_factor throughout, seeds 0-9): mean, and the larger standard
-#: deviation of the two ten-seed ensembles (before, now)
-POROSITY = (0.4815, 0.0080)
-COORDINATION = (3.787, 0.17)
+
+
+@dataclass(frozen=True)
+class Budget:
+    """A small preparation's step budget and quality band (the module docstring)."""
+    case: str
+    steps: int  # the three seeds' sum
+    #: the before ensemble (numerics.dt_factor throughout, seeds 0-9): mean, and the larger standard
+    #: deviation of the two ten-seed ensembles (before, now)
+    porosity: tuple[float, float]
+    coordination: tuple[float, float]
+
+
+#: triaxial-small (frictionless), and triaxial-loose (30 deg): ``python -m bench.preparation --cases
+#: triaxial-loose --seeds 10 --set sample.count=80 --set "sample.box=[0.06,0.06,0.06]" --set
+#: numerics.dt_factor=F`` at F = 0.5 (before: 4954 ± 2442 steps, porosity 0.5013 ± 0.0099, Z 3.132 ±
+#: 0.19) and 1.0 (the case's stage factor now: 2518 ± 843 steps, 0.5005 ± 0.0082, Z 3.17 ± 0.13);
+#: seeds 5, 6, 8 take 2371 + 1361 + 1711 = 5443 steps now, 13 863 before; the budget is the mean of
+#: a sum of three + 2.9 of its standard deviations, 3 x 2518 + 2.9 x 843 sqrt(3)
+BUDGETS = {"triaxial-small": Budget("triaxial-small", 14000, (0.4815, 0.0080), (3.787, 0.17)),
+           "triaxial-loose": Budget("triaxial-loose", 11800, (0.5013, 0.0099), (3.132, 0.19))}
 #: the quality band in standard errors of a mean of three. The packings are chaotic: another CPU
 #: (NumPy's X86_V3 SIMD instead of AVX-512) draws other packings from the same seeds, and there the
 #: three seeds' mean coordination was 3.525, 2.4 standard errors below the ten-seed mean now: a
@@ -46,20 +65,21 @@ COORDINATION = (3.787, 0.17)
 QUALITY_BAND = 4.0
 
 
-def preparation_problems(tmp_path) -> list[str]:
-    """What is wrong with the small preparations of :data:`SEEDS` (empty: within budget and band);
-    stops at the first packing that did not end by its stop rule."""
+def preparation_problems(tmp_path, name: str = "triaxial-small") -> list[str]:
+    """What is wrong with the small preparations of ``name`` at :data:`SEEDS` (empty: within budget
+    and band); stops at the first packing that did not end by its stop rule."""
+    budget = BUDGETS[name]
     rows, problems = [], []
     for seed in SEEDS:
-        row = measure_packing("triaxial-small", seed, SMALL, folder=tmp_path / f"seed-{seed}")
+        row = measure_packing(name, seed, SMALL, folder=tmp_path / f"seed-{seed}")
         if row["status"] != "ok" or row["stop"]["compaction"] != "unbalanced":
             return [f"seed {seed}: {row['status']}, the compaction ended by {row['stop']['compaction']} "
                     f"after {row['steps']} steps"]
         rows.append(row)
     steps = sum(r["steps"] for r in rows)
-    if steps > STEP_BUDGET:
-        problems.append(f"{steps} steps for seeds {SEEDS}, budget {STEP_BUDGET}")
-    for key, (mean, sd) in (("porosity", POROSITY), ("coordination", COORDINATION)):
+    if steps > budget.steps:
+        problems.append(f"{steps} steps for seeds {SEEDS}, budget {budget.steps}")
+    for key, (mean, sd) in (("porosity", budget.porosity), ("coordination", budget.coordination)):
         now = float(np.mean([r[key] for r in rows]))
         if abs(now - mean) > QUALITY_BAND * sd / np.sqrt(len(rows)):
             problems.append(f"mean {key} {now:.4f}, the before ensemble's {mean} ± {QUALITY_BAND} x {sd}/sqrt({len(rows)})")
@@ -69,30 +89,29 @@ def preparation_problems(tmp_path) -> list[str]:
     return problems
 
 
-def test_small_preparation_within_step_budget_and_quality_band(tmp_path):
-    assert preparation_problems(tmp_path) == []
+@pytest.mark.parametrize("name", list(BUDGETS))
+def test_small_preparation_within_step_budget_and_quality_band(tmp_path, name):
+    assert preparation_problems(tmp_path, name) == []
 
 
-@pytest.mark.parametrize("bug", ["servo_gain_sign_flipped", "preparation_dt_x3", "preparation_dt_ignored"])
-def test_planted_preparation_bug_is_caught(tmp_path, monkeypatch, bug):
+@pytest.mark.parametrize("name, bug", [("triaxial-small", "servo_gain_sign_flipped"),
+                                       ("triaxial-small", "preparation_dt_x3"),
+                                       ("triaxial-small", "preparation_dt_ignored"),
+                                       ("triaxial-loose", "preparation_dt_ignored")])
+def test_planted_preparation_bug_is_caught(tmp_path, monkeypatch, name, bug):
     plant(monkeypatch, bug)
-    assert preparation_problems(tmp_path)
+    assert preparation_problems(tmp_path, name)
 
 
 @pytest.mark.parametrize("overrides, message", [
     (["stages[1].dt_factor=1.0"], "for preparation stages only"),
-    (["stages[0].friction_deg=30", "stages[0].dt_factor=1.0"], "frictionless preparation only"),
+    (["materials.sand.cohesion.normal=1e3", "materials.sand.cohesion.shear=1e3", "stages[0].dt_factor=1.0"],
+     "for a preparation without cohesion"),
     (["stages[0].dt_factor=1.5"], "allowed 0 < dt_factor <= 1"),
 ])
-def test_stage_dt_factor_refused_outside_a_frictionless_preparation(overrides, message):
+def test_stage_dt_factor_refused_outside_a_preparation_or_with_cohesion(overrides, message):
     with pytest.raises(CaseError, match=message):
         load_case("triaxial-small", overrides)
-
-
-def test_stage_dt_factor_refused_after_frictional_compaction():
-    # triaxial-loose compacts with 30 deg: no stage dt_factor
-    with pytest.raises(CaseError, match="friction 30"):
-        load_case("triaxial-loose", ["stages[0].dt_factor=1.0"])
 
 
 # --- the moment law left out of a frictionless preparation (stages[i].moment_law = false) -------------
