@@ -721,3 +721,36 @@ def test_stage_table_documents_tsc_defaults():
     assert defaults["max_vel"] == 1.0 and defaults["stress_damping"] == 0.25
     assert defaults["strain_damping"] == 0.99 and defaults["max_multiplier"] == 1.001
     assert defaults["final_max_multiplier"] == 1.00001
+
+
+def _rolling_two_preparations(tri: dict) -> dict:
+    """``tri`` with a rolling block on the sand and a second (frictionless) preparation stage."""
+    tri["materials"]["sand"]["rolling"] = {"alpha_kr": 1.0, "alpha_ktw": 1.0, "eta_roll": 0.1, "form": "incremental"}
+    settle = copy.deepcopy(tri["stages"][0])
+    settle["name"] = "settle"
+    tri["stages"].insert(1, settle)
+    return tri
+
+
+def test_moment_law_off_on_every_preparation_stage(tri):
+    d = _rolling_two_preparations(tri)
+    for stage in d["stages"][:2]:
+        stage["moment_law"] = False
+    case = Case.from_dict(d)
+    assert [s.moment_law for s in case.stages] == [False, False, None]
+
+
+def test_moment_law_off_on_some_preparation_stages_only(tri, expect_error):
+    d = _rolling_two_preparations(tri)
+    d["stages"][1]["moment_law"] = False
+    expect_error(d, "stages[0].moment_law must be false as stages[1].moment_law is: the preparation runs with one "
+                    "moment law")
+
+
+def test_moment_law_off_after_a_frictional_stage(tri, expect_error):
+    d = _rolling_two_preparations(tri)
+    d["stages"][1]["friction_deg"] = 20.0
+    for stage in d["stages"][:2]:
+        stage["moment_law"] = False
+    expect_error(d, "stages[1].moment_law = false is for a frictionless preparation only; the stage compacts with "
+                    "friction 20")
