@@ -67,8 +67,10 @@ PREPARATION_DT_FACTOR = Key(
         "stepper): the stepper's safety coefficient while the stage runs, in place of "
         "numerics.dt_factor. At 1 the step is YADE's own estimate of the critical step of the "
         "contact springs (every stiffness counted; without friction the shear springs carry no "
-        "force at all); measured stable limit between 1.25 and 1.6, with and without friction "
-        "(docs/preparation.md). Only refdem runs preparation stages; absent: numerics.dt_factor.")
+        "force at all); measured stable limit between 1.25 and 1.6, with and without friction. "
+        "With friction the packing is another one: triaxial-loose's peak friction angle fell by "
+        "2 deg at 1 (docs/preparation.md). Only refdem runs preparation stages; absent: "
+        "numerics.dt_factor.")
 PREPARATION_MOMENT_LAW = Key(
     "moment_law", BOOL, default=None,
     doc="false: a preparation stage without shear forces (prepare = true, friction 0, no cohesion) "

@@ -15,8 +15,7 @@ its standard deviations, 3 x 2668 + 2.9 x 1194 sqrt(3)): a change that only move
 packings (another summation order) fails it rarely (0.2 % for a normal spread; the steps have a
 longer tail), the ignored dt_factor (seed 5: 11781 steps) fails it. Quality: the mean porosity and coordination of the three inside the
 10-seed ensemble of before ± 4 standard errors of a mean of three (:data:`QUALITY_BAND`); the stress and the unbalanced
-force are the stop rule's, checked at the end. triaxial-loose's compaction (30 deg of friction,
-``dt_factor = 1``) likewise, with its own budget and band (:data:`BUDGETS`).
+force are the stop rule's, checked at the end.
 """
 from __future__ import annotations
 
@@ -48,14 +47,8 @@ class Budget:
     coordination: tuple[float, float]
 
 
-#: triaxial-small (frictionless), and triaxial-loose (30 deg): ``python -m bench.preparation --cases
-#: triaxial-loose --seeds 10 --set sample.count=80 --set "sample.box=[0.06,0.06,0.06]" --set
-#: numerics.dt_factor=F`` at F = 0.5 (before: 4954 ± 2442 steps, porosity 0.5013 ± 0.0099, Z 3.132 ±
-#: 0.19) and 1.0 (the case's stage factor now: 2518 ± 843 steps, 0.5005 ± 0.0082, Z 3.17 ± 0.13);
-#: seeds 5, 6, 8 take 2371 + 1361 + 1711 = 5443 steps now, 13 863 before; the budget is the mean of
-#: a sum of three + 2.9 of its standard deviations, 3 x 2518 + 2.9 x 843 sqrt(3)
-BUDGETS = {"triaxial-small": Budget("triaxial-small", 14000, (0.4815, 0.0080), (3.787, 0.17)),
-           "triaxial-loose": Budget("triaxial-loose", 11800, (0.5013, 0.0099), (3.132, 0.19))}
+#: triaxial-small (frictionless; the numbers above)
+BUDGETS = {"triaxial-small": Budget("triaxial-small", 14000, (0.4815, 0.0080), (3.787, 0.17))}
 #: the quality band in standard errors of a mean of three. The packings are chaotic: another CPU
 #: (NumPy's X86_V3 SIMD instead of AVX-512) draws other packings from the same seeds, and there the
 #: three seeds' mean coordination was 3.525, 2.4 standard errors below the ten-seed mean now: a
@@ -96,8 +89,7 @@ def test_small_preparation_within_step_budget_and_quality_band(tmp_path, name):
 
 @pytest.mark.parametrize("name, bug", [("triaxial-small", "servo_gain_sign_flipped"),
                                        ("triaxial-small", "preparation_dt_x3"),
-                                       ("triaxial-small", "preparation_dt_ignored"),
-                                       ("triaxial-loose", "preparation_dt_ignored")])
+                                       ("triaxial-small", "preparation_dt_ignored")])
 def test_planted_preparation_bug_is_caught(tmp_path, monkeypatch, name, bug):
     plant(monkeypatch, bug)
     assert preparation_problems(tmp_path, name)
@@ -189,3 +181,9 @@ def test_planted_moment_law_bug_is_caught(tmp_path, monkeypatch, bug):
 def test_stage_moment_law_refused_outside_a_frictionless_preparation(name, overrides, message):
     with pytest.raises(CaseError, match=message):
         load_case(name, overrides)
+
+
+def test_stage_dt_factor_allowed_with_friction():
+    # stable up to 1 with friction as without (docs/preparation.md); triaxial-loose does not use it
+    assert load_case("triaxial-loose", ["stages[0].dt_factor=1.0"]).stages[0].dt_factor == 1.0
+    assert load_case("triaxial-loose").stages[0].dt_factor is None
