@@ -105,12 +105,9 @@ def with_disc_masses(case, state: BodyState, materials) -> BodyState:
     return state.with_masses(*shape_mass_inertia(state.radius, state.half_size, density, disc_mass_inertia))
 
 
-def resolved_lab(case, state: BodyState, contacts, stages, moment_law: bool = True) -> ResolvedRun:
-    """A resolved run of ``stages`` from ``state`` (walls first, then spheres); ``moment_law``
-    False: without the materials' rolling and twisting moments (:func:`resolve_preparation`)."""
+def resolved_lab(case, state: BodyState, contacts, stages) -> ResolvedRun:
+    """A resolved run of ``stages`` from ``state`` (walls first, then spheres)."""
     materials = material_table(case)
-    if not moment_law:
-        materials = dataclasses.replace(materials, moments=None)
     state = with_disc_masses(case, state, materials)
     num = case.numerics
     dt, safety, skin = time_step(state, materials, num)
@@ -158,7 +155,10 @@ def resolve_preparation(case) -> ResolvedRun:
     if not prep:
         raise SampleError(f"{case.source or case.name}: no preparation stage (prepare = true) to build the packing")
     state, contacts = sample_state(case)
-    return resolved_lab(case, state, contacts, prep, moment_law=preparation_moment_law(case))
+    resolved = resolved_lab(case, state, contacts, prep)
+    if not preparation_moment_law(case):  # without the materials' rolling and twisting moments
+        resolved = dataclasses.replace(resolved, materials=dataclasses.replace(resolved.materials, moments=None))
+    return resolved
 
 
 def resolve_sample(case) -> ResolvedRun:
