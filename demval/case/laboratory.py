@@ -63,11 +63,23 @@ RECORD_EVERY = Key("record_every", INT, default=100, check=Interval(1),
                    doc="Record every N steps (and the first and last step of the stage).")
 PREPARATION_DT_FACTOR = Key(
     "dt_factor", FLOAT, default=None, check=Interval(0, PREPARATION_DT_FACTOR_MAX, lo_open=True),
-    doc="A preparation stage without shear forces only (prepare = true, friction 0, no cohesion, "
-        "the global-stiffness time stepper): the stepper's safety coefficient while the stage "
-        "runs, in place of numerics.dt_factor. No shear stiffness then carries a force, so the "
-        "step may take the whole estimate (docs/preparation.md). Only refdem runs preparation "
-        "stages; absent: numerics.dt_factor.")
+    doc="A preparation stage only (prepare = true, no cohesion, the global-stiffness time "
+        "stepper): the stepper's safety coefficient while the stage runs, in place of "
+        "numerics.dt_factor. At 1 the step is YADE's own estimate of the critical step of the "
+        "contact springs (every stiffness counted; without friction the shear springs carry no "
+        "force at all); measured stable limit between 1.25 and 1.6, with and without friction. "
+        "With friction the packing is another one: triaxial-loose's peak friction angle fell by "
+        "2 deg at 1 (docs/preparation.md). Only refdem runs preparation stages; absent: "
+        "numerics.dt_factor.")
+PREPARATION_MOMENT_LAW = Key(
+    "moment_law", BOOL, default=None,
+    doc="false: a preparation stage without shear forces (prepare = true, friction 0, no cohesion) "
+        "runs without the materials' rolling and twisting moments. No shear force and no normal "
+        "force turns a sphere there, so no relative rotation arises and the moment law adds "
+        "nothing (docs/preparation.md); its stiffness only shortens the time step. The loading "
+        "gives the packing's contacts the moment law's physics of a new contact. Every "
+        "preparation stage of the case must then say false; only refdem runs them. Absent (or "
+        "true): the materials' moment law.")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -215,8 +227,11 @@ class Stage:
     record_every : int
     stop : StopRule
     dt_factor : float or None
-        The time stepper's safety coefficient in a frictionless preparation stage (None:
+        The time stepper's safety coefficient in a preparation stage (None:
         ``numerics.dt_factor``; :func:`check_preparation_dt_factor`).
+    moment_law : bool or None
+        False: a frictionless preparation stage runs without the rolling and twisting moments
+        (:func:`check_preparation_moment_law`); None (absent) or True: with the materials' law.
     """
 
     name: str
@@ -234,6 +249,7 @@ class Stage:
     record_every: int
     stop: StopRule
     dt_factor: float | None = None
+    moment_law: bool | None = None
 
     @property
     def axes(self) -> tuple[AxisControl | None, AxisControl | None, AxisControl | None]:
@@ -547,6 +563,7 @@ STAGE = Table(
         RECORD_EVERY,
         STOP,
         PREPARATION_DT_FACTOR,
+        PREPARATION_MOMENT_LAW,
     ),
     build=lambda v, path: _build_stage(v, path),
 )
@@ -700,14 +717,10 @@ def check_periodic_stages(case: "Case") -> None:
 
 def check_preparation_dt_factor(case: "Case") -> None:
     """A stage's ``dt_factor``: preparation stages only (refdem alone runs them), with the
-    global-stiffness time stepper, and without shear forces: no friction (the sample material's
-    angle, as the stages up to this one have set it, is 0: box-sphere contacts take the smaller
-    angle) and no cohesion (a cohesive contact has a shear strength without friction)."""
+    global-stiffness time stepper, and without cohesion (its stable limit is measured on the
+    frictional and frictionless compactions only, docs/preparation.md)."""
     material = case.materials[case.sample.material]
-    phi = material.friction_deg
     for i, stage in enumerate(case.stages):
-        if stage.friction_deg is not None:
-            phi = stage.friction_deg
         if stage.dt_factor is None:
             continue
         where = join(index("stages", i), "dt_factor")
@@ -718,12 +731,61 @@ def check_preparation_dt_factor(case: "Case") -> None:
             raise Invalid(f"{where} needs numerics.timestepper = \"global_stiffness\" (it is the stepper's "
                           f"safety coefficient), not {show(case.numerics.timestepper)}", where, "numerics.timestepper")
         if material.cohesion is not None:
-            raise Invalid(f"{where} is for a preparation without shear forces; the sample material "
+            raise Invalid(f"{where} is for a preparation without cohesion; the sample material "
                           f"{show(case.sample.material)} is cohesive (remove dt_factor)", where)
+
+
+def stage_frictions(case: "Case") -> list[float]:
+    """The sample material's friction angle [deg] in each stage, as the stages up to it set it."""
+    phi, out = case.materials[case.sample.material].friction_deg, []
+    for stage in case.stages:
+        if stage.friction_deg is not None:
+            phi = stage.friction_deg
+        out.append(phi)
+    return out
+
+
+def check_preparation_moment_law(case: "Case") -> None:
+    """``moment_law = false``: on preparation stages only (refdem alone runs them), on all of them
+    (the preparation runs with one material table), in a case whose materials have a moment law
+    and no cohesion, with six walls and a generated or text sample (no restart contacts whose
+    moments would be dropped), each stage without friction (no shear force: the contacts'
+    forces then pass through the sphere centres and nothing turns a sphere)."""
+    off = [i for i, s in enumerate(case.stages) if s.moment_law is False]
+    if not off:
+        return
+    first = join(index("stages", off[0]), "moment_law")
+    for i in off:
+        if not case.stages[i].prepare:
+            where = join(index("stages", i), "moment_law")
+            raise Invalid(f"{where} = false is for preparation stages only (prepare = true): the other stages run "
+                          "on both engines with the materials' moment law", where)
+    for i, stage in enumerate(case.stages):
+        if stage.prepare and stage.moment_law is not False:
+            where = join(index("stages", i), "moment_law")
+            raise Invalid(f"{where} must be false as {first} is: the preparation runs with one moment law "
+                          "(set moment_law = false on every preparation stage, or on none)", where, first)
+    mats = case.materials.values()
+    if not any(m.rolling is not None for m in mats):
+        raise Invalid(f"{first} = false: no material has a rolling block, there is no moment law to leave out "
+                      "(remove moment_law)", first)
+    cohesive = [name for name, m in case.materials.items() if m.cohesion is not None]
+    if cohesive:
+        raise Invalid(f"{first} = false is for a preparation without shear forces; material {show(cohesive[0])} is "
+                      "cohesive (remove moment_law)", first)
+    if case.sample.periodic:
+        raise Invalid(f"{first} = false is for the walled preparation; the periodic cell's does not read it "
+                      "(remove moment_law)", first, "sample.boundary")
+    if case.sample.file is not None and case.sample.file.lower().endswith(HDF5_SUFFIXES):
+        raise Invalid(f"{first} = false starts from a cloud or a text sample; the sample file "
+                      f"{show(case.sample.file)} brings contacts whose moments it would drop (remove moment_law)",
+                      first, "sample.file")
+    for i, phi in zip(off, (stage_frictions(case)[i] for i in off)):
         if phi != 0:
-            raise Invalid(f"{where} is for a frictionless preparation only; the stage compacts with friction "
+            where = join(index("stages", i), "moment_law")
+            raise Invalid(f"{where} = false is for a frictionless preparation only; the stage compacts with friction "
                           f"{show(phi)} deg (set {join(index('stages', i), 'friction_deg')} = 0, or remove "
-                          "dt_factor)", where)
+                          "moment_law)", where)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -751,7 +813,7 @@ def _refusals(kind: str) -> tuple:
 
 
 _LAB_CHECKS = (check_sample_materials, check_sample_kind, check_stage_axes, check_stage_order,
-               check_periodic_stages, check_preparation_dt_factor)
+               check_periodic_stages, check_preparation_dt_factor, check_preparation_moment_law)
 
 TRIAXIAL = register_kind(Kind(
     name="triaxial",
