@@ -12,19 +12,9 @@ import math
 
 import numba
 
+from refdem.compiled.newton import _sign  # np.sign (a NaN stays NaN), one home with Newton's damping
+
 _jit = numba.njit(cache=True, fastmath=False, boundscheck=False, error_model="numpy")
-
-
-@_jit
-def _sign(x):
-    """np.sign (a NaN stays NaN)."""
-    if x > 0.0:
-        return 1.0
-    if x < 0.0:
-        return -1.0
-    if x == 0.0:
-        return 0.0
-    return x
 
 
 @_jit
