@@ -33,6 +33,17 @@ SOURCE_BUGS = {
     "compiled_rotated_box_as_wall": ("refdem/compiled/sphere_contacts.py",
                                      [("if closest.shape[0] > 0:  # rotated boxes", "if closest.shape[0] < 0:  # rotated boxes", 1)],
                                      "a rotated box's closest points taken as an unrotated box's, in the compiled passes only"),
+    # the compiled closest points of rotated boxes (caught by tests/refdem/test_compiled_closest_points.py)
+    "compiled_closest_points_transposed": ("refdem/compiled/sphere_contacts.py",
+                                           [("l0 = ((0.0 + r[0, 0] * x0) + r[1, 0] * x1) + r[2, 0] * x2",
+                                             "l0 = ((0.0 + r[0, 0] * x0) + r[0, 1] * x1) + r[0, 2] * x2", 1)],
+                                           "the sphere centre turned by R instead of R^T into the box frame, in the "
+                                           "compiled closest points only"),
+    "compiled_closest_points_order": ("refdem/compiled/sphere_contacts.py",
+                                      [("on_box[p, i] = 0.0 + ((r[i, 0] * c0 + r[i, 2] * c2) + r[i, 1] * c1)",
+                                        "on_box[p, i] = ((0.0 + r[i, 0] * c0) + r[i, 1] * c1) + r[i, 2] * c2", 1)],
+                                      "R clamp(.) summed in index order, not in NumPy einsum's order, in the "
+                                      "compiled closest points only"),
     "compiled_orientation_sign": ("refdem/compiled/newton.py",
                                   [("o3 = aw * bz + ax * by - ay * bx + az * bw", "o3 = aw * bz + ax * by + ay * bx + az * bw", 1)],
                                   "one sign of the quaternion product of the orientation update, compiled Newton only"),

@@ -498,17 +498,147 @@ class SphereContactPass(_CompiledPass):
     kind = SPHERE_SPHERE
 
 
+@_jit
+def _clip(x, lo, hi):
+    """np.clip of one float: NumPy's max then min, each keeping a NaN first argument and otherwise
+    ``a if a > b else b`` (``a if a < b else b``), so the sign of a zero comes out as NumPy's."""
+    if x == x:
+        x = x if x > lo else lo
+    if x == x:
+        x = x if x < hi else hi
+    return x
+
+
+@_jit
+def _rotated_closest_points(pos, half_size, box_rot, box_slot, id1, id2, on_box):
+    """:func:`refdem.geometry.box_sphere.closest_box_points` for rotated boxes, pair by pair: ``on_box``
+    (P,3) receives R clamp(R^T x, -e, e) of each pair (box ``id1``, sphere ``id2``; x the sphere centre
+    relative to the box centre; R = ``box_rot[box_slot[box]]``); -> whether some sphere centre is
+    inside its box (nothing clamped).
+
+    The two products are NumPy's einsums of the reference term by term, in the order this machine's
+    einsum sums them (:func:`rotated_closest_points_exact` checks that order before the loop is
+    used): R^T x ("pji,pj->pi") as ((0 + R0i x0) + R1i x1) + R2i x2, R c ("pij,pj->pi") as
+    0 + ((Ri0 c0 + Ri2 c2) + Ri1 c1)."""
+    some_inside = False
+    for p in range(id1.shape[0]):
+        b, s = id1[p], id2[p]
+        r = box_rot[box_slot[b]]
+        x0, x1, x2 = pos[s, 0] - pos[b, 0], pos[s, 1] - pos[b, 1], pos[s, 2] - pos[b, 2]
+        l0 = ((0.0 + r[0, 0] * x0) + r[1, 0] * x1) + r[2, 0] * x2
+        l1 = ((0.0 + r[0, 1] * x0) + r[1, 1] * x1) + r[2, 1] * x2
+        l2 = ((0.0 + r[0, 2] * x0) + r[1, 2] * x1) + r[2, 2] * x2
+        c0 = _clip(l0, -half_size[b, 0], half_size[b, 0])
+        c1 = _clip(l1, -half_size[b, 1], half_size[b, 1])
+        c2 = _clip(l2, -half_size[b, 2], half_size[b, 2])
+        for i in range(3):
+            on_box[p, i] = 0.0 + ((r[i, 0] * c0 + r[i, 2] * c2) + r[i, 1] * c1)
+        some_inside = some_inside or (c0 == l0 and c1 == l1 and c2 == l2)
+    return some_inside
+
+
+@_jit
+def _orientations_unchanged(ori, ids, previous):
+    """True when the rows ``ids`` of ``ori`` equal ``previous`` (len(ids),4) element by element (NumPy's
+    ``==``: a NaN never equals)."""
+    for k in range(ids.shape[0]):
+        for c in range(4):
+            if not ori[ids[k], c] == previous[k, c]:
+                return False
+    return True
+
+
+class BoxSlots:
+    """Each body's row among the boxes (``slot[box_ids] = 0, 1, ...``), computed once per body set
+    (``box_ids`` is fixed when the bodies are made)."""
+
+    def __init__(self):
+        self._ids = self.slot = None
+
+    def __call__(self, bodies) -> np.ndarray:
+        ids = bodies.box_ids
+        if self._ids is not ids:
+            self.slot = np.zeros(len(bodies), np.int64)
+            self.slot[ids] = np.arange(len(ids))
+            self._ids = ids
+        return self.slot
+
+
+def _random_rotated_pairs(rng, n_boxes: int, n_pairs: int):
+    """Bodies of ``n_boxes`` turned boxes and ``n_pairs`` spheres near them (centres inside and
+    outside, on faces, at exact zeros), each sphere paired with a random box: (bodies, id1, id2)."""
+    from demval.contract import quaternion
+    from refdem.scene import Bodies
+
+    q = rng.normal(size=(n_boxes, 4))
+    q[: n_boxes // 3, 1:3] = 0.0  # turned about one axis only: exact zeros in R
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    n = n_boxes + n_pairs
+    half = np.zeros((n, 3))
+    half[:n_boxes] = rng.uniform(0.1, 2.0, (n_boxes, 3))
+    box = rng.integers(0, n_boxes, n_pairs)
+    rot = quaternion.to_matrix(q)
+    local = rng.uniform(-1.5, 1.5, (n_pairs, 3)) * half[box]
+    local[rng.random((n_pairs, 3)) < 0.15] = 0.0
+    on_face = rng.random((n_pairs, 3)) < 0.1
+    local[on_face] = half[box][on_face]
+    pos = np.zeros((n, 3))
+    pos[:n_boxes] = rng.normal(size=(n_boxes, 3)) * 10.0 ** rng.integers(-3, 2)
+    pos[n_boxes:] = pos[box] + np.einsum("pij,pj->pi", rot[box], local)
+    ori = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    ori[:n_boxes] = q
+    is_sphere = np.arange(n) >= n_boxes
+    bodies = Bodies(pos=pos, vel=np.zeros((n, 3)), angvel=np.zeros((n, 3)), ori=ori,
+                    radius=np.where(is_sphere, 0.1, 0.0), half_size=half, is_sphere=is_sphere, mass=np.ones(n),
+                    inertia=np.ones((n, 3)), material=np.zeros(n, np.int64), blocked=np.zeros((n, 6), bool))
+    return bodies, box.astype(np.int64), np.arange(n_boxes, n, dtype=np.int64)
+
+
+def compiled_closest_points(bodies, id1, id2, box_rotations, slots) -> tuple:
+    """(on_box, inside.any()) of :func:`_rotated_closest_points`, as :func:`closest_box_points` gives them."""
+    on_box = np.empty((len(id1), 3))
+    inside = _rotated_closest_points(bodies.pos, bodies.half_size, box_rotations(bodies), slots(bodies), id1, id2,
+                                     on_box)
+    return on_box, bool(inside)
+
+
+_EXACT = []  # the answer of rotated_closest_points_exact, once found
+
+
+def rotated_closest_points_exact() -> bool:
+    """Whether :func:`_rotated_closest_points` gives the bits of the reference's
+    :func:`~refdem.geometry.box_sphere.closest_box_points` on this machine (NumPy's einsum may sum in
+    another order with other SIMD loops): checked once per process on a few thousand random pairs
+    (1 to 500 pairs per call, turned boxes, centres inside, outside, on faces, exact zeros). When
+    False the box passes keep the reference's call."""
+    if not _EXACT:
+        rng = np.random.default_rng(20261217)
+        exact = True
+        for n_pairs in (1, 2, 3, 4, 5, 7, 8, 9, 16, 31, 64, 500):
+            for n_boxes in (1, 2, 6):
+                bodies, id1, id2 = _random_rotated_pairs(rng, n_boxes, n_pairs)
+                _, _, _, _, reference, inside = closest_box_points(bodies, id1, id2, BoxRotations())
+                on_box, some_inside = compiled_closest_points(bodies, id1, id2, BoxRotations(), BoxSlots())
+                exact = exact and on_box.tobytes() == reference.tobytes() and some_inside == bool(inside.any())
+        _EXACT.append(exact)
+    return _EXACT[0]
+
+
 class BoxPairs:
     """What a box–sphere pass does before its loop: decline a step where some sphere centre is
-    inside its box (the reference functors handle that), and with a rotated box take each pair's
-    closest box point from the reference's :func:`~refdem.geometry.box_sphere.closest_box_points`
-    (its two rotations, NumPy's einsum); with every box in the identity orientation (walls) the
-    loop clamps in the global frame itself."""
+    inside its box (the reference functors handle that), and with a rotated box give the loop each
+    pair's closest box point, R clamp(R^T x): from :func:`_rotated_closest_points`, the reference's
+    :func:`~refdem.geometry.box_sphere.closest_box_points` term by term, when
+    :func:`rotated_closest_points_exact` holds on this machine, else from the reference's call (its
+    two rotations, NumPy's einsum). With every box in the identity orientation (walls) the loop
+    clamps in the global frame itself. The boxes' rotation matrices come from
+    :class:`~refdem.scene.BoxRotations`, asked again only when a box turned."""
 
     table = "box_sphere"
     kind = BOX_SPHERE
     _closest = None
     _box_rotations = None
+    _rotated = None  # (box orientations, their rotation matrices, BoxSlots, on_box buffer) of the compiled path
 
     def declines(self, scene, table) -> bool:
         b = scene.bodies
@@ -517,9 +647,22 @@ class BoxPairs:
             return bool(_box_sphere_inside(b.pos, b.half_size, b.radius, table.id1, table.id2))
         if self._box_rotations is None:
             self._box_rotations = BoxRotations()
-        _, _, _, _, on_box, inside = closest_box_points(b, table.id1, table.id2, self._box_rotations)
+        if not rotated_closest_points_exact():
+            _, _, _, _, on_box, inside = closest_box_points(b, table.id1, table.id2, self._box_rotations)
+            self._closest = on_box
+            return bool(inside.any())
+        kept = self._rotated
+        if kept is None or len(kept[0]) != len(b.box_ids) or not _orientations_unchanged(b.ori, b.box_ids, kept[0]):
+            rot = self._box_rotations(b)
+            kept = self._rotated = (b.ori.take(b.box_ids, axis=0), rot, BoxSlots() if kept is None else kept[2],
+                                    None if kept is None else kept[3])
+        ori, rot, slots, on_box = kept
+        if on_box is None or len(on_box) != len(table):
+            on_box = np.empty((len(table), 3))
+            self._rotated = (ori, rot, slots, on_box)
+        inside = _rotated_closest_points(b.pos, b.half_size, rot, slots(b), table.id1, table.id2, on_box)
         self._closest = on_box
-        return bool(inside.any())
+        return bool(inside)
 
     def closest_points(self, scene, table) -> np.ndarray:
         return _NO_ROWS if self._closest is None else self._closest
