@@ -13,6 +13,8 @@ energy changes by exactly (contact work + gravity work - damping dissipation).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from refdem.compiled import module as compiled_module  # refdem.compiled.<name>, imported once
@@ -150,10 +152,16 @@ class NewtonIntegrator:
         compiled_orientations(newton, b.ori, b.angvel, dt, angle, half, self._parallel)
 
     def _compiled_boundary_work(self, newton, scene, products) -> None:
-        """:meth:`_boundary_work` with the products of its two ``np.where`` compiled; the same sums."""
+        """:meth:`_boundary_work` with the products of its two ``np.where`` compiled; the same sums.
+
+        When every product is zero (walls at rest) the work added is -(+-0) - (+-0) = +-0, which
+        leaves every total but -0 with its bits (x + +-0 = x for x != 0, +0 + +-0 = +0): nothing to add."""
         b = scene.bodies
-        newton.boundary_products(self.constrained, self.blocked_t, self.blocked_r, b.force, b.vel, b.torque, b.angvel,
-                          products[0], products[1])
+        zero = newton.boundary_products(self.constrained, self.blocked_t, self.blocked_r, b.force, b.vel, b.torque,
+                                        b.angvel, products[0], products[1])
+        total = scene.energy["boundary_work"]
+        if zero and (total != 0.0 or math.copysign(1.0, total) > 0.0):
+            return
         w = -np.add.reduce(products[0], None) - np.add.reduce(products[1], None)
         scene.energy["boundary_work"] += float(w) * scene.dt
 

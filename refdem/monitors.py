@@ -19,6 +19,8 @@ its first non-finite value, excessive overlap or escape.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from demval.contract import quaternion
@@ -112,11 +114,7 @@ class StabilityMonitor:
 
         With Numba (:func:`refdem.compiled.use_compiled`) :meth:`_all_clear` first answers whether
         all three would find nothing, in compiled loops; when it cannot say so, the checks below run."""
-        if self._compiled is None:
-            from refdem.compiled import use_compiled
-
-            self._compiled = use_compiled()
-        if self._compiled and self._all_clear(scene):
+        if self._use_compiled() and self._all_clear(scene):
             return
         b = scene.bodies
         if not (np.isfinite(b.pos.sum()) and np.isfinite(b.vel.sum()) and np.isfinite(b.angvel.sum())):
@@ -124,17 +122,30 @@ class StabilityMonitor:
         self._check_overlaps(scene)
         self._check_escape(scene)
 
-    def _all_clear(self, scene) -> bool:
+    def _use_compiled(self) -> bool:
+        """Whether the compiled pre-checks run (decided at the first call, :func:`refdem.compiled.use_compiled`)."""
+        if self._compiled is None:
+            from refdem.compiled import use_compiled
+
+            self._compiled = use_compiled()
+        return self._compiled
+
+    def _all_clear(self, scene, forces: bool = False, escape: bool = True) -> bool:
         """True when the sentinel's three checks provably find nothing (:mod:`refdem.compiled.checks`):
-        a finite state, no real ``un`` above the overlap limit, every centre within the escape bounds."""
+        a finite state (with ``forces``, the forces and torques too: :meth:`_check_finite`), no real
+        ``un`` above the overlap limit, every centre within the escape bounds (unless not ``escape``)."""
         checks = compiled_module("checks")
         b = scene.bodies
         if not checks.finite_state(b.pos, b.vel, b.angvel):
+            return False
+        if forces and not checks.finite_state(b.force, b.torque, b.force):
             return False
         limit = self._overlap_limit(b)
         for table in scene.contacts.values():
             if not checks.overlaps_within(table["un"], table.real, limit):
                 return False
+        if not escape:
+            return True
         if self.domain is None:
             self.domain = EscapeDomain(b.pos, b.radius, b.half_size, b.ori, b.is_sphere)
         d = self.domain
@@ -180,14 +191,20 @@ class StabilityMonitor:
 
     def _check_finite_energies(self, scene, kinetic: float, elastic: float) -> None:
         values = {"kinetic_energy": kinetic, "elastic_energy": elastic, **scene.energy}
-        for name, value in values.items():
-            if not np.all(np.isfinite(value)):
+        for name, value in values.items():  # a float (np.float64 too) by math.isfinite: np.isfinite's answer
+            if not (math.isfinite(value) if isinstance(value, float) else np.all(np.isfinite(value))):
                 raise Instability(f"step {scene.step}: non-finite {name} {value}")
 
     def check(self, scene, kinetic: float, elastic: float) -> None:
-        self._check_finite(scene)
+        """Monitors 1-4 (module docstring), in that order. With compiled kernels the state and
+        overlap checks run only when :meth:`_all_clear` cannot say they find nothing; the escape
+        check always runs (the full check stays independent of the sentinel's compiled bounds)."""
+        clear = self._use_compiled() and self._all_clear(scene, forces=True, escape=False)
+        if not clear:
+            self._check_finite(scene)
         self._check_finite_energies(scene, kinetic, elastic)
-        self._check_overlaps(scene)
+        if not clear:
+            self._check_overlaps(scene)
         self._check_escape(scene)
         ref = self.reference_energy(scene, kinetic, elastic)
         if kinetic > self.energy_growth_factor * ref:

@@ -13,6 +13,7 @@ run, an RK4 run and the laboratory tests is a :class:`Protocol` and its three ho
 """
 from __future__ import annotations
 
+import copy
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -108,6 +109,25 @@ class Protocol:
     def prepare(self, runner: "Runner") -> None:
         pass
 
+    def warm_up(self, runner: "Runner") -> None:
+        """Before the loop's clock starts: two steps and a sentinel on a copy of the simulation and
+        the monitor, then discarded. Numba loads each compiled loop from its on-disk cache at its
+        first call (≈ 0.25 s for one sphere on a box, docs/performance.md round 8): start-up, as
+        YADE's plugins load before its loop, not stepping. The run's own scene, engines and monitor
+        are untouched; whatever the copy meets (an instability, an error) the run meets and reports
+        itself, so it is not raised here. Nothing to load on the NumPy path."""
+        from refdem.compiled import use_compiled
+
+        if not use_compiled():
+            return
+        sim, monitor = copy.deepcopy((runner.sim, runner.monitor))
+        try:
+            for _ in range(2):
+                sim.step()
+            monitor.sentinel(sim.scene)
+        except Exception:  # noqa: BLE001 - the copy only loads code; the run reports its own errors
+            pass
+
     def advance(self, runner: "Runner") -> Outcome:
         """Step to the end; a full check at every record, a cheap one every ``check_every`` steps,
         the sentinel otherwise; an instability or the deadline ends the run early."""
@@ -163,6 +183,7 @@ class Runner:
         mon = case.monitors
         self.monitor = protocol.monitor_class(mon.check_every, mon.max_overlap_fraction, mon.energy_growth_factor)
         protocol.prepare(self)
+        protocol.warm_up(self)
         self.start = _time.perf_counter()
         self.deadline = self.start + case.run.timeout_s
         self.bar = tqdm(total=resolved.steps, disable=not self.progress, desc=f"refdem {case.name}", unit="step",

@@ -33,6 +33,9 @@ SOURCE_BUGS = {
     "compiled_rotated_box_as_wall": ("refdem/compiled/sphere_contacts.py",
                                      [("if closest.shape[0] > 0:  # rotated boxes", "if closest.shape[0] < 0:  # rotated boxes", 1)],
                                      "a rotated box's closest points taken as an unrotated box's, in the compiled passes only"),
+    "compiled_boundary_work_always_zero": ("refdem/compiled/newton.py", [("    return zero\n", "    return True\n", 1)],
+                                           "the boundary products called all zero (moving walls' work skipped), "
+                                           "compiled Newton only (caught by tests/refdem/test_compiled_servo.py)"),
     # the compiled closest points of rotated boxes (caught by tests/refdem/test_compiled_closest_points.py)
     "compiled_closest_points_transposed": ("refdem/compiled/sphere_contacts.py",
                                            [("l0 = ((0.0 + r[0, 0] * x0) + r[1, 0] * x1) + r[2, 0] * x2",

@@ -74,12 +74,16 @@ def _advance_velocities(force, torque, mass, inertia, free_t, free_r, gravity, h
 def boundary_products(constrained, blocked_t, blocked_r, force, vel, torque, angvel, out_t, out_r):
     """The two arrays :meth:`refdem.integrator.NewtonIntegrator._boundary_work` sums: per constrained
     body c (row k of ``constrained``) and DOF, ``f v`` where that DOF is blocked, else 0 (its
-    ``np.where``); NumPy then sums them as the reference does."""
+    ``np.where``); NumPy then sums them as the reference does. -> True when every product is
+    zero (+0 or -0: a fixed wall), whose sums add nothing to the work."""
+    zero = True
     for k in range(constrained.shape[0]):
         c = constrained[k]
         for d in range(3):
             out_t[k, d] = force[c, d] * vel[c, d] if blocked_t[k, d] else 0.0
             out_r[k, d] = torque[c, d] * angvel[c, d] if blocked_r[k, d] else 0.0
+            zero = zero and out_t[k, d] == 0.0 and out_r[k, d] == 0.0
+    return zero
 
 
 @_jit

@@ -451,7 +451,8 @@ class _CompiledPass(ContactPass):
 
     def __init__(self, stiffness_sums: bool = False, threads: int = 1):
         super().__init__()
-        #: compute the per-body stiffness sums of the global-stiffness time step in the same loop
+        #: the pipeline has the global-stiffness time step: compute its per-body stiffness sums in the same
+        #: loop and leave it the kept contacts (StiffnessInput); without it no engine reads either
         self.stiffness_sums = bool(stiffness_sums)
         self.threads = int(threads)
         self._groups = BodyGroups()
@@ -482,8 +483,12 @@ class _CompiledPass(ContactPass):
         if sliding:
             scene.energy["friction_dissipation"] = (scene.energy.get("friction_dissipation", 0.0)
                                                     + float(slip[:sliding].sum()))
-        if kept:
-            publish(scene, table, sums, record, kept, tuple(stiffness) if self.stiffness_sums else None)
+        if not kept:
+            return
+        if self.stiffness_sums:  # the time stepper's record (only the global-stiffness step reads it)
+            publish(scene, table, sums, record, kept, tuple(stiffness))
+        else:
+            _publish_sums(b.force, b.torque, sums)
 
 
 class SphereContactPass(_CompiledPass):

@@ -150,6 +150,7 @@ _COMPARE_PIPELINE = ("import sys, numpy as np; sys.path.insert(0, {tests!r}); im
 
 @pytest.mark.parametrize("bug, differing", [
     ("compiled_boundary_work_of_angular_velocity", ("'energy'",)),  # Newton's boundary products
+    ("compiled_boundary_work_always_zero", ("'energy'",)),  # ... and the walls-at-rest skip
     ("compiled_verlet_check_twice_the_threshold", ("'searches'",)),  # the collider searches at other steps
     ("compiled_stiffness_step_without_z_rotation", ("'dt'", "'pos'")),       # the global-stiffness reduction
 ])

@@ -128,6 +128,26 @@ def test_nan_is_caught_the_step_it_appears(tmp_path, monkeypatch):
     assert res.attrs["message"].startswith("step 37: body 0 has a non-finite ")
 
 
+def test_a_non_finite_torque_on_a_wall_is_caught_at_the_next_record(tmp_path, monkeypatch):
+    """A NaN torque planted on the fixed slope (body 1) at step 140: a blocked body's torque moves
+    nothing, so the per-step sentinel (positions, velocities) cannot see it; the full check at the
+    record of step 150 names it. With compiled kernels that check first asks the compiled pre-check
+    (refdem.monitors.StabilityMonitor._all_clear), which must look at the forces and torques too."""
+    import refdem.engines as engines
+
+    original = engines.ForceResetter.__call__
+
+    def poisoned(self, scene):
+        original(self, scene)
+        if scene.step >= 139:
+            scene.bodies.torque[1, 0] = np.nan
+
+    monkeypatch.setattr(engines.ForceResetter, "__call__", poisoned)
+    _, res = incline(tmp_path, 0.1, steps=300)
+    assert res.status == "unstable"
+    assert res.attrs["message"].startswith("step 150: body 1 has a non-finite torque"), res.attrs["message"]
+
+
 def test_kinetic_energy_runaway(tmp_path, monkeypatch):
     """A planted force doing work on a free sphere: stopped when E_kin > 10 x the reference."""
     import refdem.engines as engines
