@@ -282,6 +282,27 @@ def _loops(threads: int):
 
 
 @_jit
+def _one_thread_table(kind, pos, vel, angvel, radius, half_size, closest, material, young, stiffness_ratio,
+                      tan_phi_table, id1, id2, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp, dt,
+                      status, force, nxf, arms, loaded, slid, work, start1, order1, start2, order2, sums, stiffness,
+                      out_idx, out_normal, out_kn, out_ks, out_loaded, out_r1, out_r2, slip, body_force, body_torque):
+    """One table's pass on one thread in one call from Python (each call of a compiled function costs
+    ≈ 0.1-0.2 µs per argument): :func:`_contact_pairs`, :func:`_gather_sides`, :func:`_compact`, then
+    the side sums into the bodies' force and torque when a contact was kept (:func:`_publish_sums`);
+    -> (kept, sliding). The same loops as the threaded path, called in its order."""
+    _contact_pairs_loop(kind, pos, vel, angvel, radius, half_size, closest, material, young, stiffness_ratio,
+                        tan_phi_table, id1, id2, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp, dt,
+                        status, force, nxf, arms, loaded, slid, work)
+    _gather_sides_loop(start1, order1, start2, order2, status, force, nxf, arms, loaded, h_normal, h_kn, h_ks,
+                       sums[0], sums[1], sums[2], sums[3], stiffness[0], stiffness[1], stiffness[2], stiffness[3])
+    kept, sliding = _compact(status, slid, work, loaded, arms, h_normal, h_kn, h_ks, out_idx, out_normal, out_kn,
+                             out_ks, out_loaded, out_r1, out_r2, slip)
+    if kept:
+        _publish_sums(body_force, body_torque, sums)
+    return kept, sliding
+
+
+@_jit
 def _compact(status, slid, work, loaded, arms, h_normal, h_kn, h_ks, out_idx, out_normal, out_kn, out_ks, out_loaded,
              out_r1, out_r2, slip):
     """The kept contacts' record and the slip works in table order;
@@ -382,11 +403,16 @@ def publish(scene, table, sums, record, kept: int, stiffness=None) -> None:
     contacts (with the per-body stiffness sums, where it made them) for the time stepper."""
     b = scene.bodies
     _publish_sums(b.force, b.torque, sums)
+    table.stiffness_input = stiffness_record(scene, table, record, kept, stiffness)
+
+
+def stiffness_record(scene, table, record, kept: int, stiffness=None) -> StiffnessInput:
+    """The time stepper's record of a pass's ``kept`` contacts (:func:`kept_record` rows), with the
+    per-body stiffness sums where the pass made them."""
     idx, normal, kn, ks, loaded, r1, r2 = record
     idx = idx[:kept]
-    table.stiffness_input = StiffnessInput(
-        scene.step, table.id1, table.id1.take(idx), table.id2.take(idx), normal[:kept], kn[:kept], ks[:kept],
-        loaded[:kept], r1[:kept], r2[:kept], None, None, stiffness)
+    return StiffnessInput(scene.step, table.id1, table.id1.take(idx), table.id2.take(idx), normal[:kept], kn[:kept],
+                          ks[:kept], loaded[:kept], r1[:kept], r2[:kept], None, None, stiffness)
 
 
 class FrictionTable:
@@ -471,24 +497,29 @@ class _CompiledPass(ContactPass):
         b, m, h = scene.bodies, scene.materials, table.history
         side = (len(b), 3) if self.stiffness_sums else (0, 3)
         stiffness = np.zeros((4, *side))  # K_t and K_r, body sides 1 and 2
-        pairs, gather = _loops(self.threads)
         status, force, nxf, arms, loaded, slid, work, slip = self._pair_buffers(len(table))
-        pairs(self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table),
-              b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table,
-              table.id1, table.id2, table.real, h["normal"], h["shear_force"], h["kn"], h["ks"], h["tan_phi"], h["un"],
-              h["normal_force"], h["contact_point"], float(scene.dt), status, force, nxf, arms, loaded, slid, work)
-        gather(*self._groups(table, len(b)), status, force, nxf, arms, loaded, h["normal"], h["kn"], h["ks"], *sums,
-               *stiffness)
-        kept, sliding = _compact(status, slid, work, loaded, arms, h["normal"], h["kn"], h["ks"], *record, slip)
+        pair_args = (self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table),
+                     b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table,
+                     table.id1, table.id2, table.real, h["normal"], h["shear_force"], h["kn"], h["ks"], h["tan_phi"],
+                     h["un"], h["normal_force"], h["contact_point"], float(scene.dt), status, force, nxf, arms, loaded,
+                     slid, work)
+        if self.threads == 1:  # the same loops in one call (they ran on one thread before it too)
+            use_threads(1)
+            kept, sliding = _one_thread_table(*pair_args, *self._groups(table, len(b)), sums, stiffness, *record, slip,
+                                              b.force, b.torque)
+        else:
+            pairs, gather = _loops(self.threads)
+            pairs(*pair_args)
+            gather(*self._groups(table, len(b)), status, force, nxf, arms, loaded, h["normal"], h["kn"], h["ks"],
+                   *sums, *stiffness)
+            kept, sliding = _compact(status, slid, work, loaded, arms, h["normal"], h["kn"], h["ks"], *record, slip)
+            if kept:
+                _publish_sums(b.force, b.torque, sums)
         if sliding:
             scene.energy["friction_dissipation"] = (scene.energy.get("friction_dissipation", 0.0)
                                                     + float(slip[:sliding].sum()))
-        if not kept:
-            return
-        if self.stiffness_sums:  # the time stepper's record (only the global-stiffness step reads it)
-            publish(scene, table, sums, record, kept, tuple(stiffness))
-        else:
-            _publish_sums(b.force, b.torque, sums)
+        if kept and self.stiffness_sums:  # the time stepper's record (only the global-stiffness step reads it)
+            table.stiffness_input = stiffness_record(scene, table, record, kept, tuple(stiffness))
 
 
 class SphereContactPass(_CompiledPass):
