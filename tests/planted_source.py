@@ -36,6 +36,11 @@ SOURCE_BUGS = {
     "compiled_boundary_work_always_zero": ("refdem/compiled/newton.py", [("    return zero\n", "    return True\n", 1)],
                                            "the boundary products called all zero (moving walls' work skipped), "
                                            "compiled Newton only (caught by tests/refdem/test_compiled_servo.py)"),
+    "compiled_one_thread_sums_dropped": ("refdem/compiled/sphere_contacts.py",
+                                         [("    if kept:\n        _publish_sums(body_force, body_torque, sums)",
+                                           "    if False:\n        _publish_sums(body_force, body_torque, sums)", 1)],
+                                         "the one-thread pass never adds its side sums to the bodies' forces "
+                                         "(caught by tests/refdem/test_compiled.py)"),
     # the compiled closest points of rotated boxes (caught by tests/refdem/test_compiled_closest_points.py)
     "compiled_closest_points_transposed": ("refdem/compiled/sphere_contacts.py",
                                            [("l0 = ((0.0 + r[0, 0] * x0) + r[1, 0] * x1) + r[2, 0] * x2",

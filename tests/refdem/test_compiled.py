@@ -169,6 +169,7 @@ print(used["box_sphere"], sorted(k for k in fast if not np.array_equal(fast[k], 
 @pytest.mark.parametrize("bug, tilted, differing", [
     ("compiled_rotated_box_as_wall", True, ("'pos'", "'box_sphere.normal'")),  # rotated box seen as a wall
     ("compiled_orientation_sign", False, ("'ori'",)),                          # compiled orientation update
+    ("compiled_one_thread_sums_dropped", False, ("'pos'",)),                  # the one-call one-thread pass
 ])
 def test_a_bug_planted_in_a_compiled_path_only_breaks_the_bits(tmp_path, bug, tilted, differing):
     """The bit-identity test above catches a bug planted in the compiled copy only."""
