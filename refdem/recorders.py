@@ -17,17 +17,23 @@ def kinetic_energy(bodies) -> float:
     """1/2 m v_i^2 over free translational DOFs + 1/2 I_i w_i^2 over free rotational DOFs [J].
 
     Imposed motions (blocked DOFs) are not counted: what drives them is ``boundary_work``.
+    (``np.add.reduce(x, None)`` is what ``np.sum(x)`` calls, without its Python wrapper.)
     """
-    trans = 0.5 * np.sum(np.where(~bodies.blocked[:, :3], bodies.mass[:, None] * bodies.vel**2, 0.0))
-    rot = 0.5 * np.sum(np.where(~bodies.blocked[:, 3:], bodies.inertia * bodies.angvel**2, 0.0))
+    total = np.add.reduce
+    trans = 0.5 * total(np.where(~bodies.blocked[:, :3], bodies.mass[:, None] * bodies.vel**2, 0.0), None)
+    rot = 0.5 * total(np.where(~bodies.blocked[:, 3:], bodies.inertia * bodies.angvel**2, 0.0), None)
     return float(trans + rot)
 
 
 def elastic_energies(scene) -> tuple[float, float, int]:
-    """Sum of 1/2 |Fn|^2/kn and 1/2 |Fs|^2/ks over real contacts, and their number."""
+    """Sum of 1/2 |Fn|^2/kn and 1/2 |Fs|^2/ks over real contacts, and their number (``np.add.reduce``
+    as in :func:`kinetic_energy`)."""
     en = es = 0.0
     count = 0
+    total = np.add.reduce
     for table in scene.contacts.values():
+        if len(table) == 0:  # no pairs, no real contact
+            continue
         idx = table.real_ids()
         if len(idx) == 0:
             continue
@@ -39,9 +45,9 @@ def elastic_energies(scene) -> tuple[float, float, int]:
             en, es = en + normal, es + shear
             continue
         fn, fs = h["normal_force"][idx], h["shear_force"][idx]
-        en += 0.5 * float(np.sum(np.einsum("ij,ij->i", fn, fn) / h["kn"][idx]))
+        en += 0.5 * float(total(np.einsum("ij,ij->i", fn, fn) / h["kn"][idx], None))
         ks = h["ks"][idx]
-        es += 0.5 * float(np.sum(np.einsum("ij,ij->i", fs, fs)[ks > 0] / ks[ks > 0]))
+        es += 0.5 * float(total(np.einsum("ij,ij->i", fs, fs)[ks > 0] / ks[ks > 0], None))
     return en, es, count
 
 

@@ -135,11 +135,12 @@ class Protocol:
         resolved, case = runner.resolved, runner.resolved.case
         every = case.run.record_every
         total = resolved.steps
+        end_time = None if total is not None else resolved.duration * (1 - 1e-12)
 
         def finished() -> bool:
             if total is not None:
                 return scene.step >= total
-            return scene.time >= resolved.duration * (1 - 1e-12)
+            return scene.time >= end_time
 
         monitor.check(scene, *recorder(scene))
         try:
