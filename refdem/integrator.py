@@ -138,10 +138,19 @@ class NewtonIntegrator:
             self._buffers = (np.empty((3, n, 3)), np.empty(n), np.empty(n), np.empty((2, len(self.constrained), 3)))
         works, angle, half, boundary = self._buffers
         newton = compiled_module("newton")
-        if len(self.constrained):  # reads the velocities before the update, as above
-            self._compiled_boundary_work(newton, scene, boundary)
-        newton.loops(self._parallel)[0](b.force, b.torque, b.mass, b.inertia, self.free_t, self.free_r, self.gravity, self.has_gravity,
-                         self.damp_gravity, self.damping, dt, b.vel, b.angvel, b.pos, works[0], works[1], works[2])
+        if not self._parallel:  # the same loops in one call (newton.one_thread_update), then the sums
+            zero, some, finite = newton.one_thread_update(
+                self.constrained, self.blocked_t, self.blocked_r, b.force, b.torque, b.mass, b.inertia, self.free_t,
+                self.free_r, self.gravity, self.has_gravity, self.damp_gravity, self.damping, dt, b.vel, b.angvel, b.pos,
+                works, boundary, angle, half)
+            if len(self.constrained):
+                self._add_boundary_work(scene, boundary, zero)
+        else:
+            if len(self.constrained):  # reads the velocities before the update, as above
+                self._compiled_boundary_work(newton, scene, boundary)
+            newton.loops(True)[0](b.force, b.torque, b.mass, b.inertia, self.free_t, self.free_r, self.gravity,
+                                  self.has_gravity, self.damp_gravity, self.damping, dt, b.vel, b.angvel, b.pos, works[0],
+                                  works[1], works[2])
         energy, add = scene.energy, np.add.reduce
         if self.damping > 0.0:
             energy["damping_dissipation"] += float(add(works[0], None)) * dt
@@ -149,7 +158,10 @@ class NewtonIntegrator:
             energy["gravity_work"] += float(add(works[1], None)) * dt
         if self.damping > 0.0:
             energy["damping_dissipation"] += float(add(works[2], None) * dt)
-        compiled_orientations(newton, b.ori, b.angvel, dt, angle, half, self._parallel)
+        if self._parallel:
+            compiled_orientations(newton, b.ori, b.angvel, dt, angle, half, True)
+        elif some:
+            turn_with_numpy_sines(newton, b.ori, b.angvel, dt, angle, half, finite, False)
 
     def _compiled_boundary_work(self, newton, scene, products) -> None:
         """:meth:`_boundary_work` with the products of its two ``np.where`` compiled; the same sums.
@@ -159,6 +171,11 @@ class NewtonIntegrator:
         b = scene.bodies
         zero = newton.boundary_products(self.constrained, self.blocked_t, self.blocked_r, b.force, b.vel, b.torque,
                                         b.angvel, products[0], products[1])
+        self._add_boundary_work(scene, products, zero)
+
+    @staticmethod
+    def _add_boundary_work(scene, products, zero: bool) -> None:
+        """The sums of the boundary ``products`` (2,C,3) into the work; ``zero``: every product is zero."""
         total = scene.energy["boundary_work"]
         if zero and (total != 0.0 or math.copysign(1.0, total) > 0.0):
             return
@@ -185,8 +202,14 @@ def compiled_orientations(newton, ori, angvel, dt: float, angle, half, parallel:
     """:func:`advance_orientations` with its products compiled and NumPy's sin and cos (same bits);
     ``newton``: refdem.compiled.newton, ``angle``/``half``: (N,) work arrays, ``parallel``: the loops' form."""
     some, _, finite = newton.rotation_halves(angvel, dt, angle, half)
-    if not some:
-        return
+    if some:
+        turn_with_numpy_sines(newton, ori, angvel, dt, angle, half, finite, parallel)
+
+
+def turn_with_numpy_sines(newton, ori, angvel, dt: float, angle, half, finite: bool, parallel: bool) -> None:
+    """The second half of :func:`compiled_orientations`, after ``newton.rotation_halves`` found a body
+    spinning: NumPy's sin and cos of ``half`` (``finite``: every half finite, else NumPy's warnings off),
+    then the compiled quaternion products."""
     if finite:
         sin_half = np.sin(half)
     else:

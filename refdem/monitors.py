@@ -142,7 +142,7 @@ class StabilityMonitor:
             return False
         limit = self._overlap_limit(b)
         for table in scene.contacts.values():
-            if not checks.overlaps_within(table["un"], table.real, limit):
+            if len(table) and not checks.overlaps_within(table["un"], table.real, limit):
                 return False
         if not escape:
             return True

@@ -188,6 +188,25 @@ def loops(parallel: bool) -> tuple:
     return _PARALLEL["velocities"], _PARALLEL["orientations"]
 
 
+_advance_velocities_one_thread = _ONE_THREAD["velocities"]
+
+
+@_jit
+def one_thread_update(constrained, blocked_t, blocked_r, force, torque, mass, inertia, free_t, free_r, gravity,
+                      has_gravity, damp_gravity, damping, dt, vel, angvel, pos, works, boundary, angle, half):
+    """The compiled part of :meth:`refdem.integrator.NewtonIntegrator._compiled_step` on one thread, in one
+    call from Python, in its order: :func:`boundary_products` (``boundary`` (2,C,3), from the velocities
+    before the update; only with constrained bodies), :func:`_advance_velocities` (``works`` (3,N,3)),
+    :func:`rotation_halves`; -> (every boundary product zero, some body spins, every half finite)."""
+    zero = True
+    if constrained.shape[0] > 0:
+        zero = boundary_products(constrained, blocked_t, blocked_r, force, vel, torque, angvel, boundary[0], boundary[1])
+    _advance_velocities_one_thread(force, torque, mass, inertia, free_t, free_r, gravity, has_gravity, damp_gravity,
+                                   damping, dt, vel, angvel, pos, works[0], works[1], works[2])
+    some, _, finite = rotation_halves(angvel, dt, angle, half)
+    return zero, some, finite
+
+
 def advance_velocities(*args):
     """:func:`_advance_velocities` (one thread, or in parallel)."""
     return _loop("velocities")(*args)

@@ -390,6 +390,7 @@ def _publish_sums(force, torque, sums):
 
 
 _NO_ROWS = np.empty((0, 3))
+_NO_STIFFNESS = np.zeros((4, 0, 3))
 
 
 def kept_record(n_pairs: int) -> tuple:
@@ -495,8 +496,8 @@ class _CompiledPass(ContactPass):
 
     def run(self, scene, table, tan_phi_table, sums, record) -> None:
         b, m, h = scene.bodies, scene.materials, table.history
-        side = (len(b), 3) if self.stiffness_sums else (0, 3)
-        stiffness = np.zeros((4, *side))  # K_t and K_r, body sides 1 and 2
+        # K_t and K_r, body sides 1 and 2 (no rows, nothing written, without the time stepper)
+        stiffness = np.zeros((4, len(b), 3)) if self.stiffness_sums else _NO_STIFFNESS
         status, force, nxf, arms, loaded, slid, work, slip = self._pair_buffers(len(table))
         pair_args = (self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table),
                      b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table,
