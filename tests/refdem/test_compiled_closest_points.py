@@ -43,13 +43,10 @@ def compare(rng, n_boxes: int, n_pairs: int) -> tuple[bool, bool]:
 def test_the_compiled_closest_points_are_the_reference_bits_on_random_rotated_boxes():
     assert sc.rotated_closest_points_exact()  # the box passes take the compiled path here
     rng = np.random.default_rng(2026)
-    insides = 0
     for trial in range(600):
         n_pairs = int(rng.choice([1, 2, 3, 5, 8, 13, 100, 1000]))
         same, same_inside = compare(rng, int(rng.integers(1, 8)), n_pairs)
         assert same and same_inside, (trial, n_pairs)
-        insides += same_inside
-    assert insides == 600
 
 
 def test_a_scene_with_a_centre_inside_is_declined_and_one_without_is_not():
