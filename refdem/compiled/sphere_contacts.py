@@ -23,9 +23,10 @@ import math
 import numba
 import numpy as np
 
+from demval.contract import quaternion
 from refdem.compiled import use_threads
 from refdem.geometry.box_sphere import closest_box_points
-from refdem.scene import BoxRotations
+from refdem.scene import Bodies, BoxRotations
 from refdem.timestep import StiffnessInput
 
 _jit = numba.njit(cache=True, fastmath=False, boundscheck=False, error_model="numpy")
@@ -604,9 +605,6 @@ class BoxSlots:
 def _random_rotated_pairs(rng, n_boxes: int, n_pairs: int):
     """Bodies of ``n_boxes`` turned boxes and ``n_pairs`` spheres near them (centres inside and
     outside, on faces, at exact zeros), each sphere paired with a random box: (bodies, id1, id2)."""
-    from demval.contract import quaternion
-    from refdem.scene import Bodies
-
     q = rng.normal(size=(n_boxes, 4))
     q[: n_boxes // 3, 1:3] = 0.0  # turned about one axis only: exact zeros in R
     q /= np.linalg.norm(q, axis=1)[:, None]
