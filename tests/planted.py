@@ -70,17 +70,19 @@ def plant(monkeypatch, bug: str) -> None:
         import refdem.compiled.sphere_contacts as compiled
 
         monkeypatch.setenv("REFDEM_KERNELS", "compiled")
-        original = compiled._contact_pairs_loop
         import inspect
 
-        ratio_arg = list(inspect.signature(original.py_func).parameters).index("stiffness_ratio")
+        # the pair loop, called from Python on several threads and inside the one-call one-thread pass
+        for name in ("_contact_pairs_loop", "_one_thread_table"):
+            original = getattr(compiled, name)
+            ratio_arg = list(inspect.signature(original.py_func).parameters).index("stiffness_ratio")
 
-        def wrong(*args):
-            args = list(args)
-            args[ratio_arg] = 1.1 * args[ratio_arg]
-            return original(*args)
+            def wrong(*args, original=original, ratio_arg=ratio_arg):
+                args = list(args)
+                args[ratio_arg] = 1.1 * args[ratio_arg]
+                return original(*args)
 
-        monkeypatch.setattr(compiled, "_contact_pairs_loop", wrong)
+            monkeypatch.setattr(compiled, name, wrong)
         return
     monkeypatch.setenv("REFDEM_KERNELS", "numpy")
     if bug == "kn_x1.1":
