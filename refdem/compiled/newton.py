@@ -74,12 +74,16 @@ def _advance_velocities(force, torque, mass, inertia, free_t, free_r, gravity, h
 def boundary_products(constrained, blocked_t, blocked_r, force, vel, torque, angvel, out_t, out_r):
     """The two arrays :meth:`refdem.integrator.NewtonIntegrator._boundary_work` sums: per constrained
     body c (row k of ``constrained``) and DOF, ``f v`` where that DOF is blocked, else 0 (its
-    ``np.where``); NumPy then sums them as the reference does."""
+    ``np.where``); NumPy then sums them as the reference does. -> True when every product is
+    zero (+0 or -0: a fixed wall), whose sums add nothing to the work."""
+    zero = True
     for k in range(constrained.shape[0]):
         c = constrained[k]
         for d in range(3):
             out_t[k, d] = force[c, d] * vel[c, d] if blocked_t[k, d] else 0.0
             out_r[k, d] = torque[c, d] * angvel[c, d] if blocked_r[k, d] else 0.0
+            zero = zero and out_t[k, d] == 0.0 and out_r[k, d] == 0.0
+    return zero
 
 
 @_jit
@@ -182,6 +186,25 @@ def loops(parallel: bool) -> tuple:
         if name not in _PARALLEL:
             _PARALLEL[name] = _pjit(source)
     return _PARALLEL["velocities"], _PARALLEL["orientations"]
+
+
+_advance_velocities_one_thread = _ONE_THREAD["velocities"]
+
+
+@_jit
+def one_thread_update(constrained, blocked_t, blocked_r, force, torque, mass, inertia, free_t, free_r, gravity,
+                      has_gravity, damp_gravity, damping, dt, vel, angvel, pos, works, boundary, angle, half):
+    """The compiled part of :meth:`refdem.integrator.NewtonIntegrator._compiled_step` on one thread, in one
+    call from Python, in its order: :func:`boundary_products` (``boundary`` (2,C,3), from the velocities
+    before the update; only with constrained bodies), :func:`_advance_velocities` (``works`` (3,N,3)),
+    :func:`rotation_halves`; -> (every boundary product zero, some body spins, every half finite)."""
+    zero = True
+    if constrained.shape[0] > 0:
+        zero = boundary_products(constrained, blocked_t, blocked_r, force, vel, torque, angvel, boundary[0], boundary[1])
+    _advance_velocities_one_thread(force, torque, mass, inertia, free_t, free_r, gravity, has_gravity, damp_gravity,
+                                   damping, dt, vel, angvel, pos, works[0], works[1], works[2])
+    some, _, finite = rotation_halves(angvel, dt, angle, half)
+    return zero, some, finite
 
 
 def advance_velocities(*args):
