@@ -101,9 +101,10 @@ class HertzMindlinSettings:
 
     def compiled_passes(self) -> list:
         """The compiled passes of both tables (refdem.compiled.hertz_contacts, bit-identical)."""
+        from refdem.compiled import threads
         from refdem.compiled.hertz_contacts import HertzBoxPass, HertzSpherePass
 
-        return [cls(self.beta_n, self.beta_s) for cls in (HertzSpherePass, HertzBoxPass)]
+        return [cls(self.beta_n, self.beta_s, threads()) for cls in (HertzSpherePass, HertzBoxPass)]
 
 
 def hertz_mindlin_contact_physics(materials, mat1, mat2, radius1, radius2):

@@ -1,44 +1,49 @@
-"""The Hertz–Mindlin contacts of one step in a compiled loop (Numba), one loop per contact table.
+"""The Hertz–Mindlin contacts of one step in compiled loops (Numba), one pass per contact table.
 
 The same arithmetic as the NumPy reference, term by term and in its order: the geometry and the
 plane rotation are the linear pass's (:func:`refdem.compiled.sphere_contacts._pair_geometry`,
 ``_plane_rotation_and_shear``), the physics of a new contact is
 :func:`refdem.physics_hertz.hertz_mindlin_contact_physics` (H1)-(H5), and the law is
-:class:`refdem.laws.hertz_mindlin.HertzMindlin` (M1)-(M8). Sums over contacts that NumPy does with
-``np.sum`` (the energies) are left to NumPy on per-contact arrays, and the time stepper reads the
-kept contacts' record as it does the reference law's: the results are bit-identical
-(``tests/refdem/test_compiled_hertz.py``).
+:class:`refdem.laws.hertz_mindlin.HertzMindlin` (M1)-(M8). As in the linear pass, the pairs are
+computed at once (:func:`_hertz_pairs`), then each body gathers its force and torque sums in table
+order (:func:`refdem.compiled.body_sums.gather_rows`), then the kept contacts are compacted in
+table order; on ``REFDEM_THREADS`` threads, with the bits of one. Sums over contacts that NumPy
+does with ``np.sum`` (the energies) are left to NumPy on per-contact arrays, and the time stepper
+reads the kept contacts' record as it does the reference law's: the results are bit-identical
+(``tests/refdem/test_compiled_hertz.py``, ``test_compiled_threads.py``).
 """
 from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
-from refdem.compiled.sphere_contacts import (SPHERE_SPHERE, _add_row, BoxPairs, ContactPass, _jit, _pair_geometry,
-                                             _plane_rotation_and_shear, publish)
+from refdem.compiled import use_threads
+from refdem.compiled.body_sums import gather_rows
+from refdem.compiled.sphere_contacts import (ENDED, KEPT, NO_CONTACT, SPHERE_SPHERE, BodyGroups, BoxPairs, ContactPass,
+                                             _compact, _pair_geometry, _pjit, _plane_rotation_and_shear, publish)
 
 
-@_jit
-def _hertz_loop(kind, pos, vel, angvel, radius, half_size, closest, mass, dynamic, material, young, poisson,
-                tan_phi_table, id1, id2, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp,
-                h_kno, h_kso, h_fe, dt, beta_n, beta_s, exponents, f_side1, f_side2, t_side1, t_side2,
-                out_idx, out_normal, out_kn, out_ks, out_loaded, out_r1, out_r2, slip, visc_n, visc_s):
-    """Geometry (``kind``), new-contact physics and Hertz–Mindlin law of every pair of one table.
+def _hertz_pairs(kind, pos, vel, angvel, radius, half_size, closest, mass, dynamic, material, young, poisson,
+                 tan_phi_table, id1, id2, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp,
+                 h_kno, h_kso, h_fe, dt, beta_n, beta_s, exponents, status, rows, arms, loaded, slid, slip, sticks,
+                 visc_n, visc_s):
+    """Geometry (``kind``), new-contact physics and Hertz–Mindlin law of every pair of one table, at
+    once with threads: pair p writes only its history row, ``real[p]`` and row p of the outputs.
 
-    Updates the history and ``real`` in place, adds forces and torques to the per-side sums (N,3),
-    writes the kept contacts to ``out_*`` in table order, the friction dissipation of each sliding
-    contact to ``slip``, the viscous work of each kept contact to ``visc_n`` (normal) and of each
-    sticking one to ``visc_s`` (shear). Returns (kept, sliding, sticking).
+    Per pair: ``status`` (NO_CONTACT / ENDED / KEPT); for a kept contact ``rows[p]`` (4,3) = the force
+    on body 1, on body 2, the torque on body 1, on body 2 (the per-side sums of
+    :func:`refdem.compiled.body_sums.gather_rows`), ``arms[p, 2:4]`` = r1, r2, whether it is loaded,
+    whether it slid and its friction dissipation ``slip``, whether it sticks (damped: viscous shear)
+    and its viscous work ``visc_n`` (normal) and ``visc_s`` (shear, sticking only).
 
     ``exponents`` = (1.5, 0.5) is an argument, not a constant: with a constant exponent 0.5 the
     compiler turns ``pow`` into ``sqrt``, which differs from the C library's ``pow`` (YADE's, and
     the reference's :func:`refdem.kernels.libm_pow`) in the last bit for 0.1 % of overlaps."""
     damped = beta_n != 0.0 or beta_s != 0.0
-    kept = 0
-    sliding = 0
-    sticking = 0
-    for p in range(id1.shape[0]):
+    for p in numba.prange(id1.shape[0]):
+        status[p] = NO_CONTACT
         i = id1[p]
         j = id2[p]
         is_new = not real[p]
@@ -67,6 +72,7 @@ def _hertz_loop(kind, pos, vel, angvel, radius, half_size, closest, mass, dynami
             h_kn[p] = h_ks[p] = h_tan[p] = h_un[p] = h_kno[p] = h_kso[p] = 0.0
             for k in range(3):
                 h_normal[p, k] = h_shear[p, k] = h_fn[p, k] = h_cp[p, k] = h_fe[p, k] = 0.0
+            status[p] = ENDED
             continue
         kno, kso, tan_phi = h_kno[p], h_kso[p], h_tan[p]
         s = kno * math.pow(un, exponents[0])  # (M1)
@@ -107,22 +113,23 @@ def _hertz_loop(kind, pos, vel, angvel, radius, half_size, closest, mass, dynami
                 x0, x1, x2 = x0 + y0, x1 + y1, x2 + y2
                 y0 = y1 = y2 = 0.0
             fn0, fn1, fn2 = y0, y1, y2
-            visc_n[kept] = (x0 * (vn0 * dt) + x2 * (vn2 * dt)) + x1 * (vn1 * dt)
+            visc_n[p] = (x0 * (vn0 * dt) + x2 * (vn2 * dt)) + x1 * (vn1 * dt)
         fn_size = math.sqrt((fn0 * fn0 + fn2 * fn2) + fn1 * fn1)
         max_fs = fn_size * tan_phi
         fe_sq = (fe0 * fe0 + fe2 * fe2) + fe1 * fe1
+        slid[p] = sticks[p] = False
         if fe_sq > max_fs * max_fs:  # (M7)
             ratio = max_fs / math.sqrt(fe_sq)
             fe0, fe1, fe2 = ratio * fe0, ratio * fe1, ratio * fe2
             z0, z1, z2 = -(w0 * dt), -(w1 * dt), -(w2 * dt)
-            slip[sliding] = (z0 * fe0 + z2 * fe2) + z1 * fe1
-            sliding += 1
+            slip[p] = (z0 * fe0 + z2 * fe2) + z1 * fe1
+            slid[p] = True
             fs0, fs1, fs2 = fe0, fe1, fe2
         elif damped:
             x0, x1, x2 = cs * w0, cs * w1, cs * w2
             fs0, fs1, fs2 = fe0 - x0, fe1 - x1, fe2 - x2
-            visc_s[sticking] = (x0 * (w0 * dt) + x2 * (w2 * dt)) + x1 * (w1 * dt)
-            sticking += 1
+            visc_s[p] = (x0 * (w0 * dt) + x2 * (w2 * dt)) + x1 * (w1 * dt)
+            sticks[p] = True
         else:
             fs0, fs1, fs2 = fe0, fe1, fe2
         h_normal[p, 0], h_normal[p, 1], h_normal[p, 2] = n0, n1, n2
@@ -133,21 +140,24 @@ def _hertz_loop(kind, pos, vel, angvel, radius, half_size, closest, mass, dynami
         h_shear[p, 0], h_shear[p, 1], h_shear[p, 2] = fs0, fs1, fs2
         h_cp[p, 0], h_cp[p, 1], h_cp[p, 2] = c0, c1, c2
         f0, f1, f2 = -fn0 - fs0, -fn1 - fs1, -fn2 - fs2  # (M8), on body 1 at the contact point
-        _add_row(f_side1, i, f0, f1, f2)
-        _add_row(f_side2, j, -f0, -f1, -f2)
+        rows[p, 0, 0], rows[p, 0, 1], rows[p, 0, 2] = f0, f1, f2
+        rows[p, 1, 0], rows[p, 1, 1], rows[p, 1, 2] = -f0, -f1, -f2
         b0, b1, b2 = c0 - pos[i, 0], c1 - pos[i, 1], c2 - pos[i, 2]
-        _add_row(t_side1, i, b1 * f2 - b2 * f1, b2 * f0 - b0 * f2, b0 * f1 - b1 * f0)
+        rows[p, 2, 0], rows[p, 2, 1], rows[p, 2, 2] = b1 * f2 - b2 * f1, b2 * f0 - b0 * f2, b0 * f1 - b1 * f0
         a0, a1, a2 = c0 - pos[j, 0], c1 - pos[j, 1], c2 - pos[j, 2]
-        _add_row(t_side2, j, -(a1 * f2 - a2 * f1), -(a2 * f0 - a0 * f2), -(a0 * f1 - a1 * f0))
-        out_idx[kept] = p
-        out_normal[kept, 0], out_normal[kept, 1], out_normal[kept, 2] = n0, n1, n2
-        out_kn[kept] = kn
-        out_ks[kept] = ks
-        out_loaded[kept] = fn_size != 0.0
-        out_r1[kept] = r1
-        out_r2[kept] = r2
-        kept += 1
-    return kept, sliding, sticking
+        rows[p, 3, 0], rows[p, 3, 1], rows[p, 3, 2] = -(a1 * f2 - a2 * f1), -(a2 * f0 - a0 * f2), -(a0 * f1 - a1 * f0)
+        arms[p, 2], arms[p, 3] = r1, r2
+        loaded[p] = fn_size != 0.0
+        status[p] = KEPT
+
+
+#: the Hertz pair loop, compiled with ``parallel=True`` and run on ``threads`` threads (one thread too:
+#: the same form, as the linear pass; refdem.compiled.sphere_contacts)
+_hertz_pairs_loop = _pjit(_hertz_pairs)
+#: the per-side sums the pair rows go to: force and torque of body sides 1 and 2 (``sums`` of
+#: :class:`~refdem.compiled.sphere_contacts.ContactPass`), each from the kept pairs
+ROW_SIDES = np.array([0, 1, 0, 1], np.int64)
+ROW_NEEDS = np.full(4, KEPT, np.int64)
 
 
 #: the powers of un in (M1) and (M2), passed at run time (see :func:`_hertz_loop`)
@@ -159,28 +169,47 @@ HISTORY = ("normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force",
 
 
 class _HertzPass(ContactPass):
-    """A table's geometry, Hertz–Mindlin physics and law in :func:`_hertz_loop`."""
+    """A table's geometry, Hertz–Mindlin physics and law, pair by pair (:func:`_hertz_pairs`); then
+    each body gathers its sums in table order (:func:`refdem.compiled.body_sums.gather_rows`) and the
+    kept contacts are compacted in table order
+    (:func:`refdem.compiled.sphere_contacts._compact`). Both loops run on ``threads`` threads
+    (:func:`refdem.compiled.threads`) and give the same bits for any number
+    (tests/refdem/test_compiled_threads.py)."""
 
-    def __init__(self, beta_n: float, beta_s: float):
+    def __init__(self, beta_n: float, beta_s: float, threads: int = 1):
         super().__init__()
         self.beta_n, self.beta_s = float(beta_n), float(beta_s)
+        self.threads = int(threads)
+        self._groups = BodyGroups()
+        self._buffers = None
+
+    def _pair_buffers(self, n_pairs: int) -> tuple:
+        """Per-pair outputs of :func:`_hertz_pairs`, kept while the number of pairs is the same."""
+        if self._buffers is None or len(self._buffers[0]) != n_pairs:
+            flags = np.empty(n_pairs, bool)
+            self._buffers = (np.empty(n_pairs, np.int64), np.empty((n_pairs, 4, 3)), np.empty((n_pairs, 4)),
+                             flags, flags.copy(), np.empty(n_pairs), flags.copy(), np.empty(n_pairs),
+                             np.empty(n_pairs), np.empty(n_pairs))
+        return self._buffers
 
     def run(self, scene, table, tan_phi_table, sums, record) -> None:
         b, m, h = scene.bodies, scene.materials, table.history
-        n_pairs = len(table)
-        slip, visc_n, visc_s = np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)
-        kept, sliding, sticking = _hertz_loop(
-            self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.mass, b.dynamic, b.material,
-            np.asarray(m.young, float), np.asarray(m.poisson, float), tan_phi_table,
+        use_threads(self.threads)
+        status, rows, arms, loaded, slid, work, sticks, visc_n, visc_s, slip = self._pair_buffers(len(table))
+        _hertz_pairs_loop(
+            self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.mass,
+            b.dynamic, b.material, np.asarray(m.young, float), np.asarray(m.poisson, float), tan_phi_table,
             table.id1, table.id2, table.real, *(h[name] for name in HISTORY), float(scene.dt),
-            self.beta_n, self.beta_s, EXPONENTS, *sums, *record, slip, visc_n, visc_s)
+            self.beta_n, self.beta_s, EXPONENTS, status, rows, arms, loaded, slid, work, sticks, visc_n, visc_s)
+        gather_rows(*self._groups(table, len(b)), status, ROW_SIDES, ROW_NEEDS, rows, sums)
+        kept, sliding = _compact(status, slid, work, loaded, arms, h["normal"], h["kn"], h["ks"], *record, slip)
         if kept == 0:
             return
         if sliding:
             scene.energy["friction_dissipation"] += float(slip[:sliding].sum())
         if self.beta_n != 0.0 or self.beta_s != 0.0:  # the reference's two np.sum, in its order
-            work = float(np.sum(visc_n[:kept]))
-            work += float(np.sum(visc_s[:sticking]))
+            work = float(np.sum(visc_n.take(record[0][:kept])))
+            work += float(np.sum(visc_s[(status == KEPT) & sticks]))
             scene.energy["viscous_dissipation"] += work
         publish(scene, table, sums, record, kept)
 

@@ -1,0 +1,44 @@
+"""Per-body sums gathered from per-pair rows, in table order (Numba, ``parallel=True``).
+
+The Hertz–Mindlin and cohesion-moment passes compute their pairs at once (each pair writes only its
+own history row and its own rows here), then each body gathers what it receives, as the linear
+pass does (:func:`refdem.compiled.sphere_contacts._gather_sides`, whose body groups
+:class:`~refdem.compiled.sphere_contacts.BodyGroups` this gather reads): the pairs in which the body
+is body 1, then those in which it is body 2, each list in table order. That is the order in which
+the one-thread scatter (and the NumPy reference's ``bincount`` per body side) adds them, so the sums
+have the same bits for any number of threads.
+
+The linear pass keeps its own gather, which forms its torques from per-pair ``n x F`` and the two
+arms inside the gather; these laws' torques come from the contact point and differ per side, so
+they are written as rows.
+"""
+from __future__ import annotations
+
+import numba
+
+from refdem.compiled.sphere_contacts import _pjit
+
+#: bits of a pair's ``flags`` (a kept pair has ``KEPT`` = 2, as its status): loaded (|Fn| != 0), in
+#: the moment law, sliding
+LOADED, MOMENT_LAW, SLIDING = 4, 8, 16
+
+
+def _gather_rows(start1, order1, start2, order2, flags, sides, needs, rows, out):
+    """Per body b (at once with threads): ``out[k, b]`` (K,N,3) += ``rows[p, k]`` (P,K,3) over the pairs p
+    in which b is body 1 (``sides[k]`` = 0; pairs ``order1[start1[b]:start1[b+1]]``) or body 2
+    (``sides[k]`` = 1, ``order2``) whose ``flags[p]`` have every bit of ``needs[k]``, in table order."""
+    slots = out.shape[0]
+    for b in numba.prange(out.shape[1]):
+        for side in range(2):
+            start, order = (start1, order1) if side == 0 else (start2, order2)
+            for q in range(start[b], start[b + 1]):
+                p = order[q]
+                f = flags[p]
+                for k in range(slots):
+                    if sides[k] == side and (f & needs[k]) == needs[k]:
+                        out[k, b, 0] += rows[p, k, 0]
+                        out[k, b, 1] += rows[p, k, 1]
+                        out[k, b, 2] += rows[p, k, 2]
+
+
+gather_rows = _pjit(_gather_rows)
