@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numba
 
-from refdem.compiled.sphere_contacts import _pjit
+from refdem.compiled.sphere_contacts import KEPT, _pjit  # noqa: F401  (a kept pair's bit)
 
 #: bits of a pair's ``flags`` (a kept pair has ``KEPT`` = 2, as its status): loaded (|Fn| != 0), in
 #: the moment law, sliding

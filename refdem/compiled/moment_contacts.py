@@ -31,11 +31,15 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from demval.contract.contact_physics import cap_lengths
-from refdem.compiled.sphere_contacts import (SPHERE_SPHERE, BoxPairs, ContactPass, _add_row, _add_sums, _inline, _jit,
-                                             _pair_geometry, _plane_rotation_and_shear, _stiffness_terms, publish)
+from refdem.compiled import threads, use_threads
+from refdem.compiled.body_sums import KEPT, LOADED, MOMENT_LAW, SLIDING, gather_rows
+from refdem.compiled.sphere_contacts import (ENDED, NO_CONTACT, SPHERE_SPHERE, BodyGroups, BoxPairs, ContactPass,
+                                             _add_sums, _compact, _inline, _jit, _pair_geometry, _pjit,
+                                             _plane_rotation_and_shear, _stiffness_terms, publish)
 from refdem.interactions import BASE_FIELDS
 from refdem.physics_cohesive import MOMENT_FIELDS, CohesiveMaterials, harmonic_or_zero
 
@@ -58,33 +62,32 @@ def _min(a, b):
     return b
 
 
-@_jit
-def _cohesive_force_loop(kind, pos, vel, angvel, ori, radius, half_size, closest, material, young, stiffness_ratio,
-                         tan_phi_table, alpha_table, per_material, cohesion, id1, id2, real,
-                         h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp, h_ori1, h_ori2, h_mb, h_mt, h_kr,
-                         h_ktw, h_max_roll, h_max_twist, h_law, h_cohesive, h_adh_n, h_adh_s, h_fragile, h_unp,
-                         h_disables, h_energy, dt, f_side1, f_side2, t_side1, t_side2, kt_side1, kt_side2, kr_side1,
-                         kr_side2, out_idx, out_normal, out_kn, out_ks, out_loaded, out_r1, out_r2, law_row, law_axes,
-                         law_fresh, slip):
-    """Geometry, physics, cohesion and the force part of the cohesion-moment law of every pair.
+def _cohesive_force_pairs(kind, pos, vel, angvel, ori, radius, half_size, closest, material, young, stiffness_ratio,
+                          tan_phi_table, alpha_table, per_material, cohesion, id1, id2, real,
+                          h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp, h_ori1, h_ori2, h_mb, h_mt, h_kr,
+                          h_ktw, h_max_roll, h_max_twist, h_law, h_cohesive, h_adh_n, h_adh_s, h_fragile, h_unp,
+                          h_disables, h_energy, dt, status, flags, rows, arms, loaded, slid, work, law_axes, law_fresh):
+    """Geometry, physics, cohesion and the force part of the cohesion-moment law of every pair, at
+    once with threads: pair p writes only its history row, ``real[p]`` and row p of the outputs.
 
     Updates the history and ``real`` in place (an ending contact gets the zero history of
-    ``ContactTable.erase``), adds forces and contact-point torques to the per-side sums (N,3) and
-    (when ``kt_side1`` has rows) the time stepper's stiffnesses of the loaded contacts, with the
-    moment stiffnesses (as :class:`refdem.timestep.GlobalStiffnessTimeStepper` sums them), writes the
-    kept contacts to ``out_*`` in table order (the record of
-    :func:`refdem.compiled.sphere_contacts.publish`), writes each kept contact of the moment law (table order) to ``law_row``, its plane-rotation axes
-    (o, t) to ``law_axes`` and whether its reference orientations were set in this step to
-    ``law_fresh``, and the positive slip work of each sliding contact to ``slip``.
-    Returns (active pairs, kept contacts, sliding contacts, moment-law contacts, slip entries).
+    ``ContactTable.erase``). Per pair: ``status`` (NO_CONTACT / ENDED / KEPT of
+    :mod:`refdem.compiled.sphere_contacts`) and ``flags`` (KEPT and the bits of
+    :mod:`refdem.compiled.body_sums`: loaded, in the moment law, sliding); for a kept contact
+    ``rows[p]`` = its force on body 1, on body 2, its contact-point torque on body 1, on body 2 and,
+    when ``rows`` has 8 slots, the time stepper's stiffnesses of bodies 1 and 2 (K_t, K_t, K_r of
+    body 1, of body 2, with the moment stiffnesses, as
+    :class:`refdem.timestep.GlobalStiffnessTimeStepper` sums them; written for loaded contacts);
+    ``arms[p, 2:4]`` = r1, r2 and ``loaded[p]`` (the record of
+    :func:`refdem.compiled.sphere_contacts._compact`); ``slid[p]`` when it slid with a positive slip
+    work ``work[p]``; for a contact of the moment law its plane-rotation axes (o, t) in
+    ``law_axes[p]`` and whether its reference orientations were set in this step in ``law_fresh[p]``.
     """
-    stiffness_sums = kt_side1.shape[0] > 0
-    active = 0
-    kept = 0
-    sliding = 0
-    laws = 0
-    slips = 0
-    for p in range(id1.shape[0]):
+    stiffness_sums = rows.shape[1] > 4
+    for p in numba.prange(id1.shape[0]):
+        status[p] = NO_CONTACT
+        flags[p] = 0
+        slid[p] = False
         i = id1[p]
         j = id2[p]
         is_new = not real[p]
@@ -92,7 +95,6 @@ def _cohesive_force_loop(kind, pos, vel, angvel, ori, radius, half_size, closest
             kind, p, i, j, is_new, pos, vel, angvel, radius, half_size, closest)
         if not ok:
             continue
-        active += 1
         o0, o1, o2, t0, t1, t2, u0, u1, u2 = _plane_rotation_and_shear(
             is_new, h_normal, p, n0, n1, n2, v0, v1, v2, angvel[i], angvel[j], dt)
         ma, mb = material[i], material[j]
@@ -154,6 +156,7 @@ def _cohesive_force_loop(kind, pos, vel, angvel, ori, radius, half_size, closest
                 h_normal[p, k] = h_shear[p, k] = h_fn[p, k] = h_cp[p, k] = h_mb[p, k] = h_mt[p, k] = 0.0
             for k in range(4):
                 h_ori1[p, k] = h_ori2[p, k] = 0.0
+            status[p] = ENDED
             continue
         # --- shear (Eq. 2-3 with cohesion) ---
         ks, tan_phi = h_ks[p], h_tan[p]
@@ -178,11 +181,11 @@ def _cohesive_force_loop(kind, pos, vel, angvel, ori, radius, half_size, closest
             ratio = max_fs / size
             q0, q1, q2 = fs0 * ratio, fs1 * ratio, fs2 * ratio
             y0, y1, y2 = (fs0 - q0) / ks, (fs1 - q1) / ks, (fs2 - q2) / ks
-            work = (y0 * q0 + y2 * q2) + y1 * q1
-            if work > 0.0:
-                slip[slips] = work
-                slips += 1
-            sliding += 1
+            slip_work = (y0 * q0 + y2 * q2) + y1 * q1
+            if slip_work > 0.0:
+                work[p] = slip_work
+                slid[p] = True
+            flags[p] |= SLIDING
             fs0, fs1, fs2 = q0, q1, q2
             if fn < 0.0:
                 fn0 = fn1 = fn2 = 0.0
@@ -192,37 +195,46 @@ def _cohesive_force_loop(kind, pos, vel, angvel, ori, radius, half_size, closest
         h_shear[p, 0], h_shear[p, 1], h_shear[p, 2] = fs0, fs1, fs2
         h_cp[p, 0], h_cp[p, 1], h_cp[p, 2] = c0, c1, c2
         f0, f1, f2 = -fn0 - fs0, -fn1 - fs1, -fn2 - fs2  # on body 1, at the contact point
-        _add_row(f_side1, i, f0, f1, f2)
-        _add_row(f_side2, j, -f0, -f1, -f2)
+        rows[p, 0, 0], rows[p, 0, 1], rows[p, 0, 2] = f0, f1, f2
+        rows[p, 1, 0], rows[p, 1, 1], rows[p, 1, 2] = -f0, -f1, -f2
         b0, b1, b2 = c0 - pos[i, 0], c1 - pos[i, 1], c2 - pos[i, 2]
-        _add_row(t_side1, i, b1 * f2 - b2 * f1, b2 * f0 - b0 * f2, b0 * f1 - b1 * f0)
+        rows[p, 2, 0], rows[p, 2, 1], rows[p, 2, 2] = b1 * f2 - b2 * f1, b2 * f0 - b0 * f2, b0 * f1 - b1 * f0
         a0, a1, a2 = c0 - pos[j, 0], c1 - pos[j, 1], c2 - pos[j, 2]
-        _add_row(t_side2, j, -(a1 * f2 - a2 * f1), -(a2 * f0 - a0 * f2), -(a0 * f1 - a1 * f0))
-        loaded = ((fn0 * fn0 + fn2 * fn2) + fn1 * fn1) != 0.0
-        if loaded and stiffness_sums:  # K_t; K_r + (ktw - kr) n n + kr (yade-formulas §5)
+        rows[p, 3, 0], rows[p, 3, 1], rows[p, 3, 2] = -(a1 * f2 - a2 * f1), -(a2 * f0 - a0 * f2), -(a0 * f1 - a1 * f0)
+        is_loaded = ((fn0 * fn0 + fn2 * fn2) + fn1 * fn1) != 0.0
+        if is_loaded and stiffness_sums:  # K_t; K_r + (ktw - kr) n n + kr (yade-formulas §5)
             z0, z1, z2, b0, b1, b2 = _stiffness_terms(n0, n1, n2, kn, ks)
-            _add_row(kt_side1, i, z0, z1, z2)
-            _add_row(kt_side2, j, z0, z1, z2)
+            rows[p, 4, 0], rows[p, 4, 1], rows[p, 4, 2] = z0, z1, z2
+            rows[p, 5, 0], rows[p, 5, 1], rows[p, 5, 2] = z0, z1, z2
             kr, dk = h_kr[p], h_ktw[p] - h_kr[p]
             m0, m1, m2 = n0 * n0 * dk + kr, n1 * n1 * dk + kr, n2 * n2 * dk + kr
             rr1, rr2 = r1 * r1, r2 * r2
-            _add_row(kr_side1, i, rr1 * b0 + m0, rr1 * b1 + m1, rr1 * b2 + m2)
-            _add_row(kr_side2, j, rr2 * b0 + m0, rr2 * b1 + m1, rr2 * b2 + m2)
-        out_idx[kept] = p
-        out_normal[kept, 0], out_normal[kept, 1], out_normal[kept, 2] = n0, n1, n2
-        out_kn[kept] = kn
-        out_ks[kept] = ks
-        out_loaded[kept] = loaded
-        out_r1[kept] = r1
-        out_r2[kept] = r2
+            rows[p, 6, 0], rows[p, 6, 1], rows[p, 6, 2] = rr1 * b0 + m0, rr1 * b1 + m1, rr1 * b2 + m2
+            rows[p, 7, 0], rows[p, 7, 1], rows[p, 7, 2] = rr2 * b0 + m0, rr2 * b1 + m1, rr2 * b2 + m2
+        arms[p, 2], arms[p, 3] = r1, r2
+        loaded[p] = is_loaded
+        if is_loaded:
+            flags[p] |= LOADED
         if h_law[p] != 0.0:
-            law_row[laws] = p
-            law_axes[laws, 0], law_axes[laws, 1], law_axes[laws, 2] = o0, o1, o2
-            law_axes[laws, 3], law_axes[laws, 4], law_axes[laws, 5] = t0, t1, t2
-            law_fresh[laws] = fresh
-            laws += 1
-        kept += 1
-    return active, kept, sliding, laws, slips
+            law_axes[p, 0], law_axes[p, 1], law_axes[p, 2] = o0, o1, o2
+            law_axes[p, 3], law_axes[p, 4], law_axes[p, 5] = t0, t1, t2
+            law_fresh[p] = fresh
+            flags[p] |= MOMENT_LAW
+        flags[p] |= KEPT
+        status[p] = KEPT
+
+
+#: the force loop, compiled with ``parallel=True`` and run on ``threads`` threads (one thread too:
+#: the same form, as the linear pass; refdem.compiled.sphere_contacts)
+_cohesive_force_pairs_loop = _pjit(_cohesive_force_pairs)
+#: the per-side sums of the force loop's rows (:func:`refdem.compiled.body_sums.gather_rows`): force
+#: and torque of body sides 1 and 2 from the kept contacts (the ``sums`` of ContactPass), then K_t and
+#: K_r of sides 1 and 2 from the loaded ones (the time stepper's stiffness sums)
+FORCE_SIDES = np.array([0, 1, 0, 1, 0, 1, 0, 1], np.int64)
+FORCE_NEEDS = np.array([KEPT] * 4 + [KEPT | LOADED] * 4, np.int64)
+#: the moment loop's rows: -M on body 1, +M on body 2, from the contacts of the moment law
+MOMENT_SIDES = np.array([0, 1], np.int64)
+MOMENT_NEEDS = np.array([MOMENT_LAW, MOMENT_LAW], np.int64)
 
 
 @_inline
@@ -252,12 +264,11 @@ def _product(aw, ax, ay, az, bw, bx, by, bz):
             aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
 
 
-@_jit
 def _rotation_deltas(laws, law_row, id1, id2, ori, h_ori1, h_ori2, delta, vector_norm):
     """delta = normalize((q1 q1_0*)(q2_0 q2*)) (L,4) and |delta_v| (L,) of the moment-law contacts, in
     the order of :func:`refdem.laws.cohesion_moment.relative_rotation` (* = conjugate: the vector
-    part negated, then the same product)."""
-    for k in range(laws):
+    part negated, then the same product); every contact at once with threads."""
+    for k in numba.prange(laws):
         p = law_row[k]
         i, j = id1[p], id2[p]
         a = _product(ori[i, 0], ori[i, 1], ori[i, 2], ori[i, 3], h_ori1[p, 0], -h_ori1[p, 1], -h_ori1[p, 2], -h_ori1[p, 3])
@@ -269,24 +280,25 @@ def _rotation_deltas(laws, law_row, id1, id2, ori, h_ori1, h_ori2, delta, vector
         vector_norm[k] = math.sqrt((d1 * d1 + d3 * d3) + d2 * d2)  # einsum's order
 
 
-@_jit
-def _moment_loop(incremental, laws, law_row, law_axes, law_fresh, delta, vector_norm, half_angle, id1, id2, angvel,
-                 dt, h_normal, h_fn, h_kr, h_ktw, h_max_roll, h_max_twist, h_mb, h_mt, h_energy, m_side1, m_side2,
-                 dissip):
+def _moment_contacts(incremental, laws, law_row, law_axes, law_fresh, delta, vector_norm, half_angle, id1, id2,
+                     angvel, dt, h_normal, h_fn, h_kr, h_ktw, h_max_roll, h_max_twist, h_mb, h_mt, h_energy, rows,
+                     dissip):
     """Moments of the contacts of the moment law (Eq. 4-8): total form from the rotation vector of
     ``delta``, ``vector_norm`` (:func:`_rotation_deltas`) and ``half_angle`` = NumPy's
     arctan2(|delta_v|, |delta_w|): angle 2 half_angle about sign(delta_w) delta_v/|delta_v|, split about
     n into twist and bending; or incremental from the angular velocities and the plane-rotation
-    axes; caps, elastic energy (history ``rolling_energy``), ``dissip`` (L,) per contact (rolling +
-    twisting cap), and the moment sums per side (-M on body 1, +M on body 2)."""
-    for k in range(laws):
+    axes (``law_axes``, ``law_fresh``: per pair, from the force loop); caps, elastic energy (history
+    ``rolling_energy``), ``dissip`` (L,) per contact (rolling + twisting cap), and per contact p its
+    rows (``rows[p]``: -M on body 1, +M on body 2) of the per-side moment sums. Every contact at once
+    with threads (each writes only its own rows)."""
+    for k in numba.prange(laws):
         p = law_row[k]
         i, j = id1[p], id2[p]
         n0, n1, n2 = h_normal[p, 0], h_normal[p, 1], h_normal[p, 2]
         kr, ktw = h_kr[p], h_ktw[p]
         if incremental:  # Mb = rotate(Mb) - kr (dw - (n.dw) n) dt ; Mt = rotate(Mt) - ktw (n.dw) n dt
-            o0, o1, o2 = law_axes[k, 0], law_axes[k, 1], law_axes[k, 2]
-            t0, t1, t2 = law_axes[k, 3], law_axes[k, 4], law_axes[k, 5]
+            o0, o1, o2 = law_axes[p, 0], law_axes[p, 1], law_axes[p, 2]
+            t0, t1, t2 = law_axes[p, 3], law_axes[p, 4], law_axes[p, 5]
             w0, w1, w2 = angvel[j, 0] - angvel[i, 0], angvel[j, 1] - angvel[i, 1], angvel[j, 2] - angvel[i, 2]
             s = (n0 * w0 + n2 * w2) + n1 * w1
             x0, x1, x2 = s * n0, s * n1, s * n2
@@ -305,7 +317,7 @@ def _moment_loop(incremental, laws, law_row, law_axes, law_fresh, delta, vector_
             mt1 = (g1 - (g2 * t0 - g0 * t2)) - ktw * (x1 * dt)
             mt2 = (g2 - (g0 * t1 - g1 * t0)) - ktw * (x2 * dt)
         else:  # Mb = kr bending, Mt = ktw twist n; zero rotation where the references were just set
-            if law_fresh[k]:  # YADE: initRotations sets them to 0
+            if law_fresh[p]:  # YADE: initRotations sets them to 0
                 be0 = be1 = be2 = tw = 0.0
             else:  # relative_rotation: V = angle axis ; twist = V.n ; bending = V - twist n
                 norm = vector_norm[k]
@@ -339,8 +351,13 @@ def _moment_loop(incremental, laws, law_row, law_axes, law_fresh, delta, vector_
         h_mb[p, 0], h_mb[p, 1], h_mb[p, 2] = mb0, mb1, mb2
         h_mt[p, 0], h_mt[p, 1], h_mt[p, 2] = mt0, mt1, mt2
         m0, m1, m2 = mt0 + mb0, mt1 + mb1, mt2 + mb2
-        _add_row(m_side1, i, -m0, -m1, -m2)
-        _add_row(m_side2, j, m0, m1, m2)
+        rows[p, 0, 0], rows[p, 0, 1], rows[p, 0, 2] = -m0, -m1, -m2
+        rows[p, 1, 0], rows[p, 1, 1], rows[p, 1, 2] = m0, m1, m2
+
+
+#: the relative rotations and the moment loop, compiled with ``parallel=True`` (as the force loop)
+_rotation_deltas_loop = _pjit(_rotation_deltas)
+_moment_contacts_loop = _pjit(_moment_contacts)
 
 
 def material_rows(cm: CohesiveMaterials) -> np.ndarray:
@@ -367,14 +384,17 @@ class _MomentPass(ContactPass):
     that ``set_on = "initial"`` refers to, are shared with it.
     """
 
-    def __init__(self, physics, incremental: bool, stiffness_sums: bool = False):
+    def __init__(self, physics, incremental: bool, stiffness_sums: bool = False, threads: int = 1):
         super().__init__()
         self.physics = physics
         self.incremental = bool(incremental)
         #: compute the per-body stiffness sums of the global-stiffness time step in the same loop
         self.stiffness_sums = bool(stiffness_sums)
+        self.threads = int(threads)
         self.per_material = material_rows(physics.cm)
         self.alpha = alpha_tables(physics.cm)
+        self._groups = BodyGroups()
+        self._buffers = None
 
     def _cohesion_mode(self, scene) -> int:
         """What :meth:`CohesiveFrictionalPhysics.__call__` would set in this step."""
@@ -386,38 +406,60 @@ class _MomentPass(ContactPass):
         first = self.physics.first_step
         return COHESION_ON_ALL if first is None or first == scene.step else NO_COHESION
 
+    def _pair_buffers(self, n_pairs: int) -> tuple:
+        """Per-pair outputs of the force and moment loops, kept while the number of pairs is the same."""
+        if self._buffers is None or len(self._buffers[0]) != n_pairs:
+            slots = 8 if self.stiffness_sums else 4
+            self._buffers = (np.empty(n_pairs, np.int64), np.empty(n_pairs, np.int64), np.empty((n_pairs, slots, 3)),
+                             np.empty((n_pairs, 4)), np.empty(n_pairs, bool), np.empty(n_pairs, bool),
+                             np.empty(n_pairs), np.empty((n_pairs, 6)), np.empty(n_pairs, bool), np.empty(n_pairs),
+                             np.empty((n_pairs, 2, 3)))
+        return self._buffers
+
     def run(self, scene, table, tan_phi_table, sums, record) -> None:
         b, m, h = scene.bodies, scene.materials, table.history
-        n_pairs = len(table)
-        law_row, law_axes, law_fresh = np.empty(n_pairs, np.int64), np.empty((n_pairs, 6)), np.empty(n_pairs, bool)
-        slip = np.empty(n_pairs)
-        stiffness = np.zeros((4, *((len(b), 3) if self.stiffness_sums else (0, 3))))  # K_t, K_r; sides 1, 2
-        active, kept, sliding, laws, slips = _cohesive_force_loop(
+        use_threads(self.threads)
+        (status, flags, rows, arms, loaded, slid, work, law_axes, law_fresh, slip,
+         moment_rows) = self._pair_buffers(len(table))
+        _cohesive_force_pairs_loop(
             self.kind, b.pos, b.vel, b.angvel, b.ori, b.radius, b.half_size, self.closest_points(scene, table),
             b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table, self.alpha,
             self.per_material, self._cohesion_mode(scene), table.id1, table.id2, table.real,
-            *(h[name] for name in HISTORY), float(scene.dt), *sums, *stiffness, *record, law_row, law_axes, law_fresh,
-            slip)
-        if active and self.physics.first_step is None:
+            *(h[name] for name in HISTORY), float(scene.dt), status, flags, rows, arms, loaded, slid, work, law_axes,
+            law_fresh)
+        groups = self._groups(table, len(b))
+        if self.stiffness_sums:  # force, torque; K_t, K_r; body sides 1 and 2
+            out = np.zeros((8, len(b), 3))
+            sums, stiffness = out[:4], out[4:]
+        else:
+            out, stiffness = sums, None
+        gather_rows(*groups, flags, FORCE_SIDES, FORCE_NEEDS, rows, out)
+        kept, slips = _compact(status, slid, work, loaded, arms, h["normal"], h["kn"], h["ks"], *record, slip)
+        if np.any(status) and self.physics.first_step is None:
             self.physics.first_step = scene.step  # the reference physics ran in this step
-        if sliding:
+        if slips or np.any(flags & SLIDING):
             scene.energy["friction_dissipation"] = (scene.energy.get("friction_dissipation", 0.0)
                                                     + float(slip[:slips].sum()))
         if kept == 0:
             return
         publish(scene, table, sums, record, kept, tuple(stiffness) if self.stiffness_sums else None)
+        law_row = np.flatnonzero(flags & MOMENT_LAW)  # in table order
+        laws = len(law_row)
         if laws == 0:
             return
         rotation = _NO_ROTATION
         if not self.incremental:  # relative rotations: compiled products, NumPy's arctan2
             delta, vector_norm = np.empty((laws, 4)), np.empty(laws)
-            _rotation_deltas(laws, law_row, table.id1, table.id2, b.ori, h["ori1_0"], h["ori2_0"], delta, vector_norm)
+            _rotation_deltas_loop(laws, law_row, table.id1, table.id2, b.ori, h["ori1_0"], h["ori2_0"], delta,
+                                  vector_norm)
             rotation = (delta, vector_norm, np.arctan2(vector_norm, np.abs(delta[:, 0])))
-        moments = np.zeros((2, len(b), 3))
         dissip = np.empty(laws)
-        _moment_loop(self.incremental, laws, law_row, law_axes, law_fresh, *rotation, table.id1, table.id2,
-                     b.angvel, float(scene.dt), h["normal"], h["normal_force"], h["kr"], h["ktw"], h["max_roll"],
-                     h["max_twist"], h["moment_bending"], h["moment_twist"], h["rolling_energy"], *moments, dissip)
+        _moment_contacts_loop(self.incremental, laws, law_row, law_axes, law_fresh, *rotation, table.id1, table.id2,
+                              b.angvel, float(scene.dt), h["normal"], h["normal_force"], h["kr"], h["ktw"],
+                              h["max_roll"], h["max_twist"], h["moment_bending"], h["moment_twist"],
+                              h["rolling_energy"], moment_rows, dissip)
+        moments = np.zeros((2, len(b), 3))
+        gather_rows(*groups, flags, MOMENT_SIDES, MOMENT_NEEDS, moment_rows, moments)
         if self.incremental:
             scene.energy["rolling_dissipation"] += float(dissip.sum())
         _add_sums(b.torque, moments[0], moments[1])
@@ -440,6 +482,8 @@ FIELDS = {**BASE_FIELDS, **MOMENT_FIELDS}
 
 
 def moment_passes(scene, physics, incremental: bool, stiffness_sums: bool = False) -> list:
-    """The compiled passes of the tables of ``scene`` that carry exactly the moment-law history."""
-    return [cls(physics, incremental, stiffness_sums) for cls in (MomentSpherePass, MomentBoxPass)
+    """The compiled passes of the tables of ``scene`` that carry exactly the moment-law history, on
+    :func:`refdem.compiled.threads` threads."""
+    count = threads()
+    return [cls(physics, incremental, stiffness_sums, count) for cls in (MomentSpherePass, MomentBoxPass)
             if cls.table in scene.contacts and scene.contacts[cls.table].fields == FIELDS]
