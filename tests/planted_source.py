@@ -81,6 +81,14 @@ SOURCE_BUGS = {
                                  [("for q in range(start[b], start[b + 1]):",
                                    "for q in range(start[b + 1] - 1, start[b] - 1, -1):", 1)],
                                  "each body's contacts summed in reverse table order, in the compiled gather only"),
+    # the per-body gather of the Hertz–Mindlin and moment passes (caught by
+    # tests/refdem/test_compiled_threads.py: two threads against one)
+    "compiled_gather_order_per_thread": ("refdem/compiled/body_sums.py",
+                                         [("                p = order[q]\n",
+                                           "                p = order[q] if numba.get_thread_id() == 0 else "
+                                           "order[start[b] + start[b + 1] - 1 - q]\n", 1)],
+                                         "the bodies of the second thread sum their contacts in reverse table "
+                                         "order, in the Hertz–Mindlin and moment passes' gather only"),
     # the compiled periodic pass (caught by tests/periodic/test_compiled_periodic.py)
     "compiled_periodic_no_shift_velocity": ("refdem/compiled/sphere_contacts.py",
                                             [("u0, u1, u2 = u0 + closest[p, 3], u1 + closest[p, 4], u2 + closest[p, 5]",
