@@ -12,12 +12,14 @@ REPO = Path(__file__).resolve().parents[1]
 PREP_UNBALANCED = 0.05
 PREP_MAX_STEPS = 20000
 #: the bundled case of each contact law the bench runs, with its sphere count and box side [m]
-LAW_CASES = {"linear": ("triaxial-dense", 300, 0.1), "hertz_mindlin": ("triaxial-hertz", 200, 0.08)}
+#: (``moment``: the cohesion-moment law with rolling resistance, incremental form)
+LAW_CASES = {"linear": ("triaxial-dense", 300, 0.1), "hertz_mindlin": ("triaxial-hertz", 200, 0.08),
+             "moment": ("triaxial-rolling", 200, 0.08)}
 
 
 def bench_case(n: int, law: str = "linear"):
     """The bundled case of ``law`` (:data:`LAW_CASES`: ``triaxial-dense`` for the linear law,
-    ``triaxial-hertz`` for Hertz–Mindlin) with ``n`` spheres, its box side grown as
+    ``triaxial-hertz`` for Hertz–Mindlin, ``triaxial-rolling`` for the moment law) with ``n`` spheres, its box side grown as
     (n/count)^(1/3) (0.1 m (n/300)^(1/3) for ``triaxial-dense``)."""
     if n < 10:
         raise ValueError(f"demval bench: sizes must be >= 10 spheres, got {n}")

@@ -2,7 +2,7 @@
 
     python3 -m bench.refdem_steps N STEPS CACHE_DIR OUT.json [WARMUP [LAW]]
 
-(LAW: ``linear``, the default, or ``hertz_mindlin``: see :func:`bench.cases.bench_case`.)
+(LAW: ``linear``, the default, ``hertz_mindlin`` or ``moment``: see :func:`bench.cases.bench_case`.)
 
 The pipeline is the one ``demval run`` builds for the loading stage of the bench case (servo walls,
 global-stiffness time step), without recorders or monitors: the timed loop is ``Simulation.run``

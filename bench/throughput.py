@@ -46,9 +46,14 @@ DEFAULT_SIZES = (1000, 4000, 16000)
 HERTZ_SIZES = (4000,)
 
 
+#: the suffix of an engine's row name under each law of :data:`bench.cases.LAW_CASES`
+LAW_LABELS = {"linear": "", "hertz_mindlin": "-hertz", "moment": "-moment"}
+
+
 def engine_label(engine: str, law: str) -> str:
-    """The row name of an engine under a law: ``refdem``, ``yade`` (linear), ``refdem-hertz``, ..."""
-    return engine if law == "linear" else f"{engine}-hertz"
+    """The row name of an engine under a law: ``refdem``, ``yade`` (linear), ``refdem-hertz``,
+    ``yade-moment``, ..."""
+    return engine + LAW_LABELS[law]
 
 
 def prepare(n: int, cache_dir, progress: bool = True, law: str = "linear") -> Path:
