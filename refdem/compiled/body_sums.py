@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numba
 
-from refdem.compiled.sphere_contacts import KEPT, _pjit  # noqa: F401  (a kept pair's bit)
+from refdem.compiled.sphere_contacts import KEPT, _jit, _pjit  # noqa: F401  (KEPT: a kept pair's bit)
 
 #: bits of a pair's ``flags`` (a kept pair has ``KEPT`` = 2, as its status): loaded (|Fn| != 0), in
 #: the moment law, sliding
@@ -41,4 +41,18 @@ def _gather_rows(start1, order1, start2, order2, flags, sides, needs, rows, out)
                         out[k, b, 2] += rows[p, k, 2]
 
 
-gather_rows = _pjit(_gather_rows)
+class TwoForms:
+    """A loop written with ``numba.prange``, compiled twice from the one source: serially (``prange``
+    is ``range``; one thread, without the parallel launch's fixed cost of some µs per call, which
+    small scenes feel) and with ``parallel=True``. ``form(threads)`` is the one to call. Both give the
+    same bits (tests/refdem/test_compiled_threads.py compares one thread with two)."""
+
+    def __init__(self, source):
+        self.one_thread = _jit(source)
+        self.parallel = _pjit(source)
+
+    def form(self, threads: int):
+        return self.parallel if threads > 1 else self.one_thread
+
+
+gather_rows = TwoForms(_gather_rows)

@@ -20,9 +20,9 @@ import numba
 import numpy as np
 
 from refdem.compiled import use_threads
-from refdem.compiled.body_sums import gather_rows
+from refdem.compiled.body_sums import TwoForms, gather_rows
 from refdem.compiled.sphere_contacts import (ENDED, KEPT, NO_CONTACT, SPHERE_SPHERE, BodyGroups, BoxPairs, ContactPass,
-                                             _compact, _pair_geometry, _pjit, _plane_rotation_and_shear, publish)
+                                             _compact, _pair_geometry, _plane_rotation_and_shear, publish)
 
 
 def _hertz_pairs(kind, pos, vel, angvel, radius, half_size, closest, mass, dynamic, material, young, poisson,
@@ -151,9 +151,8 @@ def _hertz_pairs(kind, pos, vel, angvel, radius, half_size, closest, mass, dynam
         status[p] = KEPT
 
 
-#: the Hertz pair loop, compiled with ``parallel=True`` and run on ``threads`` threads (one thread too:
-#: the same form, as the linear pass; refdem.compiled.sphere_contacts)
-_hertz_pairs_loop = _pjit(_hertz_pairs)
+#: the Hertz pair loop, one-thread and parallel (refdem.compiled.body_sums.TwoForms)
+_hertz_pairs_loop = TwoForms(_hertz_pairs)
 #: the per-side sums the pair rows go to: force and torque of body sides 1 and 2 (``sums`` of
 #: :class:`~refdem.compiled.sphere_contacts.ContactPass`), each from the kept pairs
 ROW_SIDES = np.array([0, 1, 0, 1], np.int64)
@@ -195,13 +194,14 @@ class _HertzPass(ContactPass):
     def run(self, scene, table, tan_phi_table, sums, record) -> None:
         b, m, h = scene.bodies, scene.materials, table.history
         use_threads(self.threads)
+        pairs, gather = _hertz_pairs_loop.form(self.threads), gather_rows.form(self.threads)
         status, rows, arms, loaded, slid, work, sticks, visc_n, visc_s, slip = self._pair_buffers(len(table))
-        _hertz_pairs_loop(
+        pairs(
             self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.mass,
             b.dynamic, b.material, np.asarray(m.young, float), np.asarray(m.poisson, float), tan_phi_table,
             table.id1, table.id2, table.real, *(h[name] for name in HISTORY), float(scene.dt),
             self.beta_n, self.beta_s, EXPONENTS, status, rows, arms, loaded, slid, work, sticks, visc_n, visc_s)
-        gather_rows(*self._groups(table, len(b)), status, ROW_SIDES, ROW_NEEDS, rows, sums)
+        gather(*self._groups(table, len(b)), status, ROW_SIDES, ROW_NEEDS, rows, sums)
         kept, sliding = _compact(status, slid, work, loaded, arms, h["normal"], h["kn"], h["ks"], *record, slip)
         if kept == 0:
             return
