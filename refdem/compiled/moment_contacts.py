@@ -224,6 +224,23 @@ def _cohesive_force_pairs(kind, pos, vel, angvel, ori, radius, half_size, closes
         status[p] = KEPT
 
 
+@_jit
+def _law_contacts(status, flags, law_row):
+    """After the force loop: (pairs that are contacts, even ending ones; sliding contacts; contacts of the
+    moment law), the last written to ``law_row`` in table order."""
+    active = sliding = laws = 0
+    for p in range(status.shape[0]):
+        if status[p] == NO_CONTACT:
+            continue
+        active += 1
+        if flags[p] & SLIDING:
+            sliding += 1
+        if flags[p] & MOMENT_LAW:
+            law_row[laws] = p
+            laws += 1
+    return active, sliding, laws
+
+
 #: the force loop, one-thread and parallel (refdem.compiled.body_sums.TwoForms)
 _cohesive_force_pairs_loop = TwoForms(_cohesive_force_pairs)
 #: the per-side sums of the force loop's rows (:func:`refdem.compiled.body_sums.gather_rows`): force
@@ -412,15 +429,15 @@ class _MomentPass(ContactPass):
             self._buffers = (np.empty(n_pairs, np.int64), np.empty(n_pairs, np.int64), np.empty((n_pairs, slots, 3)),
                              np.empty((n_pairs, 4)), np.empty(n_pairs, bool), np.empty(n_pairs, bool),
                              np.empty(n_pairs), np.empty((n_pairs, 6)), np.empty(n_pairs, bool), np.empty(n_pairs),
-                             np.empty((n_pairs, 2, 3)))
+                             np.empty((n_pairs, 2, 3)), np.empty(n_pairs, np.int64))
         return self._buffers
 
     def run(self, scene, table, tan_phi_table, sums, record) -> None:
         b, m, h = scene.bodies, scene.materials, table.history
         use_threads(self.threads)
         force_pairs, gather = _cohesive_force_pairs_loop.form(self.threads), gather_rows.form(self.threads)
-        (status, flags, rows, arms, loaded, slid, work, law_axes, law_fresh, slip,
-         moment_rows) = self._pair_buffers(len(table))
+        (status, flags, rows, arms, loaded, slid, work, law_axes, law_fresh, slip, moment_rows,
+         law_row) = self._pair_buffers(len(table))
         force_pairs(
             self.kind, b.pos, b.vel, b.angvel, b.ori, b.radius, b.half_size, self.closest_points(scene, table),
             b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table, self.alpha,
@@ -435,16 +452,15 @@ class _MomentPass(ContactPass):
             out, stiffness = sums, None
         gather(*groups, flags, FORCE_SIDES, FORCE_NEEDS, rows, out)
         kept, slips = _compact(status, slid, work, loaded, arms, h["normal"], h["kn"], h["ks"], *record, slip)
-        if np.any(status) and self.physics.first_step is None:
+        active, sliding, laws = _law_contacts(status, flags, law_row)
+        if active and self.physics.first_step is None:
             self.physics.first_step = scene.step  # the reference physics ran in this step
-        if slips or np.any(flags & SLIDING):
+        if sliding:
             scene.energy["friction_dissipation"] = (scene.energy.get("friction_dissipation", 0.0)
                                                     + float(slip[:slips].sum()))
         if kept == 0:
             return
         publish(scene, table, sums, record, kept, tuple(stiffness) if self.stiffness_sums else None)
-        law_row = np.flatnonzero(flags & MOMENT_LAW)  # in table order
-        laws = len(law_row)
         if laws == 0:
             return
         rotation = _NO_ROTATION
