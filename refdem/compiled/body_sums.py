@@ -41,18 +41,26 @@ def _gather_rows(start1, order1, start2, order2, flags, sides, needs, rows, out)
                         out[k, b, 2] += rows[p, k, 2]
 
 
+#: from this many iterations a loop runs its parallel compilation even on one thread: Numba outlines a
+#: ``prange`` body into a function of its own, which runs these long loops faster than the serial
+#: compilation does (as in the linear pass), while below it the parallel launch's fixed cost (some µs
+#: per call, four or five calls per table and step) is more than the loop (docs/performance.md)
+PARALLEL_FROM = 1000
+
+
 class TwoForms:
     """A loop written with ``numba.prange``, compiled twice from the one source: serially (``prange``
-    is ``range``; one thread, without the parallel launch's fixed cost of some µs per call, which
-    small scenes feel) and with ``parallel=True``. ``form(threads)`` is the one to call. Both give the
-    same bits (tests/refdem/test_compiled_threads.py compares one thread with two)."""
+    is ``range``) and with ``parallel=True``. ``form(threads, size)`` is the one to call for a loop of
+    ``size`` iterations: the parallel one with more than one thread or from :data:`PARALLEL_FROM`
+    iterations. Both give the same bits (tests/refdem/test_compiled_threads.py compares one thread,
+    serial in the tests' small scenes, with two)."""
 
     def __init__(self, source):
         self.one_thread = _jit(source)
         self.parallel = _pjit(source)
 
-    def form(self, threads: int):
-        return self.parallel if threads > 1 else self.one_thread
+    def form(self, threads: int, size: int):
+        return self.parallel if threads > 1 or size >= PARALLEL_FROM else self.one_thread
 
 
 gather_rows = TwoForms(_gather_rows)

@@ -194,8 +194,9 @@ class _HertzPass(ContactPass):
     def run(self, scene, table, tan_phi_table, sums, record) -> None:
         b, m, h = scene.bodies, scene.materials, table.history
         use_threads(self.threads)
-        pairs, gather = _hertz_pairs_loop.form(self.threads), gather_rows.form(self.threads)
-        status, rows, arms, loaded, slid, work, sticks, visc_n, visc_s, slip = self._pair_buffers(len(table))
+        n_pairs = len(table)
+        pairs, gather = _hertz_pairs_loop.form(self.threads, n_pairs), gather_rows.form(self.threads, n_pairs)
+        status, rows, arms, loaded, slid, work, sticks, visc_n, visc_s, slip = self._pair_buffers(n_pairs)
         pairs(
             self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.mass,
             b.dynamic, b.material, np.asarray(m.young, float), np.asarray(m.poisson, float), tan_phi_table,

@@ -435,9 +435,11 @@ class _MomentPass(ContactPass):
     def run(self, scene, table, tan_phi_table, sums, record) -> None:
         b, m, h = scene.bodies, scene.materials, table.history
         use_threads(self.threads)
-        force_pairs, gather = _cohesive_force_pairs_loop.form(self.threads), gather_rows.form(self.threads)
+        n_pairs = len(table)
+        force_pairs = _cohesive_force_pairs_loop.form(self.threads, n_pairs)
+        gather = gather_rows.form(self.threads, n_pairs)
         (status, flags, rows, arms, loaded, slid, work, law_axes, law_fresh, slip, moment_rows,
-         law_row) = self._pair_buffers(len(table))
+         law_row) = self._pair_buffers(n_pairs)
         force_pairs(
             self.kind, b.pos, b.vel, b.angvel, b.ori, b.radius, b.half_size, self.closest_points(scene, table),
             b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table, self.alpha,
@@ -466,11 +468,11 @@ class _MomentPass(ContactPass):
         rotation = _NO_ROTATION
         if not self.incremental:  # relative rotations: compiled products, NumPy's arctan2
             delta, vector_norm = np.empty((laws, 4)), np.empty(laws)
-            _rotation_deltas_loop.form(self.threads)(laws, law_row, table.id1, table.id2, b.ori, h["ori1_0"],
+            _rotation_deltas_loop.form(self.threads, laws)(laws, law_row, table.id1, table.id2, b.ori, h["ori1_0"],
                                                      h["ori2_0"], delta, vector_norm)
             rotation = (delta, vector_norm, np.arctan2(vector_norm, np.abs(delta[:, 0])))
         dissip = np.empty(laws)
-        _moment_contacts_loop.form(self.threads)(
+        _moment_contacts_loop.form(self.threads, laws)(
             self.incremental, laws, law_row, law_axes, law_fresh, *rotation, table.id1, table.id2, b.angvel,
             float(scene.dt), h["normal"], h["normal_force"], h["kr"], h["ktw"], h["max_roll"], h["max_twist"],
             h["moment_bending"], h["moment_twist"], h["rolling_energy"], moment_rows, dissip)
