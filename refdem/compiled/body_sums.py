@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numba
 
-from refdem.compiled.sphere_contacts import KEPT, _jit, _pjit  # noqa: F401  (KEPT: a kept pair's bit)
+from refdem.compiled.sphere_contacts import KEPT, _inline, _jit, _pjit  # noqa: F401  (KEPT: a kept pair's bit)
 
 #: bits of a pair's ``flags`` (a kept pair has ``KEPT`` = 2, as its status): loaded (|Fn| != 0), in
 #: the moment law, sliding
@@ -41,26 +41,32 @@ def _gather_rows(start1, order1, start2, order2, flags, sides, needs, rows, out)
                         out[k, b, 2] += rows[p, k, 2]
 
 
-#: from this many iterations a loop runs its parallel compilation even on one thread: Numba outlines a
-#: ``prange`` body into a function of its own, which runs these long loops faster than the serial
-#: compilation does (as in the linear pass), while below it the parallel launch's fixed cost (some µs
-#: per call, four or five calls per table and step) is more than the loop (docs/performance.md)
-PARALLEL_FROM = 1000
+@_inline
+def put_row(scatter, rows, out, p, k, body, x0, x1, x2):
+    """Row k of pair p, for body ``body``: stored in ``rows[p, k]`` for :func:`_gather_rows`, or, when
+    ``scatter`` (the one-thread loops, whose pairs run in table order), added to ``out[k, body]`` at
+    once: the same additions in the same order as the gather's, without the rows' memory traffic."""
+    if scatter:
+        out[k, body, 0] += x0
+        out[k, body, 1] += x1
+        out[k, body, 2] += x2
+    else:
+        rows[p, k, 0], rows[p, k, 1], rows[p, k, 2] = x0, x1, x2
 
 
 class TwoForms:
     """A loop written with ``numba.prange``, compiled twice from the one source: serially (``prange``
-    is ``range``) and with ``parallel=True``. ``form(threads, size)`` is the one to call for a loop of
-    ``size`` iterations: the parallel one with more than one thread or from :data:`PARALLEL_FROM`
-    iterations. Both give the same bits (tests/refdem/test_compiled_threads.py compares one thread,
-    serial in the tests' small scenes, with two)."""
+    is ``range``: the pairs in table order, so the loop may add its rows to the per-body sums at once,
+    :func:`put_row`) and with ``parallel=True`` (rows, then :func:`_gather_rows`). ``form(threads)``
+    -> (loop, scatter). Both give the same bits (tests/refdem/test_compiled_threads.py compares one
+    thread with two)."""
 
     def __init__(self, source):
         self.one_thread = _jit(source)
         self.parallel = _pjit(source)
 
-    def form(self, threads: int, size: int):
-        return self.parallel if threads > 1 or size >= PARALLEL_FROM else self.one_thread
+    def form(self, threads: int) -> tuple:
+        return (self.parallel, False) if threads > 1 else (self.one_thread, True)
 
 
-gather_rows = TwoForms(_gather_rows)
+gather_rows = _pjit(_gather_rows)

@@ -20,7 +20,7 @@ import numba
 import numpy as np
 
 from refdem.compiled import use_threads
-from refdem.compiled.body_sums import TwoForms, gather_rows
+from refdem.compiled.body_sums import TwoForms, gather_rows, put_row
 from refdem.compiled.sphere_contacts import (ENDED, KEPT, NO_CONTACT, SPHERE_SPHERE, BodyGroups, BoxPairs, ContactPass,
                                              _compact, _pair_geometry, _plane_rotation_and_shear, publish)
 
@@ -28,13 +28,14 @@ from refdem.compiled.sphere_contacts import (ENDED, KEPT, NO_CONTACT, SPHERE_SPH
 def _hertz_pairs(kind, pos, vel, angvel, radius, half_size, closest, mass, dynamic, material, young, poisson,
                  tan_phi_table, id1, id2, real, h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp,
                  h_kno, h_kso, h_fe, dt, beta_n, beta_s, exponents, status, rows, arms, loaded, slid, slip, sticks,
-                 visc_n, visc_s):
+                 visc_n, visc_s, scatter, out):
     """Geometry (``kind``), new-contact physics and Hertz–Mindlin law of every pair of one table, at
     once with threads: pair p writes only its history row, ``real[p]`` and row p of the outputs.
 
     Per pair: ``status`` (NO_CONTACT / ENDED / KEPT); for a kept contact ``rows[p]`` (4,3) = the force
     on body 1, on body 2, the torque on body 1, on body 2 (the per-side sums of
-    :func:`refdem.compiled.body_sums.gather_rows`), ``arms[p, 2:4]`` = r1, r2, whether it is loaded,
+    :func:`refdem.compiled.body_sums.gather_rows`; with ``scatter``, one thread, added to ``out`` at
+    once: :func:`~refdem.compiled.body_sums.put_row`), ``arms[p, 2:4]`` = r1, r2, whether it is loaded,
     whether it slid and its friction dissipation ``slip``, whether it sticks (damped: viscous shear)
     and its viscous work ``visc_n`` (normal) and ``visc_s`` (shear, sticking only).
 
@@ -140,12 +141,12 @@ def _hertz_pairs(kind, pos, vel, angvel, radius, half_size, closest, mass, dynam
         h_shear[p, 0], h_shear[p, 1], h_shear[p, 2] = fs0, fs1, fs2
         h_cp[p, 0], h_cp[p, 1], h_cp[p, 2] = c0, c1, c2
         f0, f1, f2 = -fn0 - fs0, -fn1 - fs1, -fn2 - fs2  # (M8), on body 1 at the contact point
-        rows[p, 0, 0], rows[p, 0, 1], rows[p, 0, 2] = f0, f1, f2
-        rows[p, 1, 0], rows[p, 1, 1], rows[p, 1, 2] = -f0, -f1, -f2
+        put_row(scatter, rows, out, p, 0, i, f0, f1, f2)
+        put_row(scatter, rows, out, p, 1, j, -f0, -f1, -f2)
         b0, b1, b2 = c0 - pos[i, 0], c1 - pos[i, 1], c2 - pos[i, 2]
-        rows[p, 2, 0], rows[p, 2, 1], rows[p, 2, 2] = b1 * f2 - b2 * f1, b2 * f0 - b0 * f2, b0 * f1 - b1 * f0
+        put_row(scatter, rows, out, p, 2, i, b1 * f2 - b2 * f1, b2 * f0 - b0 * f2, b0 * f1 - b1 * f0)
         a0, a1, a2 = c0 - pos[j, 0], c1 - pos[j, 1], c2 - pos[j, 2]
-        rows[p, 3, 0], rows[p, 3, 1], rows[p, 3, 2] = -(a1 * f2 - a2 * f1), -(a2 * f0 - a0 * f2), -(a0 * f1 - a1 * f0)
+        put_row(scatter, rows, out, p, 3, j, -(a1 * f2 - a2 * f1), -(a2 * f0 - a0 * f2), -(a0 * f1 - a1 * f0))
         arms[p, 2], arms[p, 3] = r1, r2
         loaded[p] = fn_size != 0.0
         status[p] = KEPT
@@ -195,14 +196,16 @@ class _HertzPass(ContactPass):
         b, m, h = scene.bodies, scene.materials, table.history
         use_threads(self.threads)
         n_pairs = len(table)
-        pairs, gather = _hertz_pairs_loop.form(self.threads, n_pairs), gather_rows.form(self.threads, n_pairs)
+        pairs, scatter = _hertz_pairs_loop.form(self.threads)
         status, rows, arms, loaded, slid, work, sticks, visc_n, visc_s, slip = self._pair_buffers(n_pairs)
         pairs(
             self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.mass,
             b.dynamic, b.material, np.asarray(m.young, float), np.asarray(m.poisson, float), tan_phi_table,
             table.id1, table.id2, table.real, *(h[name] for name in HISTORY), float(scene.dt),
-            self.beta_n, self.beta_s, EXPONENTS, status, rows, arms, loaded, slid, work, sticks, visc_n, visc_s)
-        gather(*self._groups(table, len(b)), status, ROW_SIDES, ROW_NEEDS, rows, sums)
+            self.beta_n, self.beta_s, EXPONENTS, status, rows, arms, loaded, slid, work, sticks, visc_n, visc_s,
+            scatter, sums)
+        if not scatter:
+            gather_rows(*self._groups(table, len(b)), status, ROW_SIDES, ROW_NEEDS, rows, sums)
         kept, sliding = _compact(status, slid, work, loaded, arms, h["normal"], h["kn"], h["ks"], *record, slip)
         if kept == 0:
             return

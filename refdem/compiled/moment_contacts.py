@@ -36,7 +36,7 @@ import numpy as np
 
 from demval.contract.contact_physics import cap_lengths
 from refdem.compiled import threads, use_threads
-from refdem.compiled.body_sums import KEPT, LOADED, MOMENT_LAW, SLIDING, TwoForms, gather_rows
+from refdem.compiled.body_sums import KEPT, LOADED, MOMENT_LAW, SLIDING, TwoForms, gather_rows, put_row
 from refdem.compiled.sphere_contacts import (ENDED, NO_CONTACT, SPHERE_SPHERE, BodyGroups, BoxPairs, ContactPass,
                                              _add_sums, _compact, _inline, _jit, _pair_geometry,
                                              _plane_rotation_and_shear, _stiffness_terms, publish)
@@ -66,7 +66,8 @@ def _cohesive_force_pairs(kind, pos, vel, angvel, ori, radius, half_size, closes
                           tan_phi_table, alpha_table, per_material, cohesion, id1, id2, real,
                           h_normal, h_shear, h_kn, h_ks, h_tan, h_un, h_fn, h_cp, h_ori1, h_ori2, h_mb, h_mt, h_kr,
                           h_ktw, h_max_roll, h_max_twist, h_law, h_cohesive, h_adh_n, h_adh_s, h_fragile, h_unp,
-                          h_disables, h_energy, dt, status, flags, rows, arms, loaded, slid, work, law_axes, law_fresh):
+                          h_disables, h_energy, dt, status, flags, rows, arms, loaded, slid, work, law_axes, law_fresh,
+                          scatter, out):
     """Geometry, physics, cohesion and the force part of the cohesion-moment law of every pair, at
     once with threads: pair p writes only its history row, ``real[p]`` and row p of the outputs.
 
@@ -77,7 +78,8 @@ def _cohesive_force_pairs(kind, pos, vel, angvel, ori, radius, half_size, closes
     ``rows[p]`` = its force on body 1, on body 2, its contact-point torque on body 1, on body 2 and,
     when ``rows`` has 8 slots, the time stepper's stiffnesses of bodies 1 and 2 (K_t, K_t, K_r of
     body 1, of body 2, with the moment stiffnesses, as
-    :class:`refdem.timestep.GlobalStiffnessTimeStepper` sums them; written for loaded contacts);
+    :class:`refdem.timestep.GlobalStiffnessTimeStepper` sums them; written for loaded contacts; with
+    ``scatter``, one thread, added to ``out`` at once: :func:`~refdem.compiled.body_sums.put_row`);
     ``arms[p, 2:4]`` = r1, r2 and ``loaded[p]`` (the record of
     :func:`refdem.compiled.sphere_contacts._compact`); ``slid[p]`` when it slid with a positive slip
     work ``work[p]``; for a contact of the moment law its plane-rotation axes (o, t) in
@@ -195,22 +197,22 @@ def _cohesive_force_pairs(kind, pos, vel, angvel, ori, radius, half_size, closes
         h_shear[p, 0], h_shear[p, 1], h_shear[p, 2] = fs0, fs1, fs2
         h_cp[p, 0], h_cp[p, 1], h_cp[p, 2] = c0, c1, c2
         f0, f1, f2 = -fn0 - fs0, -fn1 - fs1, -fn2 - fs2  # on body 1, at the contact point
-        rows[p, 0, 0], rows[p, 0, 1], rows[p, 0, 2] = f0, f1, f2
-        rows[p, 1, 0], rows[p, 1, 1], rows[p, 1, 2] = -f0, -f1, -f2
+        put_row(scatter, rows, out, p, 0, i, f0, f1, f2)
+        put_row(scatter, rows, out, p, 1, j, -f0, -f1, -f2)
         b0, b1, b2 = c0 - pos[i, 0], c1 - pos[i, 1], c2 - pos[i, 2]
-        rows[p, 2, 0], rows[p, 2, 1], rows[p, 2, 2] = b1 * f2 - b2 * f1, b2 * f0 - b0 * f2, b0 * f1 - b1 * f0
+        put_row(scatter, rows, out, p, 2, i, b1 * f2 - b2 * f1, b2 * f0 - b0 * f2, b0 * f1 - b1 * f0)
         a0, a1, a2 = c0 - pos[j, 0], c1 - pos[j, 1], c2 - pos[j, 2]
-        rows[p, 3, 0], rows[p, 3, 1], rows[p, 3, 2] = -(a1 * f2 - a2 * f1), -(a2 * f0 - a0 * f2), -(a0 * f1 - a1 * f0)
+        put_row(scatter, rows, out, p, 3, j, -(a1 * f2 - a2 * f1), -(a2 * f0 - a0 * f2), -(a0 * f1 - a1 * f0))
         is_loaded = ((fn0 * fn0 + fn2 * fn2) + fn1 * fn1) != 0.0
         if is_loaded and stiffness_sums:  # K_t; K_r + (ktw - kr) n n + kr (yade-formulas §5)
             z0, z1, z2, b0, b1, b2 = _stiffness_terms(n0, n1, n2, kn, ks)
-            rows[p, 4, 0], rows[p, 4, 1], rows[p, 4, 2] = z0, z1, z2
-            rows[p, 5, 0], rows[p, 5, 1], rows[p, 5, 2] = z0, z1, z2
+            put_row(scatter, rows, out, p, 4, i, z0, z1, z2)
+            put_row(scatter, rows, out, p, 5, j, z0, z1, z2)
             kr, dk = h_kr[p], h_ktw[p] - h_kr[p]
             m0, m1, m2 = n0 * n0 * dk + kr, n1 * n1 * dk + kr, n2 * n2 * dk + kr
             rr1, rr2 = r1 * r1, r2 * r2
-            rows[p, 6, 0], rows[p, 6, 1], rows[p, 6, 2] = rr1 * b0 + m0, rr1 * b1 + m1, rr1 * b2 + m2
-            rows[p, 7, 0], rows[p, 7, 1], rows[p, 7, 2] = rr2 * b0 + m0, rr2 * b1 + m1, rr2 * b2 + m2
+            put_row(scatter, rows, out, p, 6, i, rr1 * b0 + m0, rr1 * b1 + m1, rr1 * b2 + m2)
+            put_row(scatter, rows, out, p, 7, j, rr2 * b0 + m0, rr2 * b1 + m1, rr2 * b2 + m2)
         arms[p, 2], arms[p, 3] = r1, r2
         loaded[p] = is_loaded
         if is_loaded:
@@ -298,14 +300,15 @@ def _rotation_deltas(laws, law_row, id1, id2, ori, h_ori1, h_ori2, delta, vector
 
 def _moment_contacts(incremental, laws, law_row, law_axes, law_fresh, delta, vector_norm, half_angle, id1, id2,
                      angvel, dt, h_normal, h_fn, h_kr, h_ktw, h_max_roll, h_max_twist, h_mb, h_mt, h_energy, rows,
-                     dissip):
+                     dissip, scatter, out):
     """Moments of the contacts of the moment law (Eq. 4-8): total form from the rotation vector of
     ``delta``, ``vector_norm`` (:func:`_rotation_deltas`) and ``half_angle`` = NumPy's
     arctan2(|delta_v|, |delta_w|): angle 2 half_angle about sign(delta_w) delta_v/|delta_v|, split about
     n into twist and bending; or incremental from the angular velocities and the plane-rotation
     axes (``law_axes``, ``law_fresh``: per pair, from the force loop); caps, elastic energy (history
     ``rolling_energy``), ``dissip`` (L,) per contact (rolling + twisting cap), and per contact p its
-    rows (``rows[p]``: -M on body 1, +M on body 2) of the per-side moment sums. Every contact at once
+    rows (``rows[p]``: -M on body 1, +M on body 2; with ``scatter`` added to ``out`` at once) of the
+    per-side moment sums. Every contact at once
     with threads (each writes only its own rows)."""
     for k in numba.prange(laws):
         p = law_row[k]
@@ -367,8 +370,8 @@ def _moment_contacts(incremental, laws, law_row, law_axes, law_fresh, delta, vec
         h_mb[p, 0], h_mb[p, 1], h_mb[p, 2] = mb0, mb1, mb2
         h_mt[p, 0], h_mt[p, 1], h_mt[p, 2] = mt0, mt1, mt2
         m0, m1, m2 = mt0 + mb0, mt1 + mb1, mt2 + mb2
-        rows[p, 0, 0], rows[p, 0, 1], rows[p, 0, 2] = -m0, -m1, -m2
-        rows[p, 1, 0], rows[p, 1, 1], rows[p, 1, 2] = m0, m1, m2
+        put_row(scatter, rows, out, p, 0, i, -m0, -m1, -m2)
+        put_row(scatter, rows, out, p, 1, j, m0, m1, m2)
 
 
 #: the relative rotations and the moment loop, one-thread and parallel (as the force loop)
@@ -436,23 +439,22 @@ class _MomentPass(ContactPass):
         b, m, h = scene.bodies, scene.materials, table.history
         use_threads(self.threads)
         n_pairs = len(table)
-        force_pairs = _cohesive_force_pairs_loop.form(self.threads, n_pairs)
-        gather = gather_rows.form(self.threads, n_pairs)
+        force_pairs, scatter = _cohesive_force_pairs_loop.form(self.threads)
         (status, flags, rows, arms, loaded, slid, work, law_axes, law_fresh, slip, moment_rows,
          law_row) = self._pair_buffers(n_pairs)
-        force_pairs(
-            self.kind, b.pos, b.vel, b.angvel, b.ori, b.radius, b.half_size, self.closest_points(scene, table),
-            b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table, self.alpha,
-            self.per_material, self._cohesion_mode(scene), table.id1, table.id2, table.real,
-            *(h[name] for name in HISTORY), float(scene.dt), status, flags, rows, arms, loaded, slid, work, law_axes,
-            law_fresh)
-        groups = self._groups(table, len(b))
         if self.stiffness_sums:  # force, torque; K_t, K_r; body sides 1 and 2
             out = np.zeros((8, len(b), 3))
             sums, stiffness = out[:4], out[4:]
         else:
             out, stiffness = sums, None
-        gather(*groups, flags, FORCE_SIDES, FORCE_NEEDS, rows, out)
+        force_pairs(
+            self.kind, b.pos, b.vel, b.angvel, b.ori, b.radius, b.half_size, self.closest_points(scene, table),
+            b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table, self.alpha,
+            self.per_material, self._cohesion_mode(scene), table.id1, table.id2, table.real,
+            *(h[name] for name in HISTORY), float(scene.dt), status, flags, rows, arms, loaded, slid, work, law_axes,
+            law_fresh, scatter, out)
+        if not scatter:
+            gather_rows(*self._groups(table, len(b)), flags, FORCE_SIDES, FORCE_NEEDS, rows, out)
         kept, slips = _compact(status, slid, work, loaded, arms, h["normal"], h["kn"], h["ks"], *record, slip)
         active, sliding, laws = _law_contacts(status, flags, law_row)
         if active and self.physics.first_step is None:
@@ -468,16 +470,17 @@ class _MomentPass(ContactPass):
         rotation = _NO_ROTATION
         if not self.incremental:  # relative rotations: compiled products, NumPy's arctan2
             delta, vector_norm = np.empty((laws, 4)), np.empty(laws)
-            _rotation_deltas_loop.form(self.threads, laws)(laws, law_row, table.id1, table.id2, b.ori, h["ori1_0"],
+            _rotation_deltas_loop.form(self.threads)[0](laws, law_row, table.id1, table.id2, b.ori, h["ori1_0"],
                                                      h["ori2_0"], delta, vector_norm)
             rotation = (delta, vector_norm, np.arctan2(vector_norm, np.abs(delta[:, 0])))
         dissip = np.empty(laws)
-        _moment_contacts_loop.form(self.threads, laws)(
+        moments = np.zeros((2, len(b), 3))
+        _moment_contacts_loop.form(self.threads)[0](
             self.incremental, laws, law_row, law_axes, law_fresh, *rotation, table.id1, table.id2, b.angvel,
             float(scene.dt), h["normal"], h["normal_force"], h["kr"], h["ktw"], h["max_roll"], h["max_twist"],
-            h["moment_bending"], h["moment_twist"], h["rolling_energy"], moment_rows, dissip)
-        moments = np.zeros((2, len(b), 3))
-        gather(*groups, flags, MOMENT_SIDES, MOMENT_NEEDS, moment_rows, moments)
+            h["moment_bending"], h["moment_twist"], h["rolling_energy"], moment_rows, dissip, scatter, moments)
+        if not scatter:
+            gather_rows(*self._groups(table, len(b)), flags, MOMENT_SIDES, MOMENT_NEEDS, moment_rows, moments)
         if self.incremental:
             scene.energy["rolling_dissipation"] += float(dissip.sum())
         _add_sums(b.torque, moments[0], moments[1])
