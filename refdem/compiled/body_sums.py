@@ -54,19 +54,29 @@ def put_row(scatter, rows, out, p, k, body, x0, x1, x2):
         rows[p, k, 0], rows[p, k, 1], rows[p, k, 2] = x0, x1, x2
 
 
+#: from this many iterations a one-thread loop runs its parallel compilation (on one thread: one chunk,
+#: the whole range in order): Numba outlines a ``prange`` body into a function of its own, which runs
+#: these long loops faster than the serial compilation does (as in the linear pass); below it, the
+#: parallel launch's fixed cost (some µs per call) is more than it saves (docs/performance.md)
+PARALLEL_FROM = 1000
+
+
 class TwoForms:
     """A loop written with ``numba.prange``, compiled twice from the one source: serially (``prange``
-    is ``range``: the pairs in table order, so the loop may add its rows to the per-body sums at once,
-    :func:`put_row`) and with ``parallel=True`` (rows, then :func:`_gather_rows`). ``form(threads)``
-    -> (loop, scatter). Both give the same bits (tests/refdem/test_compiled_threads.py compares one
-    thread with two)."""
+    is ``range``) and with ``parallel=True``. ``form(threads, size)`` -> (loop, scatter) for a loop of
+    ``size`` iterations: with more than one thread the parallel loop writing rows for
+    :func:`_gather_rows`; with one (:func:`refdem.compiled.use_threads` set it, so the iterations run in
+    table order) either form, adding its rows to the per-body sums at once (:func:`put_row`). They all
+    give the same bits (tests/refdem/test_compiled_threads.py compares one thread with two)."""
 
     def __init__(self, source):
         self.one_thread = _jit(source)
         self.parallel = _pjit(source)
 
-    def form(self, threads: int) -> tuple:
-        return (self.parallel, False) if threads > 1 else (self.one_thread, True)
+    def form(self, threads: int, size: int) -> tuple:
+        if threads > 1:
+            return self.parallel, False
+        return (self.parallel if size >= PARALLEL_FROM else self.one_thread), True
 
 
 gather_rows = _pjit(_gather_rows)

@@ -196,7 +196,7 @@ class _HertzPass(ContactPass):
         b, m, h = scene.bodies, scene.materials, table.history
         use_threads(self.threads)
         n_pairs = len(table)
-        pairs, scatter = _hertz_pairs_loop.form(self.threads)
+        pairs, scatter = _hertz_pairs_loop.form(self.threads, n_pairs)
         status, rows, arms, loaded, slid, work, sticks, visc_n, visc_s, slip = self._pair_buffers(n_pairs)
         pairs(
             self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.mass,

@@ -439,7 +439,7 @@ class _MomentPass(ContactPass):
         b, m, h = scene.bodies, scene.materials, table.history
         use_threads(self.threads)
         n_pairs = len(table)
-        force_pairs, scatter = _cohesive_force_pairs_loop.form(self.threads)
+        force_pairs, scatter = _cohesive_force_pairs_loop.form(self.threads, n_pairs)
         (status, flags, rows, arms, loaded, slid, work, law_axes, law_fresh, slip, moment_rows,
          law_row) = self._pair_buffers(n_pairs)
         if self.stiffness_sums:  # force, torque; K_t, K_r; body sides 1 and 2
@@ -470,12 +470,12 @@ class _MomentPass(ContactPass):
         rotation = _NO_ROTATION
         if not self.incremental:  # relative rotations: compiled products, NumPy's arctan2
             delta, vector_norm = np.empty((laws, 4)), np.empty(laws)
-            _rotation_deltas_loop.form(self.threads)[0](laws, law_row, table.id1, table.id2, b.ori, h["ori1_0"],
+            _rotation_deltas_loop.form(self.threads, laws)[0](laws, law_row, table.id1, table.id2, b.ori, h["ori1_0"],
                                                      h["ori2_0"], delta, vector_norm)
             rotation = (delta, vector_norm, np.arctan2(vector_norm, np.abs(delta[:, 0])))
         dissip = np.empty(laws)
         moments = np.zeros((2, len(b), 3))
-        _moment_contacts_loop.form(self.threads)[0](
+        _moment_contacts_loop.form(self.threads, laws)[0](
             self.incremental, laws, law_row, law_axes, law_fresh, *rotation, table.id1, table.id2, b.angvel,
             float(scene.dt), h["normal"], h["normal_force"], h["kr"], h["ktw"], h["max_roll"], h["max_twist"],
             h["moment_bending"], h["moment_twist"], h["rolling_energy"], moment_rows, dissip, scatter, moments)
