@@ -14,6 +14,8 @@ they are written as rows.
 """
 from __future__ import annotations
 
+import types
+
 import numba
 
 from refdem.compiled.sphere_contacts import KEPT, _inline, _jit, _pjit  # noqa: F401  (KEPT: a kept pair's bit)
@@ -61,6 +63,16 @@ def put_row(scatter, rows, out, p, k, body, x0, x1, x2):
 PARALLEL_FROM = 1000
 
 
+def _renamed(source, suffix: str):
+    """``source`` as a function of its own named ``<qualname><suffix>``: Numba's cache files are named
+    by a function's qualified name and line and do not tell a parallel compilation from a serial one,
+    so two compilations of one function would load each other's code."""
+    twin = types.FunctionType(source.__code__, source.__globals__, source.__name__ + suffix, source.__defaults__,
+                              source.__closure__)
+    twin.__qualname__ = source.__qualname__ + suffix
+    return twin
+
+
 class TwoForms:
     """A loop written with ``numba.prange``, compiled twice from the one source: serially (``prange``
     is ``range``) and with ``parallel=True``. ``form(threads, size)`` -> (loop, scatter) for a loop of
@@ -71,7 +83,7 @@ class TwoForms:
 
     def __init__(self, source):
         self.one_thread = _jit(source)
-        self.parallel = _pjit(source)
+        self.parallel = _pjit(_renamed(source, "_parallel"))
 
     def form(self, threads: int, size: int) -> tuple:
         if threads > 1:
