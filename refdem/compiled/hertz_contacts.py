@@ -20,9 +20,9 @@ import numba
 import numpy as np
 
 from refdem.compiled import use_threads
-from refdem.compiled.body_sums import TwoForms, gather_rows, put_row
+from refdem.compiled.body_sums import gather_rows, put_row
 from refdem.compiled.sphere_contacts import (ENDED, KEPT, NO_CONTACT, SPHERE_SPHERE, BodyGroups, BoxPairs, ContactPass,
-                                             _compact, _pair_geometry, _plane_rotation_and_shear, publish)
+                                             _compact, _pair_geometry, _pjit, _plane_rotation_and_shear, publish)
 
 
 def _hertz_pairs(kind, pos, vel, angvel, radius, half_size, closest, mass, dynamic, material, young, poisson,
@@ -152,15 +152,15 @@ def _hertz_pairs(kind, pos, vel, angvel, radius, half_size, closest, mass, dynam
         status[p] = KEPT
 
 
-#: the Hertz pair loop, one-thread and parallel (refdem.compiled.body_sums.TwoForms)
-_hertz_pairs_loop = TwoForms(_hertz_pairs)
+#: the Hertz pair loop, compiled with ``parallel=True`` and run on ``threads`` threads (one too)
+_hertz_pairs_loop = _pjit(_hertz_pairs)
 #: the per-side sums the pair rows go to: force and torque of body sides 1 and 2 (``sums`` of
 #: :class:`~refdem.compiled.sphere_contacts.ContactPass`), each from the kept pairs
 ROW_SIDES = np.array([0, 1, 0, 1], np.int64)
 ROW_NEEDS = np.full(4, KEPT, np.int64)
 
 
-#: the powers of un in (M1) and (M2), passed at run time (see :func:`_hertz_loop`)
+#: the powers of un in (M1) and (M2), passed at run time (see :func:`_hertz_pairs`)
 EXPONENTS = np.array([1.5, 0.5])
 
 #: history fields the loop reads and writes, in its argument order
@@ -170,10 +170,10 @@ HISTORY = ("normal", "shear_force", "kn", "ks", "tan_phi", "un", "normal_force",
 
 class _HertzPass(ContactPass):
     """A table's geometry, Hertz–Mindlin physics and law, pair by pair (:func:`_hertz_pairs`); then
-    each body gathers its sums in table order (:func:`refdem.compiled.body_sums.gather_rows`) and the
-    kept contacts are compacted in table order
-    (:func:`refdem.compiled.sphere_contacts._compact`). Both loops run on ``threads`` threads
-    (:func:`refdem.compiled.threads`) and give the same bits for any number
+    each body gathers its sums in table order (:func:`refdem.compiled.body_sums.gather_rows`; one
+    thread adds them in the pair loop, in the same order) and the kept contacts are compacted in
+    table order (:func:`refdem.compiled.sphere_contacts._compact`). The loops run on ``threads``
+    threads (:func:`refdem.compiled.threads`) and give the same bits for any number
     (tests/refdem/test_compiled_threads.py)."""
 
     def __init__(self, beta_n: float, beta_s: float, threads: int = 1):
@@ -196,9 +196,9 @@ class _HertzPass(ContactPass):
         b, m, h = scene.bodies, scene.materials, table.history
         use_threads(self.threads)
         n_pairs = len(table)
-        pairs, scatter = _hertz_pairs_loop.form(self.threads, n_pairs)
+        scatter = self.threads == 1  # one thread: the rows added at once (body_sums.put_row)
         status, rows, arms, loaded, slid, work, sticks, visc_n, visc_s, slip = self._pair_buffers(n_pairs)
-        pairs(
+        _hertz_pairs_loop(
             self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.mass,
             b.dynamic, b.material, np.asarray(m.young, float), np.asarray(m.poisson, float), tan_phi_table,
             table.id1, table.id2, table.real, *(h[name] for name in HISTORY), float(scene.dt),

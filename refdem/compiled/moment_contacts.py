@@ -36,9 +36,9 @@ import numpy as np
 
 from demval.contract.contact_physics import cap_lengths
 from refdem.compiled import threads, use_threads
-from refdem.compiled.body_sums import KEPT, LOADED, MOMENT_LAW, SLIDING, TwoForms, gather_rows, put_row
+from refdem.compiled.body_sums import KEPT, LOADED, MOMENT_LAW, SLIDING, gather_rows, put_row
 from refdem.compiled.sphere_contacts import (ENDED, NO_CONTACT, SPHERE_SPHERE, BodyGroups, BoxPairs, ContactPass,
-                                             _add_sums, _compact, _inline, _jit, _pair_geometry,
+                                             _add_sums, _compact, _inline, _jit, _pair_geometry, _pjit,
                                              _plane_rotation_and_shear, _stiffness_terms, publish)
 from refdem.interactions import BASE_FIELDS
 from refdem.physics_cohesive import MOMENT_FIELDS, CohesiveMaterials, harmonic_or_zero
@@ -243,8 +243,8 @@ def _law_contacts(status, flags, law_row):
     return active, sliding, laws
 
 
-#: the force loop, one-thread and parallel (refdem.compiled.body_sums.TwoForms)
-_cohesive_force_pairs_loop = TwoForms(_cohesive_force_pairs)
+#: the force loop, compiled with ``parallel=True`` and run on ``threads`` threads (one too)
+_cohesive_force_pairs_loop = _pjit(_cohesive_force_pairs)
 #: the per-side sums of the force loop's rows (:func:`refdem.compiled.body_sums.gather_rows`): force
 #: and torque of body sides 1 and 2 from the kept contacts (the ``sums`` of ContactPass), then K_t and
 #: K_r of sides 1 and 2 from the loaded ones (the time stepper's stiffness sums)
@@ -374,9 +374,9 @@ def _moment_contacts(incremental, laws, law_row, law_axes, law_fresh, delta, vec
         put_row(scatter, rows, out, p, 1, j, m0, m1, m2)
 
 
-#: the relative rotations and the moment loop, one-thread and parallel (as the force loop)
-_rotation_deltas_loop = TwoForms(_rotation_deltas)
-_moment_contacts_loop = TwoForms(_moment_contacts)
+#: the relative rotations and the moment loop, as the force loop
+_rotation_deltas_loop = _pjit(_rotation_deltas)
+_moment_contacts_loop = _pjit(_moment_contacts)
 
 
 def material_rows(cm: CohesiveMaterials) -> np.ndarray:
@@ -439,7 +439,7 @@ class _MomentPass(ContactPass):
         b, m, h = scene.bodies, scene.materials, table.history
         use_threads(self.threads)
         n_pairs = len(table)
-        force_pairs, scatter = _cohesive_force_pairs_loop.form(self.threads, n_pairs)
+        scatter = self.threads == 1  # one thread: the rows added at once (body_sums.put_row)
         (status, flags, rows, arms, loaded, slid, work, law_axes, law_fresh, slip, moment_rows,
          law_row) = self._pair_buffers(n_pairs)
         if self.stiffness_sums:  # force, torque; K_t, K_r; body sides 1 and 2
@@ -447,7 +447,7 @@ class _MomentPass(ContactPass):
             sums, stiffness = out[:4], out[4:]
         else:
             out, stiffness = sums, None
-        force_pairs(
+        _cohesive_force_pairs_loop(
             self.kind, b.pos, b.vel, b.angvel, b.ori, b.radius, b.half_size, self.closest_points(scene, table),
             b.material, np.asarray(m.young, float), np.asarray(m.stiffness_ratio, float), tan_phi_table, self.alpha,
             self.per_material, self._cohesion_mode(scene), table.id1, table.id2, table.real,
@@ -470,12 +470,12 @@ class _MomentPass(ContactPass):
         rotation = _NO_ROTATION
         if not self.incremental:  # relative rotations: compiled products, NumPy's arctan2
             delta, vector_norm = np.empty((laws, 4)), np.empty(laws)
-            _rotation_deltas_loop.form(self.threads, laws)[0](laws, law_row, table.id1, table.id2, b.ori, h["ori1_0"],
-                                                     h["ori2_0"], delta, vector_norm)
+            _rotation_deltas_loop(laws, law_row, table.id1, table.id2, b.ori, h["ori1_0"], h["ori2_0"], delta,
+                                  vector_norm)
             rotation = (delta, vector_norm, np.arctan2(vector_norm, np.abs(delta[:, 0])))
         dissip = np.empty(laws)
         moments = np.zeros((2, len(b), 3))
-        _moment_contacts_loop.form(self.threads, laws)[0](
+        _moment_contacts_loop(
             self.incremental, laws, law_row, law_axes, law_fresh, *rotation, table.id1, table.id2, b.angvel,
             float(scene.dt), h["normal"], h["normal_force"], h["kr"], h["ktw"], h["max_roll"], h["max_twist"],
             h["moment_bending"], h["moment_twist"], h["rolling_energy"], moment_rows, dissip, scatter, moments)
