@@ -4,28 +4,32 @@ The same arithmetic as the NumPy reference, term by term and in its order, for t
 materials have a rolling or cohesion block (YADE ``Law2_ScGeom6D_CohFrictPhys_CohesionMoment``,
 yade-formulas §1.6, §2.2, §3.2):
 
-1. :func:`_cohesive_force_loop`, per potential pair in table order: the geometry and the plane
+1. :func:`_cohesive_force_pairs`, per potential pair (at once with threads): the geometry and the plane
    rotation of the linear pass (:func:`refdem.compiled.sphere_contacts._pair_geometry`,
    ``_plane_rotation_and_shear``); the physics of a new contact and the cohesion of YADE's Ip2
    (:class:`refdem.physics_cohesive.CohesiveFrictionalPhysics`: kn, ks, tan(phi), kr, ktw, caps,
    adhesions, fragility, reference orientations); the normal and shear part of
    :class:`refdem.laws.cohesion_moment.CohesionMoment` (fragile end, normal plasticity, adhesion in
-   the shear strength, cohesion breaking, radial return) and the force and torque sums.
+   the shear strength, cohesion breaking, radial return) and the force and torque rows.
 2. The total form's relative rotation (:func:`~refdem.laws.cohesion_moment.relative_rotation`,
    yade-formulas §1.6): :func:`_rotation_deltas` makes the quaternions
    delta = normalize((q1 q1_0*)(q2_0 q2*)) and |delta_v| with the reference's products and sums in
    its order (``np.linalg.norm`` over 4 components adds them left to right, einsum's three-term dot
    as ``(a0 b0 + a2 b2) + a1 b1``); ``arctan2`` stays NumPy's, called on the same arrays as the
    reference calls it (whether a compiled ``atan2`` rounds as NumPy's is not guaranteed).
-3. :func:`_moment_loop`, per contact of the moment law in table order: the rotation vector from
-   those (total form) or the incremental moments, the rolling and twisting caps (Eq. 7-8), the
-   elastic energy and the moment sums.
+3. :func:`_moment_contacts`, per contact of the moment law (at once with threads): the rotation
+   vector from those (total form) or the incremental moments, the rolling and twisting caps
+   (Eq. 7-8), the elastic energy and the moment rows.
+
+The rows become per-body sums in table order (:mod:`refdem.compiled.body_sums`: gathered per body
+with threads, added at once by one thread), as the linear pass makes its sums, so any number of
+threads (``REFDEM_THREADS``) gives the same bits.
 
 Sums over contacts that NumPy does with ``np.sum`` (the dissipations) are left to NumPy on the
 per-contact arrays the loops write; the torque sums keep the reference's four additions per body
 (contact-force torques of sides 1 and 2, then the moments of sides 1 and 2). The time stepper reads
 the stiffness sums the force loop makes (with the moment stiffnesses), as after the linear pass.
-Bit identity: ``tests/refdem/test_compiled_moment.py``.
+Bit identity: ``tests/refdem/test_compiled_moment.py``, ``test_compiled_threads.py``.
 """
 from __future__ import annotations
 
