@@ -16,6 +16,11 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.cases import LAW_CASES, PREP_MAX_STEPS, PREP_UNBALANCED  # noqa: E402
 
 CHILD = r'''
 import json, sys, time
@@ -37,8 +42,6 @@ print(1e3 * (time.process_time() - cpu) / steps, 1e3 * (time.perf_counter() - wa
 
 def case_overrides(law: str, n: int) -> tuple[str, list]:
     """The bundled case and the overrides of :func:`bench.cases.bench_case` (this tree's)."""
-    from bench.cases import LAW_CASES, PREP_MAX_STEPS, PREP_UNBALANCED
-
     name, count, box = LAW_CASES[law]
     side = box * (n / count) ** (1.0 / 3.0)
     return name, [f"sample.count={n}", f"sample.box=[{side},{side},{side}]",
@@ -69,5 +72,4 @@ def main(argv) -> int:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     sys.exit(main(sys.argv))
