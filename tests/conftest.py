@@ -4,13 +4,6 @@ a run fails when ``yade`` or the headless browser is missing, unless opted out e
 that need the tool and says so in its summary."""
 from __future__ import annotations
 
-import os
-
-# Numba's workqueue threading layer splits every parallel loop evenly between the threads, so that a
-# two-thread test runs on two; under TBB (the default) the second thread sleeps through loops as small
-# as the tests' (tests/refdem/test_compiled_threads.py). Set before anything imports Numba.
-os.environ.setdefault("NUMBA_THREADING_LAYER", "workqueue")
-
 import pytest
 
 import engines

@@ -194,7 +194,10 @@ def test_a_gather_order_that_depends_on_the_thread_breaks_only_the_two_thread_bi
     from planted_source import planted_copy, run_python
 
     copy = planted_copy("compiled_gather_order_per_thread", tmp_path / "copy")
-    out = run_python(copy, _COMPARE_LAWS.format(tests=str(Path(__file__).resolve().parent)))
+    # workqueue splits every parallel loop evenly; under TBB the second thread may sleep through
+    # loops this small (it is not thread-safe: only for this process, which runs no Python threads)
+    out = run_python(copy, _COMPARE_LAWS.format(tests=str(Path(__file__).resolve().parent)),
+                     env={"NUMBA_THREADING_LAYER": "workqueue"})
     assert out.returncode == 0, out.stderr[-3000:]
     lines = out.stdout.strip().splitlines()[-2:]
     for law, line in zip(("hertz", "moment"), lines):
