@@ -196,7 +196,9 @@ class _HertzPass(ContactPass):
         b, m, h = scene.bodies, scene.materials, table.history
         use_threads(self.threads)
         n_pairs = len(table)
-        scatter = self.threads == 1  # one thread: the rows added at once (body_sums.put_row)
+        # one thread: the rows added at once (body_sums.put_row); Numba's count is per Python thread,
+        # and use_threads sets it once per process, so it is asked here (else: rows and the gather)
+        scatter = self.threads == 1 and numba.get_num_threads() == 1
         status, rows, arms, loaded, slid, work, sticks, visc_n, visc_s, slip = self._pair_buffers(n_pairs)
         _hertz_pairs_loop(
             self.kind, b.pos, b.vel, b.angvel, b.radius, b.half_size, self.closest_points(scene, table), b.mass,

@@ -443,7 +443,9 @@ class _MomentPass(ContactPass):
         b, m, h = scene.bodies, scene.materials, table.history
         use_threads(self.threads)
         n_pairs = len(table)
-        scatter = self.threads == 1  # one thread: the rows added at once (body_sums.put_row)
+        # one thread: the rows added at once (body_sums.put_row); Numba's count is per Python thread,
+        # and use_threads sets it once per process, so it is asked here (else: rows and the gather)
+        scatter = self.threads == 1 and numba.get_num_threads() == 1
         (status, flags, rows, arms, loaded, slid, work, law_axes, law_fresh, slip, moment_rows,
          law_row) = self._pair_buffers(n_pairs)
         if self.stiffness_sums:  # force, torque; K_t, K_r; body sides 1 and 2
