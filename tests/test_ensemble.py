@@ -89,3 +89,25 @@ def test_ensembles_of_two_are_shown_not_judged():
     assert all(c.passed is None and "cannot fail" in c.detail for c in small)
     five = ensemble_checks("triaxial", {"ref": members(5.0, 5), "yade": members(0.0, 5), "yade_b": members(0.0, 5)})
     assert not any(c.passed for c in five)
+
+
+def test_the_shear_box_ensemble_takes_the_shear_metrics():
+    """`demval ensemble` on a shear case: the box's T/N metrics (it read a triaxial column before)."""
+    import pandas as pd
+
+    from demval.results import Results
+    from validation.ensemble import SHEAR_METRICS, run_metrics
+
+    gamma = np.linspace(0.0, 0.2, 200)
+    ratio = 0.5 * np.tanh(gamma / 0.02) - 0.5 * gamma  # a peak, then softening
+    height = 0.05 * (1.0 + 0.1 * gamma)
+    series = pd.DataFrame(dict(step=np.arange(200), time=np.arange(200) * 1e-5, stage=1, shear_strain=gamma,
+                               stress_ratio=ratio, height=height, shear_disp=gamma * 0.05))
+    m = run_metrics(Results(attrs={"kind": "shear"}, series=series, bodies={}, final={}, path=None))
+    assert set(m) == set(SHEAR_METRICS)
+    k = int(np.argmax(ratio))
+    assert m["peak_ratio"] == ratio[k] and m["shear_strain_at_peak"] == gamma[k]
+    assert m["dilation"] == pytest.approx((height[-1] - height[0]) / height[0], rel=1e-12)
+    rng = np.random.default_rng(0)
+    per = {e: [{key: v + 0.01 * rng.normal() for key, v in m.items()} for _ in range(5)] for e in ("ref", "yade", "yade_b")}
+    assert set(compare(per)) == set(SHEAR_METRICS)

@@ -8,7 +8,8 @@ second YADE ensemble (other seeds) measures the noise floor. Per metric:
     two YADE ensembles measure (:func:`judge`: a Welch test at ALPHA).
 
 Metrics from a results file: peak q, axial strain at the peak, residual q (mean q over the last
-10 % of axial strain), volumetric strain at the end.
+10 % of axial strain), volumetric strain at the end; for the shear box, validation.metrics' peak and
+residual T/N, the shear strain at the peak and the dilation.
 """
 from __future__ import annotations
 
@@ -18,13 +19,24 @@ import numpy as np
 from scipy import stats
 
 from demval.results import read_results
-from validation.metrics import residual_mask
+from validation.metrics import kind_of, metrics, residual_mask
 from validation.runner import case_tasks, run_tasks
 from validation.tolerances import ENSEMBLE_ALPHA as ALPHA, NOISE_SEED_OFFSET
 
 #: metrics of the triaxial and biaxial tests that ``demval ensemble`` prints (all of
 #: :mod:`validation.metrics` are judged in the report)
 METRICS = ("peak_q", "strain_at_peak", "residual_q", "final_strain_vol")
+#: the shear box's (validation.metrics.shear_curve_metrics names)
+SHEAR_METRICS = ("peak_ratio", "shear_strain_at_peak", "residual_ratio", "dilation")
+
+
+def run_metrics(res) -> dict[str, float]:
+    """The ensemble metrics of one results file: :func:`curve_metrics` of a triaxial or biaxial
+    curve, :data:`SHEAR_METRICS` of validation.metrics for the shear box."""
+    if kind_of(res) == "shear":
+        m = metrics(res, "shear")
+        return {k: float(m[k]) for k in SHEAR_METRICS}
+    return curve_metrics(res.series)
 
 
 def curve_metrics(series) -> dict[str, float]:
@@ -84,7 +96,8 @@ def judge(ref: Summary, yade: Summary, yade_b: Summary, alpha: float = ALPHA) ->
 def compare(per_engine: dict[str, list[dict]]) -> dict[str, dict]:
     """per_engine: {"ref": [metrics...], "yade": [...], "yade_b": [...]} -> per metric verdicts."""
     out = {}
-    for m in METRICS:
+    names = [m for m in (*METRICS, *SHEAR_METRICS) if all(m in r for runs in per_engine.values() for r in runs)]
+    for m in names:
         s = {e: summarize([r[m] for r in runs]) for e, runs in per_engine.items()}
         out[m] = dict(ref=s["ref"], yade=s["yade"], yade_b=s["yade_b"], **judge(s["ref"], s["yade"], s["yade_b"]))
     return out
@@ -108,5 +121,5 @@ def run_ensemble(case_name: str, seeds, out_dir, *, overrides=(), progress=True,
         if res.status != "ok":
             raise RuntimeError(f"{t.label}: {res.status}: {res.attrs['message']}")
         label = "yade_b" if t.seed in noise and t.engine == "yade" else t.engine
-        per[label].append(curve_metrics(res.series))
+        per[label].append(run_metrics(res))
     return dict(runs=per, comparison=compare(per))
