@@ -203,3 +203,23 @@ def test_a_gather_order_that_depends_on_the_thread_breaks_only_the_two_thread_bi
     for law, line in zip(("hertz", "moment"), lines):
         assert line.startswith(f"{law} (120, 0) [] ["), line  # every step compiled; one thread: the reference's bits
         assert "'pos'" in line and "'vel'" in line and "'angvel'" in line, line  # two threads differ
+
+
+@needs_two
+def test_two_threads_that_really_split_give_the_bits_of_one_in_every_law():
+    """The Hertz–Mindlin and moment comparisons of 1 and 2 threads under Numba's workqueue layer,
+    which splits every parallel loop evenly (under TBB a loaded machine may run these small loops
+    on one thread, and the in-process tests above would then compare one thread with itself)."""
+    from pathlib import Path
+
+    from planted_source import run_python
+
+    root = Path(__file__).resolve().parents[2]
+    tests = str(Path(__file__).resolve().parent)
+    out = run_python(root, _COMPARE_LAWS.format(tests=tests), env={"NUMBA_THREADING_LAYER": "workqueue"})
+    assert out.returncode == 0, out.stderr[-3000:]
+    lines = out.stdout.strip().splitlines()[-2:]
+    assert lines == ["hertz (120, 0) [] []", "moment (120, 0) [] []"], lines
+    out = run_python(root, _COMPARE.format(tests=tests), env={"NUMBA_THREADING_LAYER": "workqueue"})  # the linear pass
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.strip().splitlines()[-1] == "(120, 0) []", out.stdout[-500:]
