@@ -147,6 +147,16 @@ def test_interrupted_series_leaves_no_pvd(tmp_path, monkeypatch):
 # particle_stress by hand
 
 
+def assert_the_pressed_pair(s):
+    """The stresses of test_two_pressed_spheres_axis_aligned_by_hand: sigma_xx 237.54 kPa on the
+    1 cm sphere, 59.53 kPa on the 2 cm one, every other component zero."""
+    assert s[0, 0, 0] == pytest.approx(237538.75, rel=1e-6)
+    assert s[1, 0, 0] == pytest.approx(59533.90, rel=1e-6)
+    s = s.copy()
+    s[:, 0, 0] = 0.0
+    assert np.all(s == 0.0)
+
+
 def test_two_pressed_spheres_axis_aligned_by_hand():
     """r1 = 1 cm at 0, r2 = 2 cm at +x, overlap 0.1 mm, Fn = 100 N on body 2 along +x.
 
@@ -157,11 +167,7 @@ def test_two_pressed_spheres_axis_aligned_by_hand():
     r1, r2, un = 0.01, 0.02, 1e-4
     pos = [[0, 0, 0], [r1 + r2 - un, 0, 0]]
     final = final_state(pos, [r1, r2], [("sphere_sphere", 0, 1, [100.0, 0, 0], [0, 0, 0], [r1 - un / 2, 0, 0])])
-    s = particle_stress(final)
-    assert s[0, 0, 0] == pytest.approx(237538.75, rel=1e-6)
-    assert s[1, 0, 0] == pytest.approx(59533.90, rel=1e-6)
-    s[:, 0, 0] = 0.0
-    assert np.all(s == 0.0)
+    assert_the_pressed_pair(particle_stress(final))
 
 
 def test_two_pressed_spheres_oblique_line_of_centres():
@@ -389,11 +395,7 @@ def test_two_spheres_pressed_across_the_cell_boundary_by_hand():
     final = final_state(pos, [r1, r2], [("sphere_sphere", 0, 1, [100.0, 0, 0], [0, 0, 0], [0.17 + r1 - un / 2, 0.05, 0.05])])
     final["contacts"]["cell_dist"] = np.array([[1.0, 0.0, 0.0]])
     final["cell"] = {"hsize": np.diag([side, 0.15, 0.15]), "trsf": np.eye(3)}
-    s = particle_stress(final)
-    assert s[0, 0, 0] == pytest.approx(237538.75, rel=1e-6)
-    assert s[1, 0, 0] == pytest.approx(59533.90, rel=1e-6)
-    s[:, 0, 0] = 0.0
-    assert np.all(s == 0.0)
+    assert_the_pressed_pair(particle_stress(final))
 
 
 def test_periodic_file_needs_the_cell_distance():
